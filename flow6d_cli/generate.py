@@ -1,0 +1,96 @@
+"""`flow6d generate`: render a labelled synthetic dataset of one category."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tqdm import tqdm
+
+from sim.categories import CATEGORIES
+from sim.generate import GenerationConfig, UserObject, generate
+from sim.noise import DepthNoiseConfig
+
+
+def _frame(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.replace(",", " ").split())
+    except ValueError:
+        values = ()
+    if len(values) != 6:
+        raise argparse.ArgumentTypeError(f"--object-frame needs 6 numbers 'x y z roll pitch yaw'. Got {text!r}.")
+    return values
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "generate",
+        help="render a synthetic dataset of one category",
+        description=(
+            "Render random tabletop scenes of one category with a D435-like depth camera and write labelled "
+            "point clouds as .npz shards with a manifest. Rerunning the same command resumes."
+        ),
+    )
+    p.add_argument("--category", required=True, help=f"one of: {', '.join(CATEGORIES)}")
+    p.add_argument("--split", choices=("train", "test"), default="train",
+                   help="instance-id space: test instances are never seen in training (default: train)")
+    p.add_argument("--num", type=int, required=True, help="number of samples")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default: 0)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder (created; resumed if it exists)")
+    p.add_argument("--workers", type=int, default=1, help="rendering processes (default: 1)")
+    p.add_argument("--points", type=int, default=None,
+                   help="points per sample (default: 1024 rigid, 2048 articulated)")
+    p.add_argument("--noise", choices=("on", "off"), default="on", help="depth-noise model (default: on)")
+    p.add_argument("--instances", type=int, default=GenerationConfig.num_instances,
+                   help=f"size of the split's instance pool (default: {GenerationConfig.num_instances})")
+    p.add_argument("--shard-size", type=int, default=GenerationConfig.shard_size,
+                   help=f"samples per shard (default: {GenerationConfig.shard_size})")
+    p.add_argument("--cache-dir", type=Path, default=None,
+                   help="where instance URDFs and meshes are cached (default: OUT/objects)")
+    p.add_argument("--object", type=Path, default=None,
+                   help="a user URDF or mesh (OBJ/STL/PLY) to use as the category's only instance")
+    p.add_argument("--object-frame", type=_frame, default=(0.0,) * 6, metavar='"X Y Z ROLL PITCH YAW"',
+                   help="pose of the category's canonical frame in the file's coordinates (m, rad)")
+    p.add_argument("--object-scale", type=float, default=1.0, help="scale applied to the user object (default: 1)")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
+                   help="also write a rerun recording of the generated samples")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.object_scale <= 0:
+        raise ValueError(f"--object-scale must be positive. Got {args.object_scale}.")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
+    user = None
+    if args.object is not None:
+        user = UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
+    config = GenerationConfig(
+        category=args.category,
+        split=args.split,
+        num=args.num,
+        seed=args.seed,
+        points=args.points,
+        shard_size=args.shard_size,
+        num_instances=args.instances,
+        noise=DepthNoiseConfig(enabled=args.noise == "on"),
+        user_object=user,
+    )
+    recorder = None
+    on_sample = None
+    if args.record is not None:
+        from recording import open_recording
+        from recording.samples import log_rendered_sample
+
+        recorder = open_recording(args.record, application="flow6d-generate")
+        on_sample = lambda index, rendered: log_rendered_sample(recorder, index, rendered)  # noqa: E731
+    with tqdm(total=config.num, unit="sample", desc=f"generate {config.category}/{config.split}") as bar:
+        try:
+            manifest = generate(config, args.out, workers=args.workers, cache_dir=args.cache_dir,
+                                on_sample=on_sample, progress=bar.update)
+        finally:
+            if recorder is not None:
+                recorder.close()
+    print(f"wrote {manifest['num_samples']} samples in {len(manifest['shards'])} shards to {args.out}")
+    if args.record is not None:
+        print(f"recording: {args.record}")
+    return 0

@@ -1,0 +1,1 @@
+"""Closed-loop grasping with a Franka Panda, driven by pose estimates."""

@@ -1,0 +1,1 @@
+"""Thin rerun logging for all three packages; the only place that imports rerun."""

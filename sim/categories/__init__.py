@@ -1,0 +1,1 @@
+"""Procedural object categories (rigid and articulated) written as URDF + meshes."""

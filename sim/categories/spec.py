@@ -1,0 +1,72 @@
+"""What a category is: its parts, its kinematic tree and its symmetry, declared once for all packages.
+
+Canonical object frame (every category): z up, +x the object's front (mug handle, laptop hinge
+faces -x so the user side is +x, dishwasher/drawer front), origin at the centre of the axis-aligned
+bounding box of the whole object in its rest state (all joint states 0), metres.
+
+Each part p has a part frame: origin at the centre of that part's own rest-state bounding box,
+axes parallel to the canonical axes in the rest state; it moves rigidly with the part. `T_cam_part`
+in the dataset is the pose of that frame. Part 0 is the root part. Joint j connects `parent` to
+`child` (part indices); increasing the joint state opens the object. Revolute states are radians,
+prismatic states metres; state 0 is the rest (closed) state.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+JointType = Literal["revolute", "prismatic"]
+JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic")
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One joint of a category's kinematic tree."""
+
+    name: str
+    parent: int
+    child: int
+    type: JointType
+    # Range from which training states are drawn; the instance's URDF carries the same limits.
+    lower: float
+    upper: float
+
+    def __post_init__(self) -> None:
+        if self.type not in JOINT_TYPES:
+            raise ValueError(f"joint type must be one of {JOINT_TYPES}. Got {self.type!r}.")
+        if not self.lower <= 0.0 <= self.upper or self.lower >= self.upper:
+            raise ValueError(f"joint {self.name}: need lower <= 0 <= upper, lower < upper. Got {self.lower}, {self.upper}.")
+
+
+@dataclass(frozen=True)
+class CategorySpec:
+    """A category: part names (root first), joints, symmetry and the perception point budget."""
+
+    name: str
+    part_names: tuple[str, ...]
+    joints: tuple[JointSpec, ...] = ()
+    # Symmetric about the canonical z axis (bottle, bowl, can; mug when its handle is hidden).
+    symmetric: bool = False
+    # Symmetric only when a feature (the mug handle) is out of view.
+    symmetric_when_hidden: bool = False
+    num_points: int = 1024
+    # The task the grasping package runs on this category.
+    task: Literal["pick", "open"] = "pick"
+    tags: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        for j in self.joints:
+            if not (0 <= j.parent < len(self.part_names) and 0 < j.child < len(self.part_names)):
+                raise ValueError(f"{self.name}: joint {j.name} names a part outside 0..{len(self.part_names) - 1}.")
+
+    @property
+    def num_parts(self) -> int:
+        return len(self.part_names)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def articulated(self) -> bool:
+        return bool(self.joints)
