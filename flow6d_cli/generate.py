@@ -6,8 +6,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from sim.categories import CATEGORIES
-from sim.generate import GenerationConfig, UserObject, generate
+from sim.categories import CATEGORIES, get_category
+from sim.generate import GenerationConfig, UserObject, generate, prepare_output
 from sim.noise import DepthNoiseConfig
 
 
@@ -75,17 +75,21 @@ def run(args: argparse.Namespace) -> int:
         noise=DepthNoiseConfig(enabled=args.noise == "on"),
         user_object=user,
     )
+    cache_dir = prepare_output(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     recorder = None
     on_sample = None
     if args.record is not None:
-        from recording import open_recording
-        from recording.samples import log_rendered_sample
+        from recording import log_sample, open_recorder
 
-        recorder = open_recording(args.record, application="flow6d-generate")
-        on_sample = lambda index, rendered: log_rendered_sample(recorder, index, rendered)  # noqa: E731
+        recorder = open_recorder(save=args.record, name=f"generate {config.category}/{config.split}")
+        part_names = list(get_category(config.category).part_names)
+
+        def on_sample(index: int, rendered) -> None:
+            log_sample(recorder, rendered.sample, depth=rendered.depth_noisy, seg=rendered.part_seg,
+                       index=index, part_names=part_names)
     with tqdm(total=config.num, unit="sample", desc=f"generate {config.category}/{config.split}") as bar:
         try:
-            manifest = generate(config, args.out, workers=args.workers, cache_dir=args.cache_dir,
+            manifest = generate(config, args.out, workers=args.workers, cache_dir=cache_dir,
                                 on_sample=on_sample, progress=bar.update)
         finally:
             if recorder is not None:

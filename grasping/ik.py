@@ -59,7 +59,8 @@ class IKConfig:
     def __post_init__(self) -> None:
         if self.num_restarts < 0 or self.max_iterations < 1:
             raise ValueError(
-                f"num_restarts must be >= 0 and max_iterations >= 1. Got {self.num_restarts}, {self.max_iterations}."
+                "num_restarts must be >= 0 and max_iterations >= 1. "
+                f"Got {self.num_restarts}, {self.max_iterations}."
             )
         if self.pos_tolerance <= 0 or self.rot_tolerance_deg <= 0:
             raise ValueError(
@@ -67,7 +68,8 @@ class IKConfig:
             )
         if self.damping < 0 or self.lm_damping < 0 or self.max_step <= 0:
             raise ValueError(
-                f"damping, lm_damping must be >= 0 and max_step > 0. Got {self.damping}, {self.lm_damping}, {self.max_step}."
+                "damping, lm_damping must be >= 0 and max_step > 0. "
+                f"Got {self.damping}, {self.lm_damping}, {self.max_step}."
             )
 
 
@@ -283,3 +285,42 @@ class PandaIK:
         # Scale the whole step (not per joint) so its direction is kept.
         scale = (cfg.max_step / dq.abs().amax(dim=1).clamp_min(1e-12)).clamp(max=1.0)
         return dq * scale.unsqueeze(1)
+
+
+def _benchmark() -> None:
+    """`python -m grasping.ik [--targets N] [--batch B] [--seed S]`: success and time on reachable poses.
+
+    Targets are FK of uniform in-limit configurations, so each has at least one exact solution.
+    """
+    import argparse
+    import time
+
+    from grasping.robot import HOME_Q
+
+    parser = argparse.ArgumentParser(description=_benchmark.__doc__)
+    parser.add_argument("--targets", type=int, default=500)
+    parser.add_argument("--batch", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    ik = PandaIK()
+    rng = np.random.default_rng(args.seed)
+    targets = ik.fk(ik.sample_configurations(rng, args.targets))
+    ok, pos, rot, times = [], [], [], []
+    for start in range(0, args.targets, args.batch):
+        t0 = time.perf_counter()
+        res = ik.solve(targets[start:start + args.batch], q_seed=np.array(HOME_Q), rng=rng)
+        times.append(time.perf_counter() - t0)
+        ok.append(res.success)
+        pos.append(res.pos_err[res.success])
+        rot.append(res.rot_err_deg[res.success])
+    ok_all, pos_all, rot_all = np.concatenate(ok), np.concatenate(pos), np.concatenate(rot)
+    print(f"targets {args.targets}, batch {args.batch}, restarts {ik.config.num_restarts} + seed, "
+          f"torch threads {torch.get_num_threads()}")
+    print(f"success {100 * ok_all.mean():.1f}%  max pos err {pos_all.max() * 1000:.3f} mm  "
+          f"max rot err {rot_all.max():.3f} deg")
+    print(f"time per batch {np.mean(times) * 1000:.0f} ms (median {np.median(times) * 1000:.0f}), "
+          f"per target {np.sum(times) / args.targets * 1000:.1f} ms")
+
+
+if __name__ == "__main__":
+    _benchmark()

@@ -25,7 +25,7 @@ import numpy as np
 import pybullet
 import pybullet_data
 
-from sim.geometry import euler_to_matrix, make_transform, quat_to_matrix
+from sim.geometry import euler_to_matrix, invert_transform, make_transform, quat_to_matrix
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
@@ -193,7 +193,12 @@ class Panda:
     def link_pose(self, link: int) -> np.ndarray:
         """(4, 4) `T_world_link` of a link index (-1: the base), in the URDF link frame."""
         if link == -1:
+            # pybullet reports the base's centre of mass; undo the URDF's inertial offset.
             pos, quat = self.client.getBasePositionAndOrientation(self.uid)
+            T_world_com = make_transform(quat_to_matrix(np.array(quat)), np.array(pos))
+            local_pos, local_quat = self.client.getDynamicsInfo(self.uid, -1)[3:5]
+            T_link_com = make_transform(quat_to_matrix(np.array(local_quat)), np.array(local_pos))
+            return T_world_com @ invert_transform(T_link_com)
         else:
             # Indices 4, 5 are the URDF link frame; 0, 1 would be the inertial frame.
             state = self.client.getLinkState(self.uid, link, computeForwardKinematics=True)

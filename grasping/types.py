@@ -46,6 +46,12 @@ class Grasp:
             raise ValueError(f"width must be >= 0. Got {self.width}.")
         object.__setattr__(self, "T_world_tcp", T)
 
+    def flipped(self) -> "Grasp":
+        """The same grasp turned by pi about the approach (z) axis: a parallel gripper's twin."""
+        T = self.T_world_tcp.copy()
+        T[:3, :2] = -T[:3, :2]  # R @ Rz(pi) negates the x and y columns
+        return Grasp(T, self.width, self.score)
+
 
 class PhaseKind(str, enum.Enum):
     """How the controller executes a phase."""
@@ -64,7 +70,10 @@ class Phase:
     Attributes:
         name: label for logs and failure reasons, e.g. "pregrasp", "approach", "lift".
         kind: how to execute it.
-        T_world_tcp: (4, 4) TCP target for MOVE and LINEAR, else None.
+        T_world_tcp: (4, 4) TCP target for MOVE and LINEAR, else None. Both also take (N, 4, 4)
+            equivalent alternatives (e.g. a grasp and its `flipped()` twin): MOVE goes to the
+            reachable one nearest the current joints, LINEAR to the one nearest the current
+            TCP orientation.
         width: gripper opening for OPEN (metres), else None.
         duration: seconds for HOLD, else None.
     """
@@ -77,8 +86,13 @@ class Phase:
 
     def __post_init__(self) -> None:
         if self.kind in (PhaseKind.MOVE, PhaseKind.LINEAR):
-            if self.T_world_tcp is None or np.shape(self.T_world_tcp) != (4, 4):
-                raise ValueError(f"phase {self.name!r} ({self.kind.value}) needs a (4, 4) T_world_tcp.")
+            shape = None if self.T_world_tcp is None else np.shape(self.T_world_tcp)
+            ok = shape == (4, 4) or (shape is not None and len(shape) == 3 and shape[1:] == (4, 4)
+                                     and shape[0] > 0)
+            if not ok:
+                raise ValueError(
+                    f"phase {self.name!r} ({self.kind.value}) needs a (4, 4) T_world_tcp or (N, 4, 4)"
+                    f" alternatives. Got {shape}.")
             object.__setattr__(self, "T_world_tcp", np.asarray(self.T_world_tcp, dtype=np.float64))
         if self.kind is PhaseKind.OPEN and self.width is None:
             raise ValueError(f"phase {self.name!r} (open) needs a width.")

@@ -4,7 +4,8 @@ Where the edges fall matters. Roll and yaw are periodic over 2*pi and pitch span
 with K even, a symmetric range puts 0 (an upright object, a square-on view) exactly on a bin edge,
 so every such pose lands half a bin from the nearest centre, a floor on stage-1 error. The angle
 grids are therefore shifted by half a bin so that 0 (and, for K divisible by 4, +-90 and 180
-degrees) is a bin centre.
+degrees) is a bin centre. For pitch (width pi/K, not periodic) this leaves bin 0 starting half a
+bin below -pi/2 and the last bin clipping [pi/2 - 3w/2, pi/2]: both are the gimbal boundary bins.
 
 Gimbal lock: near pitch = +-pi/2 only yaw -+ roll is observable, so Euler targets there are
 ill-defined. `PoseBins.encode` applies boundary-bin merging (the paper's remedy): a pose whose

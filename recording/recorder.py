@@ -5,6 +5,9 @@ when `rec.enabled` is false, so code paths with recording off do no rerun or num
 """
 from __future__ import annotations
 
+import logging
+import os
+import sys
 import uuid
 from pathlib import Path
 from types import TracebackType
@@ -19,6 +22,8 @@ from recording.blueprint import default_blueprint
 APPLICATION_ID = "flow6d-grasp"
 DEFAULT_PORT = 9876
 
+_logger = logging.getLogger(__name__)
+
 
 class RecorderLike(Protocol):
     """What the logging functions need from a recorder; `Recorder` and `NullRecorder` both fit."""
@@ -26,6 +31,8 @@ class RecorderLike(Protocol):
     enabled: bool
 
     def set_time(self, timeline: str, *, sequence: int | None = None, duration: float | None = None) -> None: ...
+    def set_sample(self, index: int) -> None: ...
+    def set_control_step(self, step: int, sim_time: float | None = None) -> None: ...
     def disable_timeline(self, timeline: str) -> None: ...
     def log(self, path: str, *archetypes: rr.AsComponents, static: bool = False) -> None: ...
     def flush(self) -> None: ...
@@ -75,7 +82,9 @@ class Recorder:
 
     Args:
         save: path of the .rrd file to write; its parent folders are created. None writes no file.
-        spawn: start a rerun viewer process and stream to it (needs a display).
+        spawn: start a rerun viewer process and stream to it. Without a display (Linux with
+            neither DISPLAY nor WAYLAND_DISPLAY) the viewer is skipped with a warning when a file
+            is being written, and is an error otherwise.
         application_id: groups recordings in the viewer; the blueprint is stored per application.
         recording_id: fixed id (for reproducible files); a fresh random one when None.
         name: human-readable recording name shown in the viewer.
@@ -85,6 +94,7 @@ class Recorder:
     Raises:
         ValueError: neither `save` nor `spawn` was asked for (use `NullRecorder` for that).
         OSError: the .rrd file cannot be created.
+        RuntimeError: `spawn` without `save` where there is no display.
     """
 
     enabled: bool = True
@@ -102,9 +112,24 @@ class Recorder:
     ) -> None:
         if save is None and not spawn:
             raise ValueError("Recorder needs a save path or spawn=True; use NullRecorder to record nothing.")
+        if spawn and not has_display():
+            if save is None:
+                raise RuntimeError("cannot spawn a rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset); "
+                                   "write a file with --record FILE.rrd instead.")
+            # A viewer that cannot start would stall startup and then fail every flush.
+            _logger.warning("no display: not spawning a rerun viewer; writing %s only.", save)
+            spawn = False
+        self.spawned = spawn
         self.path = Path(save) if save is not None else None
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
         self._closed = False
+        # RERUN=off in the environment disables the stream: then this recorder behaves like a
+        # NullRecorder (rerun would otherwise warn on every call).
+        self.enabled = bool(self.stream.is_enabled())
+        if not self.enabled:
+            _logger.warning("rerun is disabled (RERUN=off): recording nothing.")
+            self.spawned = False
+            return
 
         sinks: list[rr.FileSink | rr.GrpcSink] = []
         if spawn:
@@ -133,6 +158,8 @@ class Recorder:
         """
         if (sequence is None) == (duration is None):
             raise ValueError(f"give exactly one of sequence or duration for timeline {timeline!r}.")
+        if not self.enabled:
+            return
         if sequence is not None:
             self.stream.set_time(timeline, sequence=int(sequence))
         else:
@@ -150,7 +177,8 @@ class Recorder:
 
     def disable_timeline(self, timeline: str) -> None:
         """Stop stamping later logs with `timeline` (e.g. after the per-step flow logs)."""
-        self.stream.disable_timeline(timeline)
+        if self.enabled:
+            self.stream.disable_timeline(timeline)
 
     # --- data ------------------------------------------------------------------------------
     def log(self, path: str, *archetypes: rr.AsComponents, static: bool = False) -> None:
@@ -161,21 +189,34 @@ class Recorder:
         """
         if self._closed:
             raise RuntimeError(f"recorder is closed; cannot log {path!r}.")
-        self.stream.log(path, *archetypes, static=static)
+        if self.enabled:
+            self.stream.log(path, *archetypes, static=static)
 
     def flush(self) -> None:
         """Block until everything logged so far has reached the sinks."""
-        self.stream.flush()
+        if self.enabled and not self._closed:
+            self.stream.flush()
 
     def close(self) -> None:
         """Flush and detach the sinks; the .rrd file is complete (footer written) afterwards."""
         if self._closed:
             return
-        self.stream.flush()
-        # Dropping the sinks finalizes the file sink, so the file is readable without waiting
-        # for the stream to be garbage-collected.
-        self.stream.disconnect()
         self._closed = True
+        if not self.enabled:
+            return
+        error: RuntimeError | None = None
+        try:
+            self.stream.flush()
+        except RuntimeError as e:  # e.g. the viewer is gone or never came up
+            error = e
+        # Dropping the sinks finalizes the file sink, so the file is readable without waiting
+        # for the stream to be garbage-collected; done even after a failed flush.
+        self.stream.disconnect()
+        if error is not None:
+            if not self.spawned:
+                raise error
+            # A lost viewer must not fail a run whose file was written.
+            _logger.warning("rerun viewer stream failed: %s", error)
 
     def __enter__(self) -> Recorder:
         return self
@@ -185,6 +226,13 @@ class Recorder:
     ) -> None:
         # Close on errors too: a recording of a run that crashed is the one most worth reading.
         self.close()
+
+
+def has_display() -> bool:
+    """Whether a viewer window can open: always off Linux, else when X11 or Wayland is set up."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def open_recorder(

@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
 
+from sim.bullet import pybullet
 from sim.geometry import invert_transform, look_at
 
 # pybullet packs (body, link) into one int32 per pixel: body + ((link + 1) << 24).

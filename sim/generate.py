@@ -10,6 +10,7 @@ viewpoints, which keeps URDF loading off the per-sample cost.
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing
 import os
 import tempfile
@@ -89,7 +90,8 @@ class GenerationConfig:
         return min(self.shard_size, self.num - k * self.shard_size)
 
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The config as plain JSON types (tuples become lists), as stored in the manifest."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
 
 
 @dataclass
@@ -97,8 +99,9 @@ class RenderedSample:
     """One sample plus the images it came from (kept only when a recording wants them)."""
 
     sample: dict[str, Any]
-    render: RenderResult | None = None
     depth_noisy: np.ndarray | None = None
+    # (H, W) part index per pixel, -1 off the object.
+    part_seg: np.ndarray | None = None
 
 
 class SceneSampler:
@@ -141,7 +144,8 @@ class SceneSampler:
         choice = rng.choice(len(points), size=n, replace=len(points) < n)
         sample = self._labels(T_world_cam, points[choice], labels[choice], len(points))
         if keep_images:
-            return RenderedSample(sample, render, depth)
+            obj = self.world.object
+            return RenderedSample(sample, depth, part_segmentation(render, obj.body_id, obj.part_links))
         return RenderedSample(sample)
 
     def _labels(self, T_world_cam: np.ndarray, points: np.ndarray, labels: np.ndarray, visible: int) -> dict[str, Any]:
@@ -168,6 +172,15 @@ class SceneSampler:
             "extents": np.asarray(inst.extents, dtype=np.float32),
             "num_visible": np.int64(visible),
         }
+
+
+def part_segmentation(render: RenderResult, body_id: int, part_links: tuple[int, ...]) -> np.ndarray:
+    """(H, W) int32 part index per pixel of the object `body_id`, -1 elsewhere."""
+    seg = np.full(render.seg_body.shape, -1, dtype=np.int32)
+    on_object = render.seg_body == body_id
+    for p, link in enumerate(part_links):
+        seg[on_object & (render.seg_link == link)] = p
+    return seg
 
 
 def handle_visible(instance: Instance, T_cam_obj: np.ndarray, points: np.ndarray, min_points: int = 10) -> bool:
@@ -258,6 +271,20 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
             )
 
 
+def prepare_output(config: GenerationConfig, out_dir: Path, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Check `out_dir` and the instances before any work starts; returns the instance cache folder.
+
+    Raises ValueError (one line) for an unwritable or mismatched `out_dir` or a bad user object.
+    """
+    out = Path(out_dir)
+    _check_out_dir(out, config)
+    remove_partial(out)
+    cache = Path(cache_dir) if cache_dir is not None else out / "objects"
+    cache.mkdir(parents=True, exist_ok=True)
+    resolve_instances(config, cache)  # a bad user object fails here, before any worker starts
+    return cache
+
+
 def existing_shards(out_dir: Path, config: GenerationConfig) -> dict[int, int]:
     """Shards already complete on disk (atomic writes: a present file is a whole file)."""
     done = {}
@@ -287,11 +314,7 @@ def generate(
         progress: called with the number of samples just completed.
     """
     out = Path(out_dir)
-    _check_out_dir(out, config)
-    remove_partial(out)
-    cache = Path(cache_dir) if cache_dir is not None else out / "objects"
-    cache.mkdir(parents=True, exist_ok=True)
-    resolve_instances(config, cache)  # fail early on a bad user object, before any worker starts
+    cache = prepare_output(config, out, cache_dir)
     done = existing_shards(out, config)
     if progress and done:
         progress(sum(done.values()))
@@ -346,6 +369,8 @@ __all__ = [
     "generate",
     "shard_samples",
     "handle_visible",
+    "part_segmentation",
     "existing_shards",
+    "prepare_output",
     "remove_partial",
 ]

@@ -8,10 +8,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
-from sim.categories.instance import Instance
+from sim.bullet import new_client, pybullet
+from sim.categories import Instance, get_category
 from sim.geometry import make_transform, matrix_to_quat, quat_to_matrix, transform_points
 
 
@@ -52,7 +51,7 @@ class World:
 
     def __init__(self, config: WorldConfig = WorldConfig(), gui: bool = False):
         self.config = config
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self.client = new_client(gui)
         self.client.setTimeStep(config.time_step)
         self.client.setGravity(0.0, 0.0, config.gravity)
         self.table_id = self._create_table()
@@ -220,6 +219,4 @@ class World:
 
 
 def _child_part_of_joint(instance: Instance, joint: int) -> int:
-    from sim.categories import get_category
-
     return get_category(instance.category).joints[joint].child

@@ -1,0 +1,113 @@
+"""Model checkpoints: state dict + JSON-able config + bin ranges + format version + category + stats.
+
+Everything in the file is tensors and plain python containers, so `torch.load(weights_only=True)`
+reads it without executing pickled code, and the model is rebuilt from the checkpoint alone.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from perception.bins import PoseBins
+from perception.config import Flow6DConfig, RegressionConfig
+
+FORMAT_VERSION = 1
+FORMAT_NAME = "flow6d-checkpoint"
+
+
+@dataclass
+class LoadedModel:
+    """A rebuilt model and what its checkpoint says about it."""
+
+    model: nn.Module
+    model_type: str
+    config: Flow6DConfig | RegressionConfig
+    bins: PoseBins | None
+    category: str
+    train_stats: dict[str, Any]
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
+    """torch.save to a temp file in the same folder, then rename: readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def checkpoint_dict(model: nn.Module, train_stats: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What `save` writes, as a dict (also embedded in the training state)."""
+    from perception.model import Flow6D
+
+    is_flow = isinstance(model, Flow6D)
+    config = model.config  # type: ignore[attr-defined]
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "model_type": "flow6d" if is_flow else "regression",
+        "category": config.category,
+        "config": config.to_dict(),
+        "bins": model.bins.to_dict() if is_flow else None,  # type: ignore[attr-defined]
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "train_stats": dict(train_stats or {}),
+    }
+
+
+def save(path: str | os.PathLike, model: nn.Module, train_stats: dict[str, Any] | None = None) -> None:
+    """Write a model checkpoint atomically."""
+    atomic_torch_save(checkpoint_dict(model, train_stats), path)
+
+
+def build_from_dict(ckpt: dict[str, Any], source: str = "checkpoint", category: str | None = None,
+                    device: str | torch.device = "cpu") -> LoadedModel:
+    """Rebuild a model from a checkpoint dict, checking its format, version and category."""
+    from perception.model import Flow6D
+    from perception.regression import RegressionModel
+
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT_NAME:
+        raise ValueError(f"{source} is not a Flow6D checkpoint (no '{FORMAT_NAME}' header).")
+    if ckpt.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{source} has checkpoint format version {ckpt.get('format_version')}; this code reads version {FORMAT_VERSION}.")
+    if category is not None and ckpt["category"] != category:
+        raise ValueError(f"{source} is a checkpoint for category '{ckpt['category']}', not '{category}'.")
+    model_type = ckpt["model_type"]
+    if model_type == "flow6d":
+        config: Flow6DConfig | RegressionConfig = Flow6DConfig.from_dict(ckpt["config"])
+        bins = PoseBins.from_dict(ckpt["bins"])
+        model: nn.Module = Flow6D(config, bins)  # type: ignore[arg-type]
+    elif model_type == "regression":
+        config = RegressionConfig.from_dict(ckpt["config"])
+        bins = None
+        model = RegressionModel(config)  # type: ignore[arg-type]
+    else:
+        raise ValueError(f"{source} holds an unknown model type {model_type!r}.")
+    model.load_state_dict(ckpt["state_dict"])
+    model.to(device).eval()
+    return LoadedModel(model, model_type, config, bins, ckpt["category"], ckpt.get("train_stats", {}))
+
+
+def load(path: str | os.PathLike, category: str | None = None, device: str | torch.device = "cpu") -> LoadedModel:
+    """Read a checkpoint without executing pickled code and rebuild its model (in eval mode).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a Flow6D checkpoint, another format version, or another category.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # unpickling refused or corrupt file
+        raise ValueError(f"{path} cannot be read as a Flow6D checkpoint: {type(e).__name__}: {str(e).splitlines()[0]}") from None
+    return build_from_dict(ckpt, str(path), category, device)

@@ -1,0 +1,294 @@
+"""Typed, validated configs for the estimator, the baseline and training; saved inside checkpoints.
+
+Every config is a dataclass checked in `__post_init__` (ValueError "... Got {x}.") and converts to
+and from plain JSON-able dicts (`to_dict` / `from_dict`), which is what a checkpoint stores.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeVar
+
+from perception.frames import FRAMES
+
+DFM_LOSSES: tuple[str, ...] = ("gkl", "ce", "gkl+ce")
+ANCHOR_SOURCES: tuple[str, ...] = ("model", "noise")
+TOPN_SOURCES: tuple[str, ...] = ("final", "first", "mean")
+MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
+
+C = TypeVar("C")
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name} must be positive. Got {value}.")
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}. Got {value!r}.")
+
+
+class _Serializable:
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            out[f.name] = v.to_dict() if isinstance(v, _Serializable) else (list(v) if isinstance(v, tuple) else v)
+        return out
+
+    @classmethod
+    def from_dict(cls: type[C], d: dict[str, Any]) -> C:
+        kwargs: dict[str, Any] = {}
+        hints = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        for key, value in d.items():
+            if key not in hints:
+                raise ValueError(f"{cls.__name__} has no field {key!r}. Got keys {sorted(d)}.")
+            default = hints[key].default_factory() if hints[key].default_factory is not dataclasses.MISSING else hints[key].default  # type: ignore[misc]
+            if isinstance(default, _Serializable):
+                kwargs[key] = type(default).from_dict(value)
+            elif isinstance(default, tuple):
+                kwargs[key] = tuple(value)
+            else:
+                kwargs[key] = value
+        return cls(**kwargs)
+
+
+@dataclass
+class EncoderConfig(_Serializable):
+    """PointNet++ (single-scale grouping, kNN) sized for 2 CPU cores; see NOTES.md for timings."""
+
+    num_points: int = 1024
+    # Set abstraction 1: FPS centroids over the cloud, kNN neighbours, shared point MLP.
+    sa1_centroids: int = 128
+    sa1_neighbors: int = 16
+    sa1_mlp: tuple[int, ...] = (32, 64)
+    # Set abstraction 2: FPS over the SA1 centroids.
+    sa2_centroids: int = 32
+    sa2_neighbors: int = 16
+    sa2_mlp: tuple[int, ...] = (64, 128)
+    # Global set abstraction over the SA2 centroids, max-pooled to the cloud feature.
+    global_mlp: tuple[int, ...] = (128, 256)
+    # Points are in metres; objects are ~0.05-0.3 m. Multiplying by this puts coordinates near 1
+    # while keeping metric size (which the size head and translation need).
+    point_scale: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("num_points", "sa1_centroids", "sa1_neighbors", "sa2_centroids", "sa2_neighbors"):
+            _positive(name, getattr(self, name))
+        if not self.sa2_centroids <= self.sa1_centroids <= self.num_points:
+            raise ValueError(f"need sa2_centroids <= sa1_centroids <= num_points. Got {self.sa2_centroids}, {self.sa1_centroids}, {self.num_points}.")
+        if self.sa1_neighbors > self.num_points or self.sa2_neighbors > self.sa1_centroids:
+            raise ValueError(f"neighbour counts exceed the point counts. Got {self.sa1_neighbors}, {self.sa2_neighbors}.")
+        for name in ("sa1_mlp", "sa2_mlp", "global_mlp"):
+            widths = tuple(getattr(self, name))
+            if not widths or min(widths) <= 0:
+                raise ValueError(f"{name} must be a non-empty tuple of positive widths. Got {widths}.")
+            setattr(self, name, widths)
+        _positive("point_scale", self.point_scale)
+
+    @property
+    def feature_dim(self) -> int:
+        return self.global_mlp[-1]
+
+
+@dataclass
+class BinConfig(_Serializable):
+    """K bins per pose dimension; translation range = training range widened by `trans_margin`."""
+
+    num_bins: int = 60
+    trans_margin: float = 0.1
+    merge_gimbal: bool = True
+
+    def __post_init__(self) -> None:
+        if self.num_bins < 2:
+            raise ValueError(f"num_bins must be >= 2. Got {self.num_bins}.")
+        if self.trans_margin < 0:
+            raise ValueError(f"trans_margin must be >= 0. Got {self.trans_margin}.")
+
+
+@dataclass
+class DFMConfig(_Serializable):
+    """Stage 1: discrete flow matching over 6 x K bins."""
+
+    hidden: int = 512
+    num_layers: int = 3
+    bin_embedding: int = 32
+    time_embedding: int = 32
+    # Mixture path schedule kappa_t = t ** kappa_power (paper: 2).
+    kappa_power: float = 2.0
+    # "gkl": the paper's generalized KL; "ce": cross-entropy on the x1-posterior at uniform t;
+    # "gkl+ce": both. The MSE of the expected bin index is added in every case.
+    loss: str = "gkl"
+    kl_weight: float = 1.0
+    ce_weight: float = 1.0
+    mse_weight: float = 0.1
+    # Training times are drawn from U[0, 1 - t_eps]: the KL's jump weight diverges at t = 1.
+    t_eps: float = 1e-3
+    # Euler step of the sampler (paper: 0.1, i.e. 10 network evaluations).
+    step_size: float = 0.1
+    # Which posterior gives p(b | P) for the anchor and the top-N: the last step's ("final"),
+    # the first step's at t = 0 ("first": x_t is pure noise there, so it is the network's direct
+    # estimate), or the mean over steps ("mean").
+    topn_from: str = "final"
+
+    def __post_init__(self) -> None:
+        _choice("dfm.loss", self.loss, DFM_LOSSES)
+        _choice("dfm.topn_from", self.topn_from, TOPN_SOURCES)
+        for name in ("hidden", "num_layers", "bin_embedding", "time_embedding", "kappa_power", "step_size"):
+            _positive(f"dfm.{name}", getattr(self, name))
+        if not 0 < self.t_eps < 1:
+            raise ValueError(f"dfm.t_eps must be in (0, 1). Got {self.t_eps}.")
+        if not 0 < self.step_size <= 1:
+            raise ValueError(f"dfm.step_size must be in (0, 1]. Got {self.step_size}.")
+        for name in ("kl_weight", "ce_weight", "mse_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"dfm.{name} must be >= 0. Got {getattr(self, name)}.")
+
+
+@dataclass
+class CFMConfig(_Serializable):
+    """Stage 2: continuous flow matching of the sub-bin residual on the canonicalized cloud."""
+
+    enabled: bool = True
+    hidden: int = 512
+    num_layers: int = 3
+    time_embedding: int = 32
+    sigma_min: float = 1e-4
+    step_size: float = 0.1
+    top_n: int = 5
+    # Std of each mixture component, in bin widths ("sigma from the bin width").
+    sigma_bins: float = 0.5
+    # Where training anchors come from: "model" = stage 1's own top-N mixture (sampled with the
+    # current network, no gradient); "noise" = a synthetic top-N around the ground truth.
+    anchor_source: str = "model"
+    # DFM sampler steps used to draw training anchors (fewer than at inference to save time).
+    anchor_steps: int = 10
+    # "noise" source: std, in bins, of the synthetic anchor offset.
+    noise_bins: float = 1.5
+    # "model" source: a sample whose model anchor is off by more than this many bins in any
+    # rotation dimension (a flip stage 2 cannot undo) trains on a "noise" anchor instead, so early, wild
+    # anchors do not swamp the CFM loss. 0 disables the substitution.
+    max_residual_bins: float = 8.0
+    # Share the stage-1 encoder weights for the canonical cloud (False: a second encoder).
+    share_encoder: bool = False
+
+    def __post_init__(self) -> None:
+        _choice("cfm.anchor_source", self.anchor_source, ANCHOR_SOURCES)
+        for name in ("hidden", "num_layers", "time_embedding", "top_n", "sigma_bins", "anchor_steps", "noise_bins"):
+            _positive(f"cfm.{name}", getattr(self, name))
+        if self.max_residual_bins < 0:
+            raise ValueError(f"cfm.max_residual_bins must be >= 0. Got {self.max_residual_bins}.")
+        if not 0 <= self.sigma_min < 1:
+            raise ValueError(f"cfm.sigma_min must be in [0, 1). Got {self.sigma_min}.")
+        if not 0 < self.step_size <= 1:
+            raise ValueError(f"cfm.step_size must be in (0, 1]. Got {self.step_size}.")
+
+
+@dataclass
+class Flow6DConfig(_Serializable):
+    """The full two-stage estimator for one category."""
+
+    category: str = "mug"
+    num_parts: int = 1
+    # Joints are issue 4's: a head on the canonical features will predict axis, origin, state.
+    num_joints: int = 0
+    frame: str = "gravity"
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    bins: BinConfig = field(default_factory=BinConfig)
+    dfm: DFMConfig = field(default_factory=DFMConfig)
+    cfm: CFMConfig = field(default_factory=CFMConfig)
+    cfm_weight: float = 1.0
+    size_weight: float = 1.0
+    # Gaussian jitter (metres) added to training points; grouping indices stay valid.
+    jitter_std: float = 0.001
+
+    def __post_init__(self) -> None:
+        _choice("frame", self.frame, FRAMES)
+        _positive("num_parts", self.num_parts)
+        if self.num_joints < 0:
+            raise ValueError(f"num_joints must be >= 0. Got {self.num_joints}.")
+        if self.num_bins < self.cfm.top_n:
+            raise ValueError(f"cfm.top_n must not exceed num_bins. Got {self.cfm.top_n} > {self.num_bins}.")
+        for name in ("cfm_weight", "size_weight", "jitter_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0. Got {getattr(self, name)}.")
+
+    @property
+    def num_bins(self) -> int:
+        return self.bins.num_bins
+
+
+@dataclass
+class RegressionConfig(_Serializable):
+    """Baseline: the same encoder, an MLP regressing 6-D rotation, translation and size."""
+
+    category: str = "mug"
+    num_parts: int = 1
+    num_joints: int = 0
+    frame: str = "gravity"
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    hidden: int = 512
+    num_layers: int = 3
+    rot_weight: float = 1.0
+    trans_weight: float = 1.0
+    size_weight: float = 1.0
+    jitter_std: float = 0.001
+    # Translation targets are divided by this (metres) so all terms are O(1).
+    trans_scale: float = 0.02
+
+    def __post_init__(self) -> None:
+        _choice("frame", self.frame, FRAMES)
+        for name in ("num_parts", "hidden", "num_layers", "trans_scale"):
+            _positive(name, getattr(self, name))
+        for name in ("rot_weight", "trans_weight", "size_weight", "jitter_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0. Got {getattr(self, name)}.")
+
+
+@dataclass
+class TrainConfig(_Serializable):
+    """One training run. `model` picks which of `flow6d` / `regression` is trained."""
+
+    data_dir: str = ""
+    out: str = ""
+    model: str = "flow6d"
+    flow6d: Flow6DConfig = field(default_factory=Flow6DConfig)
+    regression: RegressionConfig = field(default_factory=RegressionConfig)
+    minutes: float = 10.0
+    # Stop after this many steps even if time is left (0 = no limit); also the cosine horizon
+    # when set, otherwise the horizon is the time budget.
+    max_steps: int = 0
+    batch_size: int = 128
+    lr: float = 5e-4
+    lr_min_factor: float = 0.01
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    seed: int = 0
+    device: str = "cpu"
+    num_threads: int = 0  # 0: leave torch's default
+    checkpoint_every_s: float = 60.0
+    log_every: int = 10
+    # Use at most this many training samples (0 = all).
+    max_samples: int = 0
+    debug: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        _choice("model", self.model, MODEL_TYPES)
+        if self.debug and self.max_steps == 0:
+            self.max_steps = 3  # a few steps, for smoke tests
+        for name in ("batch_size", "lr", "log_every"):
+            _positive(name, getattr(self, name))
+        if self.minutes <= 0 and self.max_steps <= 0:
+            raise ValueError(f"give a time budget (minutes > 0) or max_steps > 0. Got {self.minutes}, {self.max_steps}.")
+        if self.max_steps < 0 or self.max_samples < 0 or self.num_threads < 0:
+            raise ValueError(f"max_steps, max_samples, num_threads must be >= 0. Got {self.max_steps}, {self.max_samples}, {self.num_threads}.")
+        if not 0 <= self.lr_min_factor <= 1:
+            raise ValueError(f"lr_min_factor must be in [0, 1]. Got {self.lr_min_factor}.")
+        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise ValueError(f"device must be 'cpu' or 'cuda[:i]'. Got {self.device!r}.")
+
+    @property
+    def model_config(self) -> Flow6DConfig | RegressionConfig:
+        return self.flow6d if self.model == "flow6d" else self.regression

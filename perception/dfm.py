@@ -1,0 +1,198 @@
+"""Stage 1: discrete flow matching over d = 6 pose dimensions x K bins (path, losses, sampler, head).
+
+Time convention: forward, as in `flow_matching`: t = 0 is the uniform source, t = 1 the data.
+The paper writes the same process in backward time (noise at t = 1, data at t = 0); substituting
+t -> 1 - t and kappa -> 1 - kappa turns its equations into these.
+
+Mixture path: x_t^i = x_1^i with probability kappa_t, else x_0^i ~ U{0..K-1}; kappa_t = t**n (n = 2).
+The network is an x1-posterior p_{1|t}(x_1^i | x_t, P): logits (B, d, K).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from perception.encoder import TimeEmbedding, mlp
+
+
+@dataclass
+class PolynomialSchedule:
+    """kappa_t = t**power and its time derivative."""
+
+    power: float = 2.0
+
+    def kappa(self, t: Tensor) -> Tensor:
+        return t**self.power
+
+    def d_kappa(self, t: Tensor) -> Tensor:
+        return self.power * t ** (self.power - 1)
+
+
+class MixturePath:
+    """Factorized mixture path between a source and a target bin per dimension."""
+
+    def __init__(self, schedule: PolynomialSchedule):
+        self.schedule = schedule
+
+    def sample(self, x_0: Tensor, x_1: Tensor, t: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """x_0, x_1 (B, d) long, t (B,) -> x_t (B, d): each entry is x_0 w.p. 1 - kappa_t, else x_1.
+
+        The uniform draw is compared with 1 - kappa_t, so the same RNG stream gives the same x_t
+        as `flow_matching`'s MixtureDiscreteProbPath (the tests check this).
+        """
+        sigma = (1 - self.schedule.kappa(t)).unsqueeze(-1)
+        u = torch.rand(x_1.shape, generator=generator, device=x_1.device)
+        return torch.where(u < sigma, x_0, x_1)
+
+
+def generalized_kl(logits: Tensor, x_1: Tensor, x_t: Tensor, t: Tensor, schedule: PolynomialSchedule) -> Tensor:
+    """The paper's generalized KL per element (Gat et al. 2024).
+
+    l^i = -kdot/(1-k) [ p_{1|t}(x_t^i) - delta(x_1^i, x_t^i) + (1 - delta(x_1^i, x_t^i)) log p_{1|t}(x_1^i) ]
+
+    Args:
+        logits: (B, d, K); x_1, x_t: (B, d) long; t: (B,).
+    Returns:
+        (B, d) loss (>= 0).
+    """
+    log_p = torch.log_softmax(logits, dim=-1)
+    log_p_x1 = log_p.gather(-1, x_1.unsqueeze(-1)).squeeze(-1)
+    p_xt = log_p.gather(-1, x_t.unsqueeze(-1)).squeeze(-1).exp()
+    same = (x_t == x_1).to(log_p.dtype)
+    weight = (schedule.d_kappa(t) / (1 - schedule.kappa(t))).unsqueeze(-1)
+    return -weight * (p_xt - same + (1 - same) * log_p_x1)
+
+
+def posterior_cross_entropy(logits: Tensor, x_1: Tensor) -> Tensor:
+    """(B, d, K), (B, d) -> (B, d) cross-entropy of the x1-posterior against the true bin."""
+    return F.cross_entropy(logits.transpose(1, 2), x_1, reduction="none")
+
+
+def expected_index_mse(logits: Tensor, x_1: Tensor) -> Tensor:
+    """(B, d, K), (B, d) -> (B, d) squared error, in bins, of sum_k p_k k against the true index."""
+    K = logits.shape[-1]
+    k = torch.arange(K, device=logits.device, dtype=logits.dtype)
+    expected = (logits.softmax(-1) * k).sum(-1)
+    return (expected - x_1.to(logits.dtype)) ** 2
+
+
+@dataclass
+class DiscreteTrace:
+    """What the sampler saw, for visual debugging.
+
+    Attributes:
+        times: (S,) step start times.
+        states: (S + 1, B, d) bins before each step and the final bins.
+        probs: (S, B, d, K) posterior p_{1|t} at each step.
+    """
+
+    times: Tensor
+    states: Tensor
+    probs: Tensor
+
+
+@dataclass
+class DiscreteSample:
+    """Sampler output: final bins (B, d), final-step posterior (B, d, K), optional trace."""
+
+    x: Tensor
+    probs: Tensor
+    trace: DiscreteTrace | None = field(default=None)
+    # Posterior at t = 0 (x_t is pure noise, so this is the network's direct p(b | P)) and the
+    # mean posterior over all steps.
+    first_probs: Tensor | None = field(default=None)
+    mean_probs: Tensor | None = field(default=None)
+
+
+class DiscreteEulerSampler:
+    """Euler simulation of the mixture-path CTMC from uniform noise (t = 0) to data (t = 1).
+
+    One step from t to t + h draws x_{t+h}^i from (1 - lam) delta(x_t^i) + lam p_{1|t}(. | x_t):
+    the probability-velocity u_t = kdot/(1-k) (p_{1|t} - delta(x_t)) times h ("euler", the paper's
+    first-order update, lam = h kdot/(1-k) clipped to 1), or lam = (k_{t+h} - k_t)/(1 - k_t)
+    ("exact": keeps the mixture marginal exact given the exact posterior). The last step returns
+    the posterior's argmax (or a draw from it), and its probabilities are the estimate's
+    p(b | P).
+    """
+
+    def __init__(self, schedule: PolynomialSchedule, step_size: float = 0.1, method: str = "euler"):
+        if method not in ("euler", "exact"):
+            raise ValueError(f"method must be 'euler' or 'exact'. Got {method!r}.")
+        self.schedule, self.step_size, self.method = schedule, step_size, method
+
+    def time_grid(self, device: torch.device | None = None) -> Tensor:
+        n = max(1, round(1.0 / self.step_size))
+        return torch.linspace(0.0, 1.0, n + 1, device=device)
+
+    @torch.no_grad()
+    def sample(self, posterior, x_init: Tensor, generator: torch.Generator | None = None,
+               final: str = "argmax", return_trace: bool = False) -> DiscreteSample:
+        """Run the sampler.
+
+        Args:
+            posterior: callable (x_t (B, d) long, t (B,)) -> logits (B, d, K).
+            x_init: (B, d) long source draw.
+            generator: torch RNG for the jumps.
+            final: "argmax" or "sample" at the last step.
+            return_trace: keep every step's state and posterior.
+        """
+        grid = self.time_grid(x_init.device)
+        x = x_init.clone()
+        B = x.shape[0]
+        states, probs_all = [x.clone()], []
+        p = first = None
+        total = 0.0
+        for i in range(len(grid) - 1):
+            t, t_next = grid[i], grid[i + 1]
+            p = posterior(x, t.expand(B)).float().softmax(-1)
+            first = p if first is None else first
+            total = total + p
+            if return_trace:
+                probs_all.append(p)
+            if i == len(grid) - 2:
+                x = p.argmax(-1) if final == "argmax" else _categorical(p, generator)
+            else:
+                k, k_next = self.schedule.kappa(t), self.schedule.kappa(t_next)
+                if self.method == "euler":
+                    lam = (t_next - t) * self.schedule.d_kappa(t) / (1 - k)
+                else:
+                    lam = (k_next - k) / (1 - k)
+                lam = lam.clamp(0.0, 1.0)
+                jump = torch.rand(x.shape, generator=generator, device=x.device) < lam
+                x = torch.where(jump, _categorical(p, generator), x)
+            states.append(x.clone())
+        assert p is not None
+        trace = DiscreteTrace(grid[:-1], torch.stack(states), torch.stack(probs_all)) if return_trace else None
+        return DiscreteSample(x=x, probs=p, trace=trace, first_probs=first, mean_probs=total / (len(grid) - 1))
+
+
+def _categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
+    """(..., K) probabilities -> (...) long draws."""
+    flat = p.reshape(-1, p.shape[-1])
+    return torch.multinomial(flat, 1, generator=generator).view(p.shape[:-1])
+
+
+class DFMHead(nn.Module):
+    """x1-posterior network: logits (B, d, K) from point features, the current bins and t.
+
+    Each dimension's current bin has its own embedding table, so the head sees the whole noisy
+    state x_t (all six dimensions) when predicting each dimension's posterior.
+    """
+
+    def __init__(self, feature_dim: int, num_bins: int, hidden: int, num_layers: int, bin_embedding: int,
+                 time_embedding: int, num_dims: int = 6):
+        super().__init__()
+        self.num_bins, self.num_dims = num_bins, num_dims
+        self.embed = nn.Embedding(num_dims * num_bins, bin_embedding)
+        self.time = TimeEmbedding(time_embedding)
+        self.net = mlp(feature_dim + num_dims * bin_embedding + self.time.dim, hidden, num_dims * num_bins, num_layers)
+        self.register_buffer("offsets", torch.arange(num_dims) * num_bins, persistent=False)
+
+    def forward(self, feat: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
+        """feat (B, F), x_t (B, d) long, t (B,) -> (B, d, K)."""
+        e = self.embed(x_t + self.offsets).flatten(1)
+        h = torch.cat([feat, e, self.time(t)], dim=-1)
+        return self.net(h).view(-1, self.num_dims, self.num_bins)

@@ -1,0 +1,214 @@
+"""The public entry point: camera-frame clouds in, typed camera-frame pose estimates out.
+
+    est = Flow6DEstimator.from_checkpoint("assets/checkpoints/mug.pt")
+    pose = est.estimate(points, T_world_cam=T)      # points (N, 3) or (B, N, 3), camera frame
+    pose.T_cam_part[0, 0]                           # (4, 4) root part of the first cloud
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from perception import checkpoint as ckpt_io
+from perception.bins import PoseBins
+from perception.config import Flow6DConfig, RegressionConfig
+from perception.processor import check_points, prepare_cloud, to_torch
+
+STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "total")
+
+
+@dataclass
+class EstimateTrace:
+    """Inside the sampler, for visual debugging (batch-first numpy).
+
+    Attributes:
+        dfm_times: (S,) step start times; dfm_states: (B, S + 1, 6) bins; dfm_probs: (B, S, 6, K).
+        cfm_states: (B, S' + 1, 6) residual trajectory in scaled units (rotation / translation
+            divided by one bin width), anchor frame.
+        bin_centers: (6, K) value of every bin (radians, metres relative to the centroid, working frame).
+    """
+
+    dfm_times: np.ndarray
+    dfm_states: np.ndarray
+    dfm_probs: np.ndarray
+    cfm_states: np.ndarray | None
+    bin_centers: np.ndarray
+
+
+@dataclass
+class PoseEstimate:
+    """Per-part poses in the camera frame for a batch of B clouds with P parts and J joints.
+
+    Attributes:
+        R: (B, P, 3, 3) rotation of each part frame; t: (B, P, 3) its origin, metres.
+        extents: (B, P, 3) box sizes, metres.
+        top_bins, top_probs: (B, 6, N) stage-1 top-N bins and probabilities per pose dimension
+            (roll, pitch, yaw, tx, ty, tz of the root in the working frame); None for regression.
+        anchor_bins: (B, 6) the anchor (top-1) bins; None for regression.
+        joint_type: J names ("revolute" | "prismatic"); joint_axis, joint_origin: (B, J, 3)
+            camera frame; joint_state: (B, J). Empty for rigid categories.
+        timings_ms: per-stage wall time for the whole batch: preprocess, encoder, dfm, cfm, joints, total.
+        frame: the working frame ("camera" | "gravity"); R_work_cam: (B, 3, 3); centroid: (B, 3).
+        trace: filled when asked for.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    extents: np.ndarray
+    top_bins: np.ndarray | None
+    top_probs: np.ndarray | None
+    anchor_bins: np.ndarray | None
+    joint_type: tuple[str, ...]
+    joint_axis: np.ndarray
+    joint_origin: np.ndarray
+    joint_state: np.ndarray
+    timings_ms: dict[str, float]
+    frame: str
+    R_work_cam: np.ndarray
+    centroid: np.ndarray
+    trace: EstimateTrace | None = field(default=None)
+
+    @property
+    def batch_size(self) -> int:
+        return self.R.shape[0]
+
+    @property
+    def T_cam_part(self) -> np.ndarray:
+        """(B, P, 4, 4) homogeneous part poses."""
+        T = np.zeros(self.R.shape[:-2] + (4, 4))
+        T[..., :3, :3] = self.R
+        T[..., :3, 3] = self.t
+        T[..., 3, 3] = 1.0
+        return T
+
+
+class Flow6DEstimator:
+    """Wraps a trained Flow6D (or regression) model: input checks, frames, batching, timings."""
+
+    def __init__(self, model: nn.Module, device: str | torch.device = "cpu", seed: int = 0):
+        self.device = _resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.config: Flow6DConfig | RegressionConfig = model.config  # type: ignore[assignment]
+        self.bins: PoseBins | None = getattr(model, "bins", None)
+        self.seed = seed
+        self.model_type = "flow6d" if self.bins is not None else "regression"
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, category: str | None = None,
+                        device: str | torch.device = "cpu", seed: int = 0) -> "Flow6DEstimator":
+        """Load a checkpoint (refusing another category or format version) and wrap it."""
+        loaded = ckpt_io.load(path, category=category, device="cpu")
+        return cls(loaded.model, device, seed)
+
+    @property
+    def category(self) -> str:
+        return self.config.category
+
+    @property
+    def frame(self) -> str:
+        return self.config.frame
+
+    def estimate(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None = None,
+                 top_n: int | None = None, stage1_only: bool = False, return_trace: bool = False,
+                 seed: int | None = None) -> PoseEstimate:
+        """Estimate every part's pose.
+
+        Args:
+            points: (N, 3) or (B, N, 3) array, or a list of (N_i, 3) arrays; camera frame, metres.
+            T_world_cam: (4, 4) or (B, 4, 4) camera extrinsics (world z up); required by
+                gravity-frame models.
+            top_n: stage-1 bins kept per dimension (default: the model's).
+            stage1_only: return the anchor bin centres (no CFM refinement).
+            return_trace: attach the DFM bin distributions and CFM trajectory.
+            seed: seed of the resampling and sampler RNGs (default: the estimator's).
+        Raises:
+            ValueError: empty, too small or non-finite clouds, bad shapes, missing T_world_cam.
+        """
+        t0 = time.perf_counter()
+        clouds = _as_clouds(points)
+        B = len(clouds)
+        Tw = None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64)
+        if Tw is not None:
+            if Tw.shape == (4, 4):
+                Tw = np.broadcast_to(Tw, (B, 4, 4))
+            if Tw.shape != (B, 4, 4):
+                raise ValueError(f"T_world_cam must be (4, 4) or (B, 4, 4) with B = {B}. Got {Tw.shape}.")
+            if not np.all(np.isfinite(Tw)):
+                raise ValueError("T_world_cam contains NaN or infinite values.")
+        if self.frame == "gravity" and Tw is None:
+            raise ValueError("this model works in the gravity-aligned frame: pass T_world_cam (camera extrinsics).")
+        if top_n is not None and self.bins is not None and not 1 <= top_n <= self.bins.num_bins:
+            raise ValueError(f"top_n must be in 1..{self.bins.num_bins}. Got {top_n}.")
+        seed = self.seed if seed is None else seed
+        rng = np.random.default_rng(seed)
+        rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng)
+                for i, c in enumerate(clouds)]
+        batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+        batch = to_torch(batch_np, self.device)
+        t_pre = (time.perf_counter() - t0) * 1e3
+
+        gen = torch.Generator(device=self.device).manual_seed(seed)
+        pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
+                                  return_trace=return_trace)  # type: ignore[operator]
+        R_wc = batch_np["R_work_cam"]  # (B, 3, 3)
+        c = batch_np["centroid"]  # (B, 3)
+        R_w = pred.R.cpu().numpy()
+        t_w = pred.t.cpu().numpy()
+        R_cw = np.swapaxes(R_wc, -1, -2)[:, None]
+        R = R_cw @ R_w
+        t = (R_cw @ t_w[..., None])[..., 0] + c[:, None]
+        timings = {"preprocess": t_pre, **pred.timings_ms}
+        timings["total"] = (time.perf_counter() - t0) * 1e3
+        trace = None
+        if return_trace and pred.dfm_trace is not None and self.bins is not None:
+            tr = pred.dfm_trace
+            trace = EstimateTrace(
+                dfm_times=tr.times.cpu().numpy(),
+                dfm_states=tr.states.transpose(0, 1).cpu().numpy(),
+                dfm_probs=tr.probs.transpose(0, 1).cpu().numpy(),
+                cfm_states=None if pred.cfm_trace is None else pred.cfm_trace.transpose(0, 1).cpu().numpy(),
+                bin_centers=self.bins.all_centers().numpy(),
+            )
+        J = self.config.num_joints
+
+        def _np(x: torch.Tensor | None) -> np.ndarray | None:
+            return None if x is None else x.cpu().numpy()
+
+        return PoseEstimate(
+            R=R, t=t, extents=pred.extents.cpu().numpy().astype(np.float64),
+            top_bins=_np(pred.top_idx), top_probs=_np(pred.top_p), anchor_bins=_np(pred.bins),
+            joint_type=(), joint_axis=np.zeros((B, J, 3)), joint_origin=np.zeros((B, J, 3)), joint_state=np.zeros((B, J)),
+            timings_ms=timings, frame=self.frame, R_work_cam=R_wc, centroid=c, trace=trace,
+        )
+
+
+def _resolve_device(device: str | torch.device) -> torch.device:
+    d = torch.device(device)
+    if d.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} was asked for but CUDA is not available.")
+    if d.type not in ("cpu", "cuda"):
+        raise ValueError(f"device must be 'cpu' or 'cuda[:i]'. Got {device!r}.")
+    return d
+
+
+def _as_clouds(points: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
+    if isinstance(points, torch.Tensor):
+        points = points.detach().cpu().numpy()
+    if isinstance(points, np.ndarray):
+        if points.ndim == 2:
+            return [check_points(points)]
+        if points.ndim == 3:
+            if points.shape[0] == 0:
+                raise ValueError("the batch is empty: no clouds to estimate.")
+            return [check_points(p) for p in points]
+        raise ValueError(f"points must have shape (N, 3) or (B, N, 3). Got {tuple(points.shape)}.")
+    clouds = [check_points(np.asarray(p)) for p in points]
+    if not clouds:
+        raise ValueError("the batch is empty: no clouds to estimate.")
+    return clouds

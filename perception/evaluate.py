@@ -1,0 +1,184 @@
+"""Evaluate an estimator on a dataset: the report JSON of DESIGN.md, predictions and error CDFs.
+
+`evaluate(...)` runs batched for the accuracy figures and separately at batch 1 for latency
+(median per stage over the first `latency_samples` clouds).
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from perception.estimator import STAGES, Flow6DEstimator, PoseEstimate
+from perception.frames import symmetry_reference
+from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
+from perception.metrics import (gt_in_top_n, rotation_errors_deg, size_errors_cm, summarize,
+                                translation_errors_cm)
+from perception.processor import is_symmetric
+
+ESTIMATORS: tuple[str, ...] = ("flow6d", "stage1", "regression")
+
+
+@dataclass
+class EvaluationResult:
+    """The report dict plus per-sample arrays (dataset order)."""
+
+    report: dict[str, Any]
+    R_pred: np.ndarray  # (M, P, 3, 3) camera frame
+    t_pred: np.ndarray  # (M, P, 3)
+    rot_err_deg: np.ndarray  # (M,) root part
+    trans_err_cm: np.ndarray  # (M,)
+    size_err_cm: np.ndarray  # (M,)
+
+
+def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
+    """True bins of the root in the estimate's own working frame (same centroid), symmetric-canonical."""
+    T = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64)[0] for s in samples])
+    R_w = pose.R_work_cam @ T[:, :3, :3]
+    t_w = np.einsum("bij,bj->bi", pose.R_work_cam, T[:, :3, 3] - pose.centroid)
+    R_t = torch.from_numpy(R_w)
+    ref = torch.from_numpy(symmetry_reference(est.frame))
+    R_t = torch.where(torch.from_numpy(sym).view(-1, 1, 1), canonical_symmetric_rotation(R_t, ref), R_t)
+    assert est.bins is not None
+    return est.bins.encode(matrix_to_euler(R_t), torch.from_numpy(t_w)).numpy()
+
+
+def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], kind: str = "flow6d",
+             top_n: int | None = None, batch_size: int = 64, latency_samples: int = 50, max_samples: int = 0,
+             seed: int = 0, progress: bool = False) -> EvaluationResult:
+    """Run `estimator` over `samples` (dicts in the dataset format) and score it.
+
+    Args:
+        kind: "flow6d" (both stages), "stage1" (anchor bin centres only), or "regression"
+            (must match a regression checkpoint).
+    """
+    if kind not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {ESTIMATORS}. Got {kind!r}.")
+    if (kind == "regression") != (estimator.model_type == "regression"):
+        raise ValueError(f"estimator {kind!r} does not match a {estimator.model_type} checkpoint.")
+    M = len(samples) if max_samples <= 0 else min(max_samples, len(samples))
+    if M == 0:
+        raise ValueError("the dataset is empty.")
+    stage1 = kind == "stage1"
+    R_all, t_all, ext_all, rot_e, tr_e, sz_e, top_r, top_t = [], [], [], [], [], [], [], []
+    starts = range(0, M, batch_size)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="evaluate", leave=False)
+    for b0 in starts:
+        chunk = [samples[i] for i in range(b0, min(M, b0 + batch_size))]
+        Tw = np.stack([np.asarray(s["T_world_cam"]) for s in chunk]) if "T_world_cam" in chunk[0] else None
+        pose = estimator.estimate([np.asarray(s["points"]) for s in chunk], T_world_cam=Tw, top_n=top_n,
+                                  stage1_only=stage1, seed=seed + b0)
+        T_gt = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64) for s in chunk])
+        sym = np.array([bool(is_symmetric(str(s["category"]), bool(s.get("handle_visible", True)))) for s in chunk])
+        rot_e.append(rotation_errors_deg(pose.R[:, 0], T_gt[:, 0, :3, :3], sym))
+        tr_e.append(translation_errors_cm(pose.t[:, 0], T_gt[:, 0, :3, 3]))
+        sz_e.append(size_errors_cm(pose.extents, np.stack([np.asarray(s["part_extents"]) for s in chunk])))
+        if pose.top_bins is not None:
+            r, t = gt_in_top_n(pose.top_bins, _gt_bins(estimator, pose, chunk, sym))
+            top_r.append(r)
+            top_t.append(t)
+        R_all.append(pose.R)
+        t_all.append(pose.t)
+        ext_all.append(pose.extents)
+    rot, tr, sz = np.concatenate(rot_e), np.concatenate(tr_e), np.concatenate(sz_e)
+    metrics = summarize(rot, tr, sz, np.concatenate(top_r) if top_r else None, np.concatenate(top_t) if top_t else None)
+
+    lat: dict[str, list[float]] = {k: [] for k in STAGES}
+    for i in range(min(latency_samples, M)):
+        s = samples[i]
+        p = estimator.estimate(np.asarray(s["points"]), T_world_cam=s.get("T_world_cam"), top_n=top_n,
+                               stage1_only=stage1, seed=seed + i)
+        for k in STAGES:
+            lat[k].append(p.timings_ms.get(k, 0.0))
+    latency = {k: float(np.median(v)) if v else None for k, v in lat.items()}
+
+    R_pred, t_pred = np.concatenate(R_all), np.concatenate(t_all)
+    P = R_pred.shape[1]
+    gt_T = np.stack([np.asarray(samples[i]["T_cam_part"], dtype=np.float64) for i in range(M)])
+    parts = []
+    for p in range(P):
+        sym_all = np.array([bool(is_symmetric(str(samples[i]["category"]), bool(samples[i].get("handle_visible", True))))
+                            for i in range(M)]) if p == 0 else np.zeros(M, dtype=bool)
+        re = rotation_errors_deg(R_pred[:, p], gt_T[:, p, :3, :3], sym_all)
+        te = np.linalg.norm(t_pred[:, p] - gt_T[:, p, :3, 3], axis=-1)
+        diag = np.linalg.norm(np.stack([np.asarray(samples[i]["part_extents"], dtype=np.float64)[p] for i in range(M)]), axis=-1)
+        parts.append({"rot_err_deg_mean": float(re.mean()), "trans_err_m_mean": float(te.mean()),
+                      "trans_err_norm_mean": float((te / diag).mean())})
+    report = {
+        "category": estimator.category,
+        "num_samples": int(M),
+        "estimator": kind,
+        "metrics": metrics,
+        "parts": parts,
+        "joints": [],
+        "latency_ms": latency,
+    }
+    return EvaluationResult(report, R_pred, t_pred, rot, tr, sz)
+
+
+def write_json(report: Mapping[str, Any], path: str | os.PathLike) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def write_predictions(result: EvaluationResult, path: str | os.PathLike) -> None:
+    """npz with R_pred (M, P, 3, 3) and t_pred (M, P, 3), dataset order."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, R_pred=result.R_pred, t_pred=result.t_pred)
+
+
+def format_table(report: Mapping[str, Any]) -> str:
+    """A few human-readable lines of the report."""
+    m, lat = report["metrics"], report["latency_ms"]
+
+    def f(v: Any, fmt: str = "{:.1f}") -> str:
+        return "-" if v is None else fmt.format(v)
+
+    lines = [
+        f"{report['category']}  {report['estimator']}  n={report['num_samples']}",
+        f"  rot err  mean {f(m['rot_err_deg_mean'])} deg  median {f(m['rot_err_deg_median'])} deg   "
+        f"trans err mean {f(m['trans_err_cm_mean'], '{:.2f}')} cm   size err {f(m['size_err_cm_mean'], '{:.2f}')} cm",
+        f"  5deg2cm {f(m['acc_5deg2cm'])}%  5deg5cm {f(m['acc_5deg5cm'])}%  10deg2cm {f(m['acc_10deg2cm'])}%  "
+        f"10deg5cm {f(m['acc_10deg5cm'])}%   GT-in-top-N rot {f(m['gt_in_topn_rot'])}% trans {f(m['gt_in_topn_trans'])}%",
+        "  latency ms (median, batch 1): " + "  ".join(f"{k} {f(v, '{:.2f}')}" for k, v in lat.items()),
+    ]
+    return "\n".join(lines)
+
+
+def plot_error_cdfs(result: EvaluationResult, out_dir: str | os.PathLike) -> list[Path]:
+    """Write rotation and translation error CDFs as PNG; returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    name = f"{result.report['category']}-{result.report['estimator']}"
+    for err, label, fname in ((result.rot_err_deg, "rotation error (deg)", "rot"), (result.trans_err_cm, "translation error (cm)", "trans")):
+        fig, ax = plt.subplots(figsize=(4, 3), dpi=120)
+        x = np.sort(err)
+        ax.plot(x, np.arange(1, len(x) + 1) / len(x) * 100)
+        ax.set_xlabel(label)
+        ax.set_ylabel("% of samples <=")
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        p = out / f"{name}-{fname}-cdf.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths

@@ -1,0 +1,110 @@
+"""Train-then-evaluate runs with config overrides, for the comparisons in NOTES.md.
+
+    python -m perception.experiment --train DIR --test DIR --out runs/mug-ce.pt --minutes 3 \\
+        --set flow6d.dfm.loss=ce --set flow6d.frame=camera [--model regression] [--threads 1]
+    python -m perception.experiment --train DIR --frame-stats      # pitch / tilt per frame
+
+Writes `<out>.eval.json` (flow6d and stage1 reports, or the regression report) and prints tables.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from perception.config import TrainConfig
+from perception.estimator import Flow6DEstimator
+from perception.evaluate import evaluate, format_table, write_json
+
+
+def apply_overrides(d: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """`a.b.c=value` (value parsed as JSON when it parses, else kept as a string)."""
+    for item in overrides:
+        key, _, raw = item.partition("=")
+        try:
+            value: Any = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = d
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node[p]
+        if parts[-1] not in node:
+            raise ValueError(f"unknown config key {key!r}")
+        node[parts[-1]] = value
+    return d
+
+
+def frame_stats(data_dir: str, num_bins: int = 60, limit: int = 500) -> dict[str, dict[str, float]]:
+    """|pitch| distribution of the root pose in the camera and gravity frames, and the share of
+    samples in a gimbal boundary bin (|pitch| within one pitch bin of pi/2)."""
+    from perception.frames import work_rotation
+    from perception.geometry import matrix_to_euler
+    from sim.dataset import load
+
+    ds = load(data_dir)
+    n = min(limit, len(ds))
+    out = {}
+    for frame in ("camera", "gravity"):
+        R = np.stack([work_rotation(frame, ds[i]["T_world_cam"]) @ ds[i]["T_cam_part"][0, :3, :3] for i in range(n)])
+        rpy = matrix_to_euler(torch.from_numpy(R)).numpy()
+        p = np.degrees(np.abs(rpy[:, 1]))
+        tilt = np.degrees(np.arccos(np.clip(R[:, 2, 2], -1, 1)))
+        out[frame] = {"pitch_abs_deg_median": float(np.median(p)), "pitch_abs_deg_p99": float(np.percentile(p, 99)),
+                      "pitch_abs_deg_max": float(p.max()),
+                      "in_gimbal_boundary_bin_pct": float(100 * np.mean(p > 90 - 180 / num_bins * 1.5)),
+                      "roll_abs_deg_median": float(np.median(np.degrees(np.abs(rpy[:, 0])))),
+                      "up_axis_tilt_deg_median": float(np.median(tilt))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--train", required=True)
+    ap.add_argument("--test")
+    ap.add_argument("--out")
+    ap.add_argument("--model", default="flow6d", choices=("flow6d", "regression"))
+    ap.add_argument("--minutes", type=float, default=3.0)
+    ap.add_argument("--max-steps", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-samples", type=int, default=300)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--frame-stats", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.frame_stats:
+        print(json.dumps(frame_stats(args.train), indent=2))
+        return
+    from perception.train import train
+    from sim.dataset import load
+
+    category = load(args.train).category
+    base = TrainConfig(data_dir=args.train, out=args.out, model=args.model, minutes=args.minutes, max_steps=args.max_steps,
+                       seed=args.seed, progress=not args.no_progress).to_dict()
+    base["flow6d"]["category"] = base["regression"]["category"] = category
+    cfg = TrainConfig.from_dict(apply_overrides(base, args.set))
+    res = train(cfg)
+    print(f"trained {res.steps} steps in {res.elapsed_s:.0f} s ({res.s_per_step:.2f} s/step); last {res.last_info}")
+    if not args.test:
+        return
+    est = Flow6DEstimator.from_checkpoint(res.checkpoint)
+    test = load(args.test)
+    kinds = ("flow6d", "stage1") if args.model == "flow6d" else ("regression",)
+    reports = {}
+    for kind in kinds:
+        r = evaluate(est, test, kind=kind, max_samples=args.eval_samples, latency_samples=30, seed=args.seed)
+        print(format_table(r.report))
+        reports[kind] = r.report
+    reports["train"] = {"steps": res.steps, "elapsed_s": res.elapsed_s, "s_per_step": res.s_per_step, "overrides": args.set}
+    write_json(reports, Path(str(args.out) + ".eval.json"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,241 @@
+"""Flow6D: encoder -> DFM over 6 x K bins -> anchor + top-N -> canonicalize -> CFM residual -> pose.
+
+`compute_loss(batch)` trains all heads jointly; `predict(batch)` runs inference on a prepared
+batch (see `processor.prepare_cloud`) and returns working-frame poses; `estimator.py` wraps it
+with input checks, frame conversion and timings.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from perception.bins import PoseBins
+from perception.cfm import (EulerODESolver, OTPath, ResidualScale, VelocityHead, cfm_loss, noise_probs,
+                            pose_to_residual, residual_to_pose, sample_mixture, top_n)
+from perception.config import Flow6DConfig
+from perception.dfm import (DFMHead, DiscreteEulerSampler, DiscreteTrace, MixturePath, PolynomialSchedule,
+                            expected_index_mse, generalized_kl, posterior_cross_entropy)
+from perception.encoder import PointNet2Encoder, mlp
+from perception.geometry import canonical_symmetric_rotation, euler_to_matrix, matrix_to_euler
+
+GROUP_KEYS = ("idx1", "nbr1", "idx2", "nbr2")
+
+
+@dataclass
+class Prediction:
+    """Working-frame output of a model on one prepared batch (translations relative to the centroid).
+
+    Attributes:
+        R: (B, P, 3, 3) float64; t: (B, P, 3) float64; extents: (B, P, 3) float32.
+        bins: (B, 6) long anchor bins; top_idx, top_p: (B, 6, N) top-N bins and probabilities.
+        R_anchor, t_anchor: (B, 3, 3), (B, 3) the anchor pose (bin centres).
+        timings_ms: encoder / dfm / cfm / joints stage times for the whole batch.
+        dfm_trace, cfm_trace: optional sampler traces (see `DiscreteTrace`; cfm: (S + 1, B, 6) states).
+    """
+
+    R: Tensor
+    t: Tensor
+    extents: Tensor
+    bins: Tensor | None = None
+    top_idx: Tensor | None = None
+    top_p: Tensor | None = None
+    R_anchor: Tensor | None = None
+    t_anchor: Tensor | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    dfm_trace: DiscreteTrace | None = None
+    cfm_trace: Tensor | None = None
+
+
+class _Timer:
+    def __init__(self, device: torch.device):
+        self.cuda = device.type == "cuda"
+        self.t = time.perf_counter()
+
+    def lap(self) -> float:
+        if self.cuda:
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        dt, self.t = (now - self.t) * 1e3, now
+        return dt
+
+
+def canonicalize(points: Tensor, R_a: Tensor, T_a: Tensor) -> Tensor:
+    """P_inv = R_a^T (P - T_a) for row-vector clouds: (B, N, 3), (B, 3, 3), (B, 3) -> (B, N, 3)."""
+    return ((points.double() - T_a.unsqueeze(1)) @ R_a).to(points.dtype)
+
+
+class Flow6D(nn.Module):
+    """The two-stage estimator of one category (root part; joints are issue 4's)."""
+
+    def __init__(self, config: Flow6DConfig, bins: PoseBins):
+        super().__init__()
+        if config.num_joints > 0:
+            raise ValueError(f"articulated categories (num_joints > 0) are not implemented yet. Got {config.num_joints}.")
+        if bins.num_bins != config.num_bins:
+            raise ValueError(f"bins have K = {bins.num_bins} but the config says {config.num_bins}.")
+        self.config, self.bins = config, bins
+        self.scale = ResidualScale.from_bins(bins)
+        c = config
+        self.encoder = PointNet2Encoder(c.encoder)
+        F_dim = self.encoder.out_dim
+        self.dfm = DFMHead(F_dim, c.num_bins, c.dfm.hidden, c.dfm.num_layers, c.dfm.bin_embedding, c.dfm.time_embedding)
+        self.schedule = PolynomialSchedule(c.dfm.kappa_power)
+        self.path = MixturePath(self.schedule)
+        self.sampler = DiscreteEulerSampler(self.schedule, c.dfm.step_size)
+        self.cfm_encoder = self.encoder if c.cfm.share_encoder else PointNet2Encoder(c.encoder)
+        self.velocity = VelocityHead(F_dim, c.cfm.hidden, c.cfm.num_layers, c.cfm.time_embedding)
+        self.ot_path = OTPath(c.cfm.sigma_min)
+        self.ode = EulerODESolver(c.cfm.step_size)
+        self.size_head = mlp(F_dim, 256, 3 * c.num_parts, 2)
+
+    # -- pieces ---------------------------------------------------------------------------------
+    def _groups(self, batch: dict[str, Tensor]) -> list[Tensor]:
+        return [batch[k] for k in GROUP_KEYS]
+
+    def target_bins(self, R: Tensor, t: Tensor) -> Tensor:
+        """Root pose (B, 3, 3), (B, 3) -> (B, 6) target bins."""
+        return self.bins.encode(matrix_to_euler(R), t)
+
+    def anchor_pose(self, bins_idx: Tensor) -> tuple[Tensor, Tensor]:
+        """(B, 6) bins -> bin-centre pose R_a (B, 3, 3), T_a (B, 3) float64."""
+        c = self.bins.centers(bins_idx)
+        return euler_to_matrix(c[:, :3]), c[:, 3:]
+
+    def _hypothesis_residual(self, R_a: Tensor, T_a: Tensor, top_idx: Tensor, top_p: Tensor,
+                             generator: torch.Generator | None) -> Tensor:
+        """r0 ~ anchor-probs mixture, mapped into the anchor frame: (B, 6) scaled residual."""
+        v = sample_mixture(self.bins, top_idx, top_p, self.config.cfm.sigma_bins, generator)
+        return pose_to_residual(R_a, T_a, euler_to_matrix(v[:, :3]), v[:, 3:], self.scale)
+
+    def _stage1_probs(self, s) -> Tensor:
+        """p(b | P) (B, 6, K) from a sampler run, as `dfm.topn_from` says."""
+        src = self.config.dfm.topn_from
+        return s.probs if src == "final" else (s.first_probs if src == "first" else s.mean_probs)
+
+    def _bin_offset(self, a: Tensor, b: Tensor) -> Tensor:
+        """(B, 6) x2 bins -> (B, 6) |a - b| in bins, circular for periodic dimensions."""
+        d = (a - b).abs()
+        per = torch.tensor(self.bins.periodic, device=a.device)
+        return torch.where(per, torch.minimum(d, self.config.num_bins - d), d)
+
+    def _size(self, feat: Tensor) -> Tensor:
+        """Canonical-cloud features -> (B, P, 3) extents in metres (head works in scaled units)."""
+        out = self.size_head(feat) / self.config.encoder.point_scale
+        return out.view(feat.shape[0], self.config.num_parts, 3)
+
+    # -- training -------------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        """Joint loss of both stages and the size head.
+
+        Args:
+            batch: prepared tensors: points (B, N, 3), grouping indices, R (B, P, 3, 3), t (B, P, 3),
+                extents (B, P, 3), symmetric (B,).
+        Returns:
+            (scalar loss, info dict of floats).
+        """
+        c = self.config
+        points, groups = batch["points"], self._groups(batch)
+        R_gt, T_gt = batch["R"][:, 0], batch["t"][:, 0]
+        B, dev = points.shape[0], points.device
+        x1 = self.target_bins(R_gt, T_gt)
+
+        feat = self.encoder(points, *groups)
+        # Stage 1: one point on the mixture path per sample.
+        t = torch.rand(B, device=dev) * (1 - c.dfm.t_eps)
+        x0 = torch.randint(0, c.num_bins, x1.shape, device=dev)
+        x_t = self.path.sample(x0, x1, t)
+        logits = self.dfm(feat, x_t, t)
+        gkl = generalized_kl(logits, x1, x_t, t, self.schedule).mean()
+        ce = posterior_cross_entropy(logits, x1).mean()
+        mse = expected_index_mse(logits, x1).mean()
+        loss_dfm = c.dfm.mse_weight * mse
+        if "gkl" in c.dfm.loss:
+            loss_dfm = loss_dfm + c.dfm.kl_weight * gkl
+        if "ce" in c.dfm.loss:
+            loss_dfm = loss_dfm + c.dfm.ce_weight * ce
+        info = {"gkl": gkl.item(), "ce": ce.item(), "mse_bins": mse.item(),
+                "bin_acc": (logits.argmax(-1) == x1).float().mean().item()}
+        loss = loss_dfm
+
+        if c.cfm.enabled or c.size_weight > 0:
+            # Anchors as stage 1 leaves them: its own top-N (no gradient), or a calibrated stand-in.
+            with torch.no_grad():
+                probs = noise_probs(self.bins, x1, c.cfm.noise_bins)
+                if c.cfm.anchor_source == "model":
+                    sampler = DiscreteEulerSampler(self.schedule, 1.0 / c.cfm.anchor_steps)
+                    feat_d = feat.detach()
+                    s = sampler.sample(lambda x, tt: self.dfm(feat_d, x, tt),
+                                       torch.randint(0, c.num_bins, x1.shape, device=dev))
+                    model_probs = self._stage1_probs(s)
+                    if c.cfm.max_residual_bins > 0:
+                        # Rotation only: a flip is what stage 2 cannot undo; translation bins are
+                        # sub-millimetre, so a few bins off there is ordinary and fixable.
+                        off = self._bin_offset(model_probs.argmax(-1), x1)[:, :3].amax(-1)
+                        keep = off <= c.cfm.max_residual_bins
+                        info["anchor_from_model"] = keep.float().mean().item()
+                        probs = torch.where(keep.view(-1, 1, 1), model_probs, probs)
+                    else:
+                        probs = model_probs
+                top_idx, top_p = top_n(probs, c.cfm.top_n)
+                R_a, T_a = self.anchor_pose(top_idx[..., 0])
+                z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, None)
+                sym = batch["symmetric"].bool()
+                # Symmetric: aim at the family member nearest the anchor, since the canonical cloud
+                # cannot show a rotation about the symmetry axis.
+                R_tgt = torch.where(sym.view(-1, 1, 1), canonical_symmetric_rotation(R_gt, R_a[:, :, 0]), R_gt)
+                z1 = pose_to_residual(R_a, T_a, R_tgt, T_gt, self.scale)
+                info["anchor_in_topn"] = (top_idx == x1.unsqueeze(-1)).any(-1).all(-1).float().mean().item()
+                info["z1_abs"] = z1.abs().mean().item()
+            g = self.cfm_encoder(canonicalize(points, R_a, T_a), *groups)
+            if c.cfm.enabled:
+                tc = torch.rand(B, device=dev)
+                z_t, u = self.ot_path.sample(z0.float(), z1.float().clamp(-50, 50), tc)
+                v = self.velocity(g, z_t, tc)
+                l_cfm = cfm_loss(v, u).mean()
+                loss = loss + c.cfm_weight * l_cfm
+                info["cfm"] = l_cfm.item()
+            size = self._size(g)
+            l_size = F.smooth_l1_loss(size * c.encoder.point_scale, batch["extents"] * c.encoder.point_scale)
+            loss = loss + c.size_weight * l_size
+            info["size"] = l_size.item()
+        info["loss"] = loss.item()
+        return loss, info
+
+    # -- inference ------------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict(self, batch: dict[str, Tensor], top_n_bins: int | None = None, stage1_only: bool = False,
+                generator: torch.Generator | None = None, return_trace: bool = False) -> Prediction:
+        """Estimate root poses (working frame, relative to the centroid) for a prepared batch."""
+        c = self.config
+        n = top_n_bins or c.cfm.top_n
+        points, groups = batch["points"], self._groups(batch)
+        B, dev = points.shape[0], points.device
+        timer = _Timer(dev)
+        timings: dict[str, float] = {}
+        feat = self.encoder(points, *groups)
+        timings["encoder"] = timer.lap()
+
+        x_init = torch.randint(0, c.num_bins, (B, 6), device=dev, generator=generator)
+        s = self.sampler.sample(lambda x, t: self.dfm(feat, x, t), x_init, generator, return_trace=return_trace)
+        top_idx, top_p = top_n(self._stage1_probs(s), n)
+        anchor = top_idx[..., 0]
+        R_a, T_a = self.anchor_pose(anchor)
+        timings["dfm"] = timer.lap()
+
+        g = self.cfm_encoder(canonicalize(points, R_a, T_a), *groups)
+        traj = None
+        if stage1_only or not c.cfm.enabled:
+            R, T = R_a, T_a
+        else:
+            z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, generator).float()
+            z, traj = self.ode.integrate(lambda z, t: self.velocity(g, z, t), z0, return_trace)
+            R, T = residual_to_pose(R_a, T_a, z, self.scale)
+        size = self._size(g)
+        timings["cfm"] = timer.lap()
+        timings["joints"] = 0.0
+        return Prediction(R=R.unsqueeze(1), t=T.unsqueeze(1), extents=size, bins=anchor, top_idx=top_idx, top_p=top_p,
+                          R_anchor=R_a, t_anchor=T_a, timings_ms=timings, dfm_trace=s.trace, cfm_trace=traj)

@@ -1,0 +1,180 @@
+"""Data pipeline: raw clouds -> fixed-size, centred, working-frame clouds with grouping indices.
+
+Farthest point sampling and kNN grouping run here, once per cloud, in numpy. A rigid motion of
+the cloud (the stage-2 canonicalization) changes neither FPS order nor neighbour sets, so the
+same index tensors serve both encoder passes, and training never groups inside its step.
+
+Everything here is numpy; `to_torch` moves a prepared batch to tensors on a device.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import fpsample
+import numpy as np
+import torch
+
+from perception.config import EncoderConfig
+from perception.frames import symmetry_reference, work_rotation
+from perception.geometry import canonical_symmetric_rotation
+
+# Fallback when sim.categories has no registry yet: (always symmetric, symmetric when the handle is hidden).
+_SYMMETRY_FALLBACK = {"bottle": (True, False), "bowl": (True, False), "can": (True, False), "mug": (False, True)}
+MIN_POINTS = 32
+
+
+def category_symmetry(category: str) -> tuple[bool, bool]:
+    """(symmetric, symmetric_when_hidden) about the canonical z axis, from sim's category spec."""
+    try:
+        from sim.categories import get_category  # type: ignore[attr-defined]
+
+        spec = get_category(category)
+        return bool(spec.symmetric), bool(spec.symmetric_when_hidden)
+    except (ImportError, AttributeError):
+        return _SYMMETRY_FALLBACK.get(category, (False, False))
+
+
+def is_symmetric(category: str, handle_visible: bool | np.ndarray) -> np.ndarray:
+    """Per-sample flag: evaluate / canonicalize the root pose as symmetric about its z axis."""
+    sym, when_hidden = category_symmetry(category)
+    hv = np.asarray(handle_visible, dtype=bool)
+    return np.logical_or(sym, np.logical_and(when_hidden, ~hv))
+
+
+def check_points(points: np.ndarray) -> np.ndarray:
+    """Validate one cloud (N, 3); raise ValueError with a one-line reason."""
+    p = np.asarray(points)
+    if p.ndim != 2 or p.shape[-1] != 3:
+        raise ValueError(f"points must have shape (N, 3) or (B, N, 3). Got {tuple(p.shape)}.")
+    if p.shape[0] == 0:
+        raise ValueError("the point cloud is empty: no points to estimate a pose from.")
+    if p.shape[0] < MIN_POINTS:
+        raise ValueError(f"the point cloud has {p.shape[0]} points; at least {MIN_POINTS} are needed.")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("the point cloud contains NaN or infinite coordinates.")
+    return p
+
+
+def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Exactly n points: a random subset, or all points plus random repeats when too few."""
+    N = points.shape[0]
+    if N >= n:
+        idx = rng.choice(N, n, replace=False)
+    else:
+        idx = np.concatenate([rng.permutation(N), rng.choice(N, n - N, replace=True)])
+    return points[idx]
+
+
+def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
+    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (unsorted)."""
+    d2 = (query * query).sum(-1)[:, None] - 2.0 * query @ ref.T + (ref * ref).sum(-1)[None, :]
+    return np.argpartition(d2, k - 1, axis=1)[:, :k]
+
+
+@dataclass
+class Grouping:
+    """Index tensors of the two set-abstraction levels for one cloud.
+
+    Attributes:
+        idx1: (S1,) FPS centroids among the N points.
+        nbr1: (S1, k1) neighbours (indices into the N points) of each SA1 centroid.
+        idx2: (S2,) FPS centroids among the S1 centroids.
+        nbr2: (S2, k2) neighbours (indices into the S1 centroids) of each SA2 centroid.
+    """
+
+    idx1: np.ndarray
+    nbr1: np.ndarray
+    idx2: np.ndarray
+    nbr2: np.ndarray
+
+
+def compute_grouping(points: np.ndarray, cfg: EncoderConfig) -> Grouping:
+    """Exact FPS (start at point 0, so deterministic given the point order) and kNN for both levels.
+
+    fpsample's bucket/kd-line variants are faster but approximate and not invariant to a rotation
+    of the cloud; the exact one costs ~0.4 ms for 1024 -> 128 points.
+    """
+    p = np.ascontiguousarray(points, dtype=np.float32)
+    idx1 = fpsample.fps_sampling(p, cfg.sa1_centroids, start_idx=0).astype(np.int64)
+    c1 = p[idx1]
+    nbr1 = knn(c1, p, cfg.sa1_neighbors)
+    idx2 = fpsample.fps_sampling(c1, cfg.sa2_centroids, start_idx=0).astype(np.int64)
+    nbr2 = knn(c1[idx2], c1, cfg.sa2_neighbors)
+    return Grouping(idx1, nbr1.astype(np.int64), idx2, nbr2.astype(np.int64))
+
+
+def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
+                  rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One camera-frame cloud -> network input.
+
+    Returns a dict of numpy arrays:
+        points (n, 3) float32: centred at the cloud centroid, in the working frame, metres.
+        centroid (3,) float64: centroid of the resampled cloud, camera frame.
+        R_work_cam (3, 3) float64.
+        idx1, nbr1, idx2, nbr2: grouping (see `Grouping`).
+    """
+    p = check_points(points_cam).astype(np.float64)
+    p = resample(p, cfg.num_points, rng)
+    centroid = p.mean(0)
+    R_wc = work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))
+    pw = ((p - centroid) @ R_wc.T).astype(np.float32)
+    g = compute_grouping(pw, cfg)
+    return {"points": pw, "centroid": centroid, "R_work_cam": R_wc, "idx1": g.idx1, "nbr1": g.nbr1,
+            "idx2": g.idx2, "nbr2": g.nbr2}
+
+
+def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], frame: str) -> dict[str, np.ndarray]:
+    """Ground truth in the working frame, relative to the cloud centroid.
+
+    The root part's rotation of a symmetric sample is replaced by its canonical member (see
+    `canonical_symmetric_rotation`), so the target is a function of the cloud.
+
+    Returns:
+        R (P, 3, 3), t (P, 3) float64 part poses (working frame, t relative to the centroid);
+        extents (P, 3) float32; symmetric () bool.
+    """
+    R_wc = cloud["R_work_cam"]
+    T = np.asarray(sample["T_cam_part"], dtype=np.float64)
+    R = R_wc @ T[:, :3, :3]
+    t = (T[:, :3, 3] - cloud["centroid"]) @ R_wc.T
+    sym = bool(is_symmetric(str(sample["category"]), bool(sample.get("handle_visible", True))))
+    if sym:
+        ref = torch.from_numpy(symmetry_reference(frame))
+        R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref).numpy()
+    return {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32), "symmetric": np.array(sym)}
+
+
+def prepare_dataset(samples: Sequence[Mapping[str, Any]], frame: str, cfg: EncoderConfig, seed: int = 0,
+                    with_targets: bool = True, progress: bool = False) -> dict[str, np.ndarray]:
+    """Prepare every sample once and stack: the training cache (a few MB per 1000 clouds)."""
+    rng = np.random.default_rng(seed)
+    rows: list[dict[str, np.ndarray]] = []
+    it: Any = range(len(samples))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="grouping", leave=False)
+    for i in it:
+        s = samples[i]
+        c = prepare_cloud(s["points"], s.get("T_world_cam"), frame, cfg, rng)
+        if with_targets:
+            c.update(prepare_targets(s, c, frame))
+        rows.append(c)
+    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+
+
+def to_torch(batch: Mapping[str, np.ndarray], device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+    """Numpy batch -> tensors on `device` (float64 poses become float32 except rotations kept exact)."""
+    out: dict[str, torch.Tensor] = {}
+    for k, v in batch.items():
+        t = torch.from_numpy(np.ascontiguousarray(v))
+        if t.dtype == torch.float64 and k not in ("R", "t", "centroid", "R_work_cam"):
+            t = t.float()
+        out[k] = t.to(device)
+    return out
+
+
+def index_batch(data: Mapping[str, np.ndarray], idx: np.ndarray) -> dict[str, np.ndarray]:
+    """Rows `idx` of every array of a prepared dataset."""
+    return {k: v[idx] for k, v in data.items()}

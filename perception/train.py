@@ -1,0 +1,200 @@
+"""`train(config)`: the training loop for Flow6D and the regression baseline.
+
+Owns what the models do not: data preparation (grouping computed once per sample, cached in
+memory), AdamW with cosine decay, a time budget, periodic atomic checkpoints, resume on rerun
+(model, optimizer, schedule, RNG states, step, elapsed time), a loss CSV and a progress bar.
+
+Files, for `out = runs/mug.pt`:
+    runs/mug.pt            the model checkpoint (what `flow6d evaluate` reads; small)
+    runs/mug.pt.state      training state for resuming (model + optimizer + RNG)
+    runs/mug.loss.csv      one row every `log_every` steps
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from perception import checkpoint as ckpt_io
+from perception.bins import PoseBins
+from perception.config import Flow6DConfig, TrainConfig
+from perception.model import Flow6D
+from perception.processor import index_batch, prepare_dataset, to_torch
+from perception.regression import RegressionModel
+from sim.seeding import set_seed
+
+STATE_SUFFIX = ".state"
+
+
+@dataclass
+class TrainResult:
+    checkpoint: Path
+    steps: int
+    elapsed_s: float
+    s_per_step: float
+    last_info: dict[str, float]
+
+
+def paths_for(out: str | Path) -> tuple[Path, Path, Path]:
+    """(checkpoint, training state, loss CSV) paths of a run."""
+    out = Path(out)
+    return out, out.with_name(out.name + STATE_SUFFIX), out.with_name(out.stem + ".loss.csv")
+
+
+# Fields that may change between a run and its resumption (budget, machinery), not the run itself.
+_RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "device", "checkpoint_every_s", "log_every")
+
+
+def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in _RESUMABLE}
+
+
+def cosine_lr(progress: float, lr: float, min_factor: float) -> float:
+    p = min(max(progress, 0.0), 1.0)
+    return lr * (min_factor + (1 - min_factor) * 0.5 * (1 + math.cos(math.pi * p)))
+
+
+def build_model(config: TrainConfig, data: Mapping[str, np.ndarray]) -> nn.Module:
+    """A fresh model; Flow6D's translation bins span the training translations (root part)."""
+    mc = config.model_config
+    if isinstance(mc, Flow6DConfig):
+        bins = PoseBins.from_translations(mc.num_bins, torch.from_numpy(data["t"][:, 0]), mc.bins.trans_margin,
+                                          mc.bins.merge_gimbal)
+        return Flow6D(mc, bins)
+    return RegressionModel(mc)
+
+
+def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:
+    from sim.dataset import load
+
+    ds = load(config.data_dir)
+    cat = ds.category
+    if cat != config.model_config.category:
+        raise ValueError(f"{config.data_dir} holds category '{cat}' but the model is configured for '{config.model_config.category}'.")
+    return ds
+
+
+def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = None) -> TrainResult:
+    """Train (or resume training) until the time budget or `max_steps` is spent.
+
+    Args:
+        config: the run. `config.out` is the checkpoint path.
+        samples: dataset-format dicts; default: `sim.dataset.load(config.data_dir)`.
+    """
+    if not config.out:
+        raise ValueError("config.out (the checkpoint path) must be set.")
+    if config.num_threads:
+        torch.set_num_threads(config.num_threads)
+    device = torch.device(config.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {config.device!r} was asked for but CUDA is not available.")
+    ckpt_path, state_path, csv_path = paths_for(config.out)
+    set_seed(config.seed)
+    if samples is None:
+        samples = load_samples(config)
+    n = len(samples) if config.max_samples <= 0 else min(config.max_samples, len(samples))
+    if n == 0:
+        raise ValueError("no training samples.")
+    mc = config.model_config
+    t_prep = time.perf_counter()
+    data = prepare_dataset([samples[i] for i in range(n)], mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
+    prep_s = time.perf_counter() - t_prep
+
+    model = build_model(config, data).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    rng = np.random.default_rng(config.seed)
+    step, elapsed = 0, 0.0
+    if state_path.is_file():
+        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        if _run_identity(state["train_config"]) != _run_identity(config.to_dict()):
+            raise ValueError(f"{state_path} belongs to a run with another configuration; remove it or pick another --out.")
+        loaded = ckpt_io.build_from_dict(state["model"], str(state_path), device=device)
+        model = loaded.model.to(device)
+        opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        opt.load_state_dict(state["optimizer"])
+        step, elapsed = int(state["step"]), float(state["elapsed_s"])
+        torch.set_rng_state(state["torch_rng"])
+        rng.bit_generator.state = state["numpy_rng"]
+    model.train()
+
+    budget_s = config.minutes * 60.0 if config.minutes > 0 else float("inf")
+    B = min(config.batch_size, n)
+    perm, pos = rng.permutation(n), 0
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    new_csv = not csv_path.is_file() or step == 0
+    csv_file = open(csv_path, "w" if new_csv else "a", newline="")
+    writer: csv.DictWriter | None = None
+    bar = None
+    if config.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.max_steps or None, initial=step, desc=f"train {mc.category}", dynamic_ncols=True)
+    info: dict[str, float] = {}
+    run_start = time.perf_counter() - elapsed
+    last_ckpt = time.perf_counter()
+    step_times: list[float] = []
+
+    def progress_frac() -> float:
+        return step / config.max_steps if config.max_steps else elapsed / budget_s
+
+    def save_all() -> None:
+        stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "seed": config.seed,
+                 "data_dir": str(config.data_dir), "s_per_step": float(np.median(step_times)) if step_times else None,
+                 "batch_size": B, "prep_s": prep_s, "last": info}
+        ckpt_io.save(ckpt_path, model, stats)
+        ckpt_io.atomic_torch_save({
+            "train_config": config.to_dict(), "model": ckpt_io.checkpoint_dict(model, stats),
+            "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
+            "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
+        }, state_path)
+
+    try:
+        while (config.max_steps == 0 or step < config.max_steps) and elapsed < budget_s:
+            t0 = time.perf_counter()
+            if pos + B > n:
+                perm, pos = rng.permutation(n), 0
+            idx = np.sort(perm[pos:pos + B])
+            pos += B
+            batch = to_torch(index_batch(data, idx), device)
+            if mc.jitter_std > 0:
+                batch["points"] = batch["points"] + mc.jitter_std * torch.randn_like(batch["points"])
+            lr = cosine_lr(progress_frac(), config.lr, config.lr_min_factor)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            loss, info = model.compute_loss(batch)  # type: ignore[operator]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if config.grad_clip > 0:
+                info["grad_norm"] = float(nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
+            opt.step()
+            step += 1
+            elapsed = time.perf_counter() - run_start
+            step_times.append(time.perf_counter() - t0)
+            if step % config.log_every == 0 or step == 1:
+                row = {"step": step, "elapsed_s": round(elapsed, 2), "lr": lr, **info}
+                if writer is None:
+                    writer = csv.DictWriter(csv_file, fieldnames=list(row), extrasaction="ignore")
+                    if new_csv:
+                        writer.writeheader()
+                writer.writerow(row)
+                csv_file.flush()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{info['loss']:.3f}", lr=f"{lr:.1e}")
+            if time.perf_counter() - last_ckpt > config.checkpoint_every_s:
+                save_all()
+                last_ckpt = time.perf_counter()
+        save_all()
+    finally:
+        csv_file.close()
+        if bar is not None:
+            bar.close()
+    model.eval()
+    return TrainResult(ckpt_path, step, elapsed, float(np.median(step_times)) if step_times else float("nan"), info)

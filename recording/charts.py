@@ -1,0 +1,105 @@
+"""Non-spatial logging helpers: scalar series, text, bar charts and per-step bin distributions."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+
+from recording import paths
+from recording._args import ColorLike
+from recording.recorder import RecorderLike
+
+
+def log_scalar(rec: RecorderLike, path: str, value: float | np.ndarray) -> None:
+    """One point of a time series at the current time; a (D,) value plots D series.
+
+    Args:
+        value: a float or (D,) floats.
+    """
+    if not rec.enabled:
+        return
+    rec.log(path, rr.Scalars(np.atleast_1d(np.asarray(value, dtype=np.float64))))
+
+
+def log_scalar_trajectory(
+    rec: RecorderLike, path: str, values: np.ndarray, *, timeline: str = paths.CFM_STEP
+) -> None:
+    """A whole trajectory at once, one row per step on `timeline`, e.g. the CFM residual.
+
+    The step timeline is switched off again afterwards so later logs do not carry a stale step.
+
+    Args:
+        values: (S, D) values for S steps; or (S,) for one series.
+        timeline: the step timeline.
+    """
+    if not rec.enabled:
+        return
+    values = np.asarray(values, dtype=np.float64)
+    values = values.reshape(len(values), -1)
+    for step, row in enumerate(values):
+        rec.set_time(timeline, sequence=step)
+        rec.log(path, rr.Scalars(row))
+    rec.disable_timeline(timeline)
+
+
+def log_text(rec: RecorderLike, path: str, text: str, *, level: str | None = None) -> None:
+    """A log line (episode phase, outcome) at the current time.
+
+    Args:
+        level: rerun text-log level, e.g. "INFO", "WARN", "ERROR".
+    """
+    if not rec.enabled:
+        return
+    rec.log(path, rr.TextLog(str(text), level=level))
+
+
+def log_document(rec: RecorderLike, path: str, markdown: str) -> None:
+    """A markdown document that replaces the previous one (per-sample info)."""
+    if not rec.enabled:
+        return
+    rec.log(path, rr.TextDocument(str(markdown), media_type=rr.MediaType.MARKDOWN))
+
+
+def log_bar_chart(rec: RecorderLike, path: str, values: np.ndarray, *, color: ColorLike | None = None) -> None:
+    """A bar chart, e.g. top-N bin probabilities.
+
+    Args:
+        values: (K,) bar heights.
+    """
+    if not rec.enabled:
+        return
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    rec.log(path, rr.BarChart(values, color=None if color is None else np.asarray(color, dtype=np.uint8)))
+
+
+def log_bin_distributions(
+    rec: RecorderLike,
+    path_prefix: str,
+    probs: np.ndarray,
+    *,
+    dim_names: Sequence[str] = paths.POSE_DIMS,
+    timeline: str = paths.DFM_STEP,
+) -> None:
+    """Each pose dimension's bin distribution at every discrete-flow step.
+
+    Writes one bar chart per dimension at `path_prefix/<dim>`, one row per step on `timeline`;
+    the step timeline is switched off again afterwards.
+
+    Args:
+        path_prefix: parent path, normally `paths.ESTIMATOR_DFM`.
+        probs: (S, D, K) probabilities over K bins for D dimensions at S steps.
+        dim_names: D entity names, the six pose dimensions by default.
+        timeline: the step timeline.
+    """
+    if not rec.enabled:
+        return
+    probs = np.asarray(probs, dtype=np.float64)
+    if probs.ndim != 3 or probs.shape[1] != len(dim_names):
+        raise ValueError(f"probs must be (S, {len(dim_names)}, K). Got {probs.shape}.")
+    dim_paths = [f"{path_prefix}/{name}" for name in dim_names]
+    for step in range(probs.shape[0]):
+        rec.set_time(timeline, sequence=step)
+        for d, dim_path in enumerate(dim_paths):
+            rec.log(dim_path, rr.BarChart(probs[step, d]))
+    rec.disable_timeline(timeline)

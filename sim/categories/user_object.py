@@ -1,0 +1,243 @@
+"""A user's own URDF or mesh (OBJ/STL/PLY) as an instance of a category.
+
+The file is re-expressed in the category's conventions and written like a procedural instance:
+parts are the URDF's links grouped by movable joint (links under fixed joints merge into their
+parent's part), in tree order; geometry moves into the canonical frame; links and joints get the
+category's names and limits.
+
+Collision: PyBullet collides every mesh as its convex hull. A user mesh is split into its
+connected components and each component's convex hull becomes one collision piece (a convex
+mesh is kept as it is); the visual mesh is kept unchanged. A single concave shell (a one-piece
+mug) therefore collides as its hull, cavity filled: supply a URDF whose collision elements are
+convex pieces where exact contact matters.
+"""
+from __future__ import annotations
+
+import hashlib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import trimesh
+import yourdfpy
+
+from sim.categories.cache import cached_build
+from sim.categories.instance import CACHE_VERSION, Instance, instance_from_model
+from sim.categories.model import ObjectModel, Part
+from sim.categories.registry import USER_ID_BASE, get_category
+from sim.categories.spec import CategorySpec
+from sim.categories.urdf import write_urdf
+from sim.geometry import euler_to_matrix, invert_transform, make_transform, transform_points, transform_vectors
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply")
+# Beyond this many connected components a mesh is triangle soup, not parts: one hull is used.
+MAX_COMPONENTS = 64
+# Applied to the collision volume, which fills cavities, hence lower than the solid materials'.
+USER_DENSITY = 400.0
+_PART_COLORS = ((0.6, 0.6, 0.65, 1.0), (0.8, 0.45, 0.2, 1.0), (0.3, 0.55, 0.8, 1.0), (0.5, 0.75, 0.4, 1.0))
+_MOVABLE = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+
+
+def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
+                     object_frame: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), scale: float = 1.0) -> Instance:
+    """Make the file at `path` an instance of `category`, written under `<cache_dir>/<category>/user-<hash>/`.
+
+    Args:
+        category: a category name.
+        path: a URDF (any category; its movable joints must match the category's tree in number,
+            type and parent, in tree order, with state 0 closed and positive states opening) or an
+            OBJ/STL/PLY mesh (rigid categories only).
+        cache_dir: the instance cache.
+        object_frame: (x, y, z, roll, pitch, yaw): the category's canonical frame (z up, +x front)
+            in the file's coordinates and units. Its rotation is kept as given; the origin is then
+            moved to the centre of the rest-state box, as the canonical convention requires.
+        scale: metres per file unit (0.001 for a CAD model in millimetres).
+
+    Returns:
+        The instance; its id is USER_ID_BASE plus a hash of the inputs, and it has no features.
+
+    Raises:
+        ValueError: unknown category, missing or unparsable file, unsupported format, a mesh for
+            an articulated category, a joint structure that does not match, or a bad frame/scale.
+    """
+    spec = get_category(category)
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"user object file not found: {path}")
+    try:
+        frame = np.asarray(object_frame, dtype=np.float64).reshape(-1)
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise ValueError(f"object frame must be 6 numbers and scale a number. Got {object_frame!r}, {scale!r}.") from None
+    if frame.shape != (6,) or not np.all(np.isfinite(frame)):
+        raise ValueError(f"object frame must be 6 finite numbers (x y z roll pitch yaw). Got {list(frame)}.")
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"object scale must be a positive number. Got {scale}.")
+    # Points in the file map to canonical metres by undoing the frame, then scaling.
+    T_canon_file = np.diag([scale, scale, scale, 1.0]) @ invert_transform(make_transform(euler_to_matrix(frame[3:]), frame[:3]))
+
+    suffix = path.suffix.lower()
+    if suffix == ".urdf":
+        model, sources = _model_from_urdf(spec, path, T_canon_file)
+    elif suffix in MESH_SUFFIXES:
+        if spec.articulated:
+            raise ValueError(f"category {category} is articulated: give a URDF with its {spec.num_joints} joint(s), "
+                             f"not a mesh ({path.name})")
+        mesh = _load_mesh(path)
+        mesh.apply_transform(T_canon_file)
+        part = Part(tuple(convex_pieces(mesh, path.name)), _PART_COLORS[0], USER_DENSITY, visual=mesh)
+        model, sources = ObjectModel((part,)), [path]
+    else:
+        raise ValueError(f"unsupported user object format {suffix or '(none)'} for {path.name}; "
+                         f"use .urdf, {', '.join(MESH_SUFFIXES)}")
+    model = model.centered()
+
+    digest = hashlib.sha256(repr((CACHE_VERSION, category, frame.round(9).tolist(), float(scale))).encode())
+    for source in sources:
+        digest.update(source.read_bytes())
+    key = digest.hexdigest()
+    instance_id = USER_ID_BASE + int(key[:12], 16) % 1_000_000
+
+    def build(tmp: Path) -> None:
+        urdf_path, mass = write_urdf(spec, model, tmp, robot_name=f"{category}_user_{key[:8]}")
+        instance_from_model(spec, model, instance_id, urdf_path, mass).save(tmp)
+
+    return cached_build(Path(cache_dir) / category / f"user-{key[:16]}", build)
+
+
+def convex_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
+    """Convex collision pieces of a mesh: itself if convex, else one hull per connected component."""
+    if mesh.is_watertight and mesh.is_convex:
+        return [mesh.copy()]
+    components = mesh.split(only_watertight=False)
+    if not 1 < len(components) <= MAX_COMPONENTS:
+        components = [mesh]
+    pieces = []
+    for component in components:
+        try:
+            piece = trimesh.convex.convex_hull(component)
+        except Exception:  # qhull rejects flat components (a single quad); they carry no volume
+            continue
+        if piece.volume > 1e-12:
+            pieces.append(piece)
+    if not pieces:
+        raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
+    return pieces
+
+
+def _load_mesh(path: Path) -> trimesh.Trimesh:
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise ValueError(f"cannot read mesh {path}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"mesh {path} has no triangles")
+    return mesh
+
+
+@dataclass
+class _Group:
+    """Links that move together (one part): their geometry in the file frame at joint state 0."""
+
+    visuals: list[trimesh.Trimesh] = field(default_factory=list)
+    collisions: list[trimesh.Trimesh] = field(default_factory=list)
+    links: list[str] = field(default_factory=list)
+
+
+def _model_from_urdf(spec: CategorySpec, path: Path, T_canon_file: np.ndarray) -> tuple[ObjectModel, list[Path]]:
+    try:  # strict XML first: yourdfpy silently "recovers" from broken XML
+        ET.parse(path)
+        robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False).robot
+    except Exception as exc:
+        raise ValueError(f"cannot parse URDF {path}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    links = {link.name: link for link in robot.links}
+    children = {j.child for j in robot.joints}
+    roots = [name for name in links if name not in children]
+    if len(roots) != 1:
+        raise ValueError(f"URDF {path.name} must be one tree with one root link. Got roots {roots}.")
+    for j in robot.joints:
+        if j.parent not in links or j.child not in links:
+            raise ValueError(f"URDF {path.name}: joint {j.name} connects unknown links {j.parent!r} -> {j.child!r}")
+        if j.type not in _MOVABLE and j.type != "fixed":
+            raise ValueError(f"URDF {path.name}: joint {j.name} has unsupported type {j.type!r}")
+
+    groups: dict[int, _Group] = {0: _Group()}
+    axes, origins, types, parents = {}, {}, {}, {}
+    sources = [path]
+    movable = 0
+
+    def visit(link_name: str, T_file_link: np.ndarray, group: int) -> None:
+        nonlocal movable
+        _add_link_geometry(links[link_name], T_file_link, path.parent, groups[group], sources)
+        groups[group].links.append(link_name)
+        for j in (j for j in robot.joints if j.parent == link_name):
+            T_child = T_file_link @ (np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64))
+            if j.type == "fixed":
+                visit(j.child, T_child, group)
+                continue
+            if movable >= spec.num_joints:
+                raise ValueError(f"URDF {path.name} has more movable joints than the {spec.num_joints} of category {spec.name}")
+            k, movable = movable, movable + 1
+            child_group = spec.joints[k].child
+            groups[child_group] = _Group()
+            axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
+            axes[k] = T_child[:3, :3] @ axis
+            origins[k] = T_child[:3, 3]
+            types[k], parents[k] = _MOVABLE[j.type], group
+            visit(j.child, T_child, child_group)
+
+    visit(roots[0], np.eye(4), 0)
+    found = [types[k] for k in range(movable)]
+    wanted = [j.type for j in spec.joints]
+    if found != wanted or any(parents[k] != spec.joints[k].parent for k in range(movable)):
+        raise ValueError(f"URDF {path.name} joint structure {found} does not match category {spec.name} {wanted} "
+                         "(movable joints in tree order, each on the category's parent part)")
+
+    parts = []
+    for p in range(spec.num_parts):
+        g = groups[p]
+        if not g.visuals and not g.collisions:
+            raise ValueError(f"URDF {path.name}: part {p} (links {g.links}) has no geometry")
+        visual = trimesh.util.concatenate(g.visuals or g.collisions)
+        visual.apply_transform(T_canon_file)
+        pieces = []
+        for mesh in g.collisions or g.visuals:
+            mesh = mesh.copy()
+            mesh.apply_transform(T_canon_file)
+            pieces += convex_pieces(mesh, f"{path.name} part {p}")
+        parts.append(Part(tuple(pieces), _PART_COLORS[p % len(_PART_COLORS)], USER_DENSITY, visual=visual))
+    J = spec.num_joints
+    axes_c = transform_vectors(T_canon_file, np.array([axes[k] for k in range(J)]).reshape(J, 3)) if J else np.zeros((0, 3))
+    origins_c = transform_points(T_canon_file, np.array([origins[k] for k in range(J)]).reshape(J, 3)) if J else np.zeros((0, 3))
+    return ObjectModel(tuple(parts), joint_axes=axes_c, joint_origins=origins_c), sources
+
+
+def _add_link_geometry(link: yourdfpy.Link, T_file_link: np.ndarray, urdf_dir: Path, group: _Group, sources: list[Path]) -> None:
+    for elements, out in ((link.visuals, group.visuals), (link.collisions, group.collisions)):
+        for element in elements:
+            mesh = _geometry_mesh(element.geometry, urdf_dir, sources)
+            T = T_file_link @ (np.eye(4) if element.origin is None else np.asarray(element.origin, dtype=np.float64))
+            mesh.apply_transform(T)
+            out.append(mesh)
+
+
+def _geometry_mesh(geometry: yourdfpy.Geometry, urdf_dir: Path, sources: list[Path]) -> trimesh.Trimesh:
+    """A URDF <geometry> as a mesh in its element frame."""
+    if geometry.box is not None:
+        return trimesh.creation.box(extents=geometry.box.size)
+    if geometry.cylinder is not None:
+        return trimesh.creation.cylinder(radius=geometry.cylinder.radius, height=geometry.cylinder.length, sections=24)
+    if geometry.sphere is not None:
+        return trimesh.creation.icosphere(subdivisions=2, radius=geometry.sphere.radius)
+    if geometry.mesh is not None:
+        resolved = Path(yourdfpy.filename_handler_magic(geometry.mesh.filename, dir=str(urdf_dir)))
+        if not resolved.is_file():
+            raise ValueError(f"mesh file not found: {geometry.mesh.filename} (relative to {urdf_dir})")
+        sources.append(resolved)
+        mesh = _load_mesh(resolved)
+        if geometry.mesh.scale is not None:
+            mesh.apply_scale(np.broadcast_to(np.asarray(geometry.mesh.scale, dtype=np.float64), (3,)))
+        return mesh
+    raise ValueError("URDF geometry element without box, cylinder, sphere or mesh")

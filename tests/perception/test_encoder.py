@@ -1,0 +1,17 @@
+import numpy as np
+import torch
+
+from perception.encoder import PointNet2Encoder
+from perception.processor import prepare_dataset, to_torch
+from tests.perception.conftest import tiny_encoder
+
+
+def test_encoder_shapes_and_batch_independence(samples):
+    cfg = tiny_encoder()
+    batch = to_torch(prepare_dataset(samples[:3], "gravity", cfg))
+    enc = PointNet2Encoder(cfg).eval()
+    keys = ("idx1", "nbr1", "idx2", "nbr2")
+    out = enc(batch["points"], *[batch[k] for k in keys])
+    assert out.shape == (3, cfg.feature_dim)
+    one = enc(batch["points"][:1], *[batch[k][:1] for k in keys])
+    torch.testing.assert_close(one, out[:1], rtol=1e-5, atol=1e-5)

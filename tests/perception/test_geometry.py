@@ -1,0 +1,81 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from perception import geometry as g
+from sim import geometry as sg
+
+
+def random_rotations(n: int, seed: int = 0) -> torch.Tensor:
+    q = torch.randn(n, 4, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    return torch.from_numpy(sg.quat_to_matrix(q.numpy()))
+
+
+def test_euler_matches_sim_convention():
+    rpy = torch.tensor([[0.3, -0.7, 2.1], [-2.5, 1.2, -0.4]], dtype=torch.float64)
+    np.testing.assert_allclose(g.euler_to_matrix(rpy).numpy(), sg.euler_to_matrix(rpy.numpy()), atol=1e-15)
+
+
+def test_euler_round_trip_float64():
+    R = random_rotations(1000)
+    back = g.euler_to_matrix(g.matrix_to_euler(R))
+    assert (back - R).abs().max() < 1e-13
+    rpy = g.matrix_to_euler(R)
+    assert rpy[:, 1].abs().max() <= math.pi / 2 + 1e-15
+
+
+@pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-7, -math.pi / 2 + 1e-9, math.pi / 2 - 1e-3])
+def test_euler_round_trip_near_gimbal_lock(pitch):
+    rpy = torch.tensor([[0.4, pitch, -1.1], [-2.0, pitch, 3.0]], dtype=torch.float64)
+    R = g.euler_to_matrix(rpy)
+    back = g.euler_to_matrix(g.matrix_to_euler(R))
+    assert (back - R).abs().max() < 1e-12
+
+
+def test_euler_at_lock_sets_roll_zero():
+    R = g.euler_to_matrix(torch.tensor([0.4, math.pi / 2, -1.1], dtype=torch.float64))
+    rpy = g.matrix_to_euler(R)
+    assert rpy[0] == 0.0
+    assert abs(rpy[2] - (-1.1 - 0.4)) < 1e-12
+
+
+def test_rot6d_round_trip_and_validity():
+    R = random_rotations(50)
+    assert (g.rot6d_to_matrix(g.matrix_to_rot6d(R)) - R).abs().max() < 1e-13
+    M = g.rot6d_to_matrix(torch.randn(50, 6, dtype=torch.float64))
+    eye = torch.eye(3, dtype=torch.float64).expand(50, 3, 3)
+    assert (M.transpose(-1, -2) @ M - eye).abs().max() < 1e-12
+    assert (torch.linalg.det(M) - 1).abs().max() < 1e-12
+
+
+def test_geodesic_angle_matches_sim_and_small_angles():
+    A, B = random_rotations(20, 1), random_rotations(20, 2)
+    np.testing.assert_allclose(np.degrees(g.geodesic_angle(A, B).numpy()), sg.rotation_angle_deg(A.numpy(), B.numpy()), atol=1e-9)
+    small = g.euler_to_matrix(torch.tensor([1e-8, 0, 0], dtype=torch.float64))
+    assert abs(g.geodesic_angle(torch.eye(3, dtype=torch.float64), small).item() - 1e-8) < 1e-15
+
+
+def test_symmetric_error_hand_made():
+    eye = torch.eye(3, dtype=torch.float64)
+    spun = g.rotz(torch.tensor(2.0, dtype=torch.float64))  # any spin about the up axis
+    tilted = g.euler_to_matrix(torch.tensor([math.radians(10), 0, 0], dtype=torch.float64))
+    assert g.rotation_error(spun, eye, True).item() < 1e-12
+    assert abs(g.rotation_error(spun, eye, False).item() - 2.0) < 1e-12
+    assert abs(math.degrees(g.rotation_error(tilted @ spun, eye, True).item()) - 10) < 1e-9
+    flipped = g.euler_to_matrix(torch.tensor([math.pi, 0, 0], dtype=torch.float64))
+    assert abs(g.rotation_error(flipped, eye, True).item() - math.pi) < 1e-12
+    batch = g.rotation_error(torch.stack([spun, spun]), torch.stack([eye, eye]), torch.tensor([True, False]))
+    assert batch[0] < 1e-12 and abs(batch[1] - 2.0) < 1e-12
+
+
+def test_canonical_symmetric_rotation_is_a_function_of_the_z_axis():
+    R = random_rotations(30, 3)
+    ref = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    spin = g.rotz(torch.rand(30, dtype=torch.float64) * 6.28)
+    a, b = g.canonical_symmetric_rotation(R, ref), g.canonical_symmetric_rotation(R @ spin, ref)
+    assert (a - b).abs().max() < 1e-10
+    assert (a[:, :, 2] - R[:, :, 2]).abs().max() < 1e-12  # same up axis
+    # x axis leans toward the reference: its projection on ref is maximal over spins
+    assert ((a[:, :, 0] * ref).sum(-1) >= ((R @ spin)[:, :, 0] * ref).sum(-1) - 1e-12).all()

@@ -1,0 +1,148 @@
+import numpy as np
+import pytest
+import torch
+
+from perception import checkpoint as ckpt_io
+from perception.estimator import Flow6DEstimator
+from perception.model import Flow6D
+from perception.processor import prepare_dataset, to_torch
+from perception.regression import RegressionModel
+from perception.train import build_model
+from tests.perception.conftest import tiny_flow6d, tiny_train
+
+
+def _batch(samples, cfg, n=16):
+    return to_torch(prepare_dataset(samples[:n], cfg.frame, cfg.encoder))
+
+
+@pytest.mark.parametrize("model_type, loss", [("flow6d", "gkl"), ("flow6d", "ce"), ("flow6d", "gkl+ce"), ("regression", None)])
+def test_a_few_steps_reduce_the_loss(samples, tmp_path, model_type, loss):
+    cfg = tiny_train(tmp_path / "m.pt", model=model_type, max_steps=1)
+    if loss:
+        cfg.flow6d.dfm.loss = loss
+        cfg.flow6d.cfm.anchor_source = "noise"  # fixed anchors: the loss is a deterministic target
+    batch_np = prepare_dataset(samples[:16], cfg.model_config.frame, cfg.model_config.encoder)
+    model = build_model(cfg, batch_np)
+    batch = to_torch(batch_np)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+
+    def loss_at():
+        torch.manual_seed(123)  # same t, noise and anchors each time
+        model.eval()
+        with torch.no_grad():
+            return model.compute_loss(batch)[0].item()
+
+    before = loss_at()
+    model.train()
+    for _ in range(15):
+        torch.manual_seed(123)
+        l, info = model.compute_loss(batch)
+        opt.zero_grad()
+        l.backward()
+        opt.step()
+    assert loss_at() < before
+    assert np.isfinite(info["loss"])
+
+
+def test_predict_shapes(samples):
+    cfg = tiny_flow6d()
+    data = prepare_dataset(samples[:4], cfg.frame, cfg.encoder)
+    from perception.config import TrainConfig
+    model = build_model(TrainConfig(out="x", flow6d=cfg, minutes=1), data).eval()
+    pred = model.predict(to_torch(data), generator=torch.Generator().manual_seed(0), return_trace=True)
+    assert pred.R.shape == (4, 1, 3, 3) and pred.t.shape == (4, 1, 3) and pred.extents.shape == (4, 1, 3)
+    assert pred.top_idx.shape == (4, 6, 5) and pred.top_p.shape == (4, 6, 5)
+    assert (pred.top_p[..., :-1] >= pred.top_p[..., 1:]).all()
+    assert pred.cfm_trace.shape == (11, 4, 6) and pred.dfm_trace.probs.shape == (10, 4, 6, 60)
+    s1 = model.predict(to_torch(data), stage1_only=True, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(s1.R[:, 0], s1.R_anchor)
+
+
+def test_save_load_round_trip_identical_outputs(samples, trained_ckpt, tmp_path):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    a = est.estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"], seed=3)
+    loaded = ckpt_io.load(trained_ckpt)
+    ckpt_io.save(tmp_path / "again.pt", loaded.model, loaded.train_stats)
+    b = Flow6DEstimator.from_checkpoint(tmp_path / "again.pt").estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"], seed=3)
+    np.testing.assert_array_equal(a.R, b.R)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.top_probs, b.top_probs)
+    assert loaded.category == "mug" and loaded.bins is not None and loaded.train_stats["steps"] == 2
+
+
+def test_checkpoint_is_plain_data(trained_ckpt):
+    raw = torch.load(trained_ckpt, weights_only=True)
+    assert raw["format_version"] == ckpt_io.FORMAT_VERSION and raw["model_type"] == "flow6d"
+    import json
+    json.dumps(raw["config"]), json.dumps(raw["bins"])
+
+
+def test_checkpoint_of_another_category_or_version(trained_ckpt, tmp_path):
+    with pytest.raises(ValueError, match="category 'mug', not 'can'"):
+        Flow6DEstimator.from_checkpoint(trained_ckpt, category="can")
+    raw = torch.load(trained_ckpt, weights_only=True)
+    raw["format_version"] = 99
+    torch.save(raw, tmp_path / "v99.pt")
+    with pytest.raises(ValueError, match="format version 99"):
+        ckpt_io.load(tmp_path / "v99.pt")
+    torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a Flow6D checkpoint"):
+        ckpt_io.load(tmp_path / "other.pt")
+    with pytest.raises(FileNotFoundError):
+        ckpt_io.load(tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("points, message", [
+    (np.zeros((0, 3), np.float32), "empty"),
+    (np.zeros((20, 3), np.float32), "at least 32"),
+    (np.full((500, 3), np.nan, np.float32), "NaN"),
+    (np.zeros((2, 3, 500)), "shape"),
+])
+def test_estimator_rejects_bad_input(trained_ckpt, samples, points, message):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    with pytest.raises(ValueError, match=message):
+        est.estimate(points, T_world_cam=samples[0]["T_world_cam"])
+
+
+def test_estimator_needs_extrinsics_for_gravity_frame(trained_ckpt, samples):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    with pytest.raises(ValueError, match="T_world_cam"):
+        est.estimate(samples[0]["points"])
+    with pytest.raises(ValueError, match="CUDA"):
+        if not torch.cuda.is_available():
+            Flow6DEstimator.from_checkpoint(trained_ckpt, device="cuda")
+        else:
+            raise ValueError("CUDA available: nothing to check")
+
+
+def test_estimator_batched_matches_camera_frame_conventions(trained_ckpt, samples):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    pts = np.stack([s["points"] for s in samples[:3]])
+    Tw = np.stack([s["T_world_cam"] for s in samples[:3]])
+    out = est.estimate(pts, T_world_cam=Tw, return_trace=True)
+    assert out.R.shape == (3, 1, 3, 3) and out.T_cam_part.shape == (3, 1, 4, 4)
+    R = out.R.reshape(-1, 3, 3)
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+    assert set(out.timings_ms) >= {"encoder", "dfm", "cfm", "joints", "total"}
+    assert out.trace.dfm_probs.shape == (3, 10, 6, 60) and out.trace.cfm_states.shape == (3, 11, 6)
+    assert out.joint_axis.shape == (3, 0, 3)
+    # a list of clouds of different sizes works too
+    out2 = est.estimate([samples[0]["points"][:200], samples[1]["points"]], T_world_cam=Tw[:2])
+    assert out2.R.shape == (2, 1, 3, 3)
+
+
+def test_regression_checkpoint_round_trip(samples, tmp_path):
+    from perception.train import train
+    out = tmp_path / "reg.pt"
+    train(tiny_train(out, model="regression", max_steps=2), samples=samples)
+    loaded = ckpt_io.load(out)
+    assert isinstance(loaded.model, RegressionModel) and loaded.model_type == "regression"
+    est = Flow6DEstimator(loaded.model)
+    p = est.estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"])
+    assert p.top_bins is None and p.R.shape == (1, 1, 3, 3)
+
+
+def test_articulated_configs_are_refused_for_now():
+    from perception.bins import PoseBins
+    with pytest.raises(ValueError, match="num_joints"):
+        Flow6D(tiny_flow6d(num_parts=2, num_joints=1), PoseBins.create(60, [-1] * 3, [1] * 3))

@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+
+from perception.config import EncoderConfig
+from perception.processor import (check_points, compute_grouping, is_symmetric, prepare_cloud, prepare_dataset,
+                                  prepare_targets)
+from sim.geometry import euler_to_matrix
+from tests.perception.conftest import tiny_encoder
+
+
+def test_grouping_shapes_and_ranges():
+    cfg = EncoderConfig()
+    p = np.random.default_rng(0).normal(size=(1024, 3)).astype(np.float32)
+    g = compute_grouping(p, cfg)
+    assert g.idx1.shape == (128,) and g.nbr1.shape == (128, 16)
+    assert g.idx2.shape == (32,) and g.nbr2.shape == (32, 16)
+    assert g.nbr1.max() < 1024 and g.nbr2.max() < 128 and len(set(g.idx1.tolist())) == 128
+    # each centroid is its own nearest neighbour
+    assert all(g.idx1[i] in g.nbr1[i] for i in range(128))
+
+
+def test_grouping_is_invariant_to_rigid_motion():
+    cfg = tiny_encoder()
+    p = np.random.default_rng(1).normal(size=(256, 3)).astype(np.float64)
+    R = euler_to_matrix(np.array([0.3, -1.0, 2.0]))
+    q = p @ R.T + np.array([0.1, -0.2, 0.3])
+    a, b = compute_grouping(p.astype(np.float32), cfg), compute_grouping(q.astype(np.float32), cfg)
+    assert np.array_equal(a.idx1, b.idx1) and np.array_equal(a.idx2, b.idx2)
+    assert all(set(x) == set(y) for x, y in zip(a.nbr1, b.nbr1))
+
+
+@pytest.mark.parametrize("points, message", [
+    (np.zeros((0, 3)), "empty"),
+    (np.zeros((10, 3)), "at least 32"),
+    (np.full((100, 3), np.nan), "NaN"),
+    (np.zeros((100, 2)), "shape"),
+])
+def test_bad_clouds(points, message):
+    with pytest.raises(ValueError, match=message):
+        check_points(points)
+
+
+def test_prepare_cloud_and_targets(samples):
+    s = samples[0]
+    rng = np.random.default_rng(0)
+    for frame in ("camera", "gravity"):
+        c = prepare_cloud(s["points"], s["T_world_cam"], frame, tiny_encoder(), rng)
+        assert c["points"].shape == (256, 3) and abs(c["points"].mean(0)).max() < 1e-6
+        t = prepare_targets(s, c, frame)
+        # the target pose maps back to the camera-frame ground truth (up to symmetric spin)
+        R_cam = c["R_work_cam"].T @ t["R"][0]
+        t_cam = c["R_work_cam"].T @ t["t"][0] + c["centroid"]
+        np.testing.assert_allclose(t_cam, s["T_cam_part"][0, :3, 3], atol=1e-9)
+        np.testing.assert_allclose(R_cam[:, 2], s["T_cam_part"][0, :3, 2], atol=1e-9)
+        if frame == "gravity":  # upright object: tilt-free in the gravity frame
+            assert abs(t["R"][0][2, 2] - 1) < 1e-9
+
+
+def test_symmetry_flags():
+    assert is_symmetric("can", True) and is_symmetric("bottle", False)
+    assert is_symmetric("mug", False) and not is_symmetric("mug", True)
+    assert not is_symmetric("box", False)
+
+
+def test_prepare_dataset_stacks(samples):
+    d = prepare_dataset(samples[:4], "gravity", tiny_encoder())
+    assert d["points"].shape == (4, 256, 3) and d["R"].shape == (4, 1, 3, 3) and d["symmetric"].shape == (4,)
