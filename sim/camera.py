@@ -91,9 +91,10 @@ class CameraConfig:
     """Camera model and the random-viewpoint ranges used for data generation.
 
     Viewpoints look at the object's centre (plus jitter) from a distance in
-    [min_distance, max_distance] metres, an elevation above the table plane in
-    [min_elevation_deg, max_elevation_deg], any azimuth in [min_azimuth_deg, max_azimuth_deg]
-    (world frame, about z), and a roll about the optical axis up to `max_roll_deg`.
+    [d, d + max_distance - min_distance] metres with d = max(min_distance, fit_scale * r), r the
+    radius of the object's bounding sphere (so large objects such as cabinets stay in view), an
+    elevation above the table plane in [min_elevation_deg, max_elevation_deg], an azimuth in
+    [min_azimuth_deg, max_azimuth_deg] (world frame, about z), and a roll about the optical axis up to `max_roll_deg`.
     """
 
     intrinsics: Intrinsics = Intrinsics()
@@ -107,6 +108,8 @@ class CameraConfig:
     max_azimuth_deg: float = 180.0
     target_jitter: float = 0.03
     max_roll_deg: float = 5.0
+    # 2.2 r keeps a sphere of radius r inside the 54 deg vertical field of view of the D435.
+    fit_scale: float = 2.2
 
     def __post_init__(self) -> None:
         if not 0 < self.near < self.far:
@@ -120,9 +123,12 @@ class CameraConfig:
             )
 
 
-def sample_viewpoint(config: CameraConfig, target: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def sample_viewpoint(
+    config: CameraConfig, target: np.ndarray, rng: np.random.Generator, object_radius: float = 0.0
+) -> np.ndarray:
     """Random T_world_cam looking at `target` (3,) as `CameraConfig` describes."""
-    distance = rng.uniform(config.min_distance, config.max_distance)
+    near = max(config.min_distance, config.fit_scale * object_radius)
+    distance = rng.uniform(near, near + config.max_distance - config.min_distance)
     elevation = np.radians(rng.uniform(config.min_elevation_deg, config.max_elevation_deg))
     azimuth = np.radians(rng.uniform(config.min_azimuth_deg, config.max_azimuth_deg))
     aim = np.asarray(target, dtype=np.float64) + rng.uniform(-1, 1, 3) * config.target_jitter

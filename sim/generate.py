@@ -125,7 +125,8 @@ class SceneSampler:
         for _ in range(cfg.max_view_attempts):
             self.world.place_object_randomly(rng)
             lo, hi = self.world.object_aabb()
-            T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng)
+            radius = float(np.linalg.norm(hi - lo)) / 2
+            T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng, radius)
             render = self.camera.render(self.world.client, T_world_cam)
             depth = apply_depth_noise(render.depth, cfg.noise, rng)
             mask = render.seg_body == self.world.object.body_id
