@@ -123,14 +123,14 @@ def noise_probs(bins: PoseBins, x1: Tensor, noise_bins: float, generator: torch.
 
 @dataclass
 class ResidualScale:
-    """The residual state is r / scale: one bin width for rotation, the mean bin width for translation."""
+    """The residual state is r / scale: one bin width for rotation, `trans_bins` mean bin widths for translation."""
 
     rot: float
     trans: float
 
     @classmethod
-    def from_bins(cls, bins: PoseBins) -> "ResidualScale":
-        return cls(rot=2 * math.pi / bins.num_bins, trans=sum(bins.width[3:]) / 3)
+    def from_bins(cls, bins: PoseBins, trans_bins: float = 1.0) -> "ResidualScale":
+        return cls(rot=2 * math.pi / bins.num_bins, trans=trans_bins * sum(bins.width[3:]) / 3)
 
     def tensor(self, like: Tensor) -> Tensor:
         return torch.tensor([self.rot] * 3 + [self.trans] * 3, dtype=like.dtype, device=like.device)

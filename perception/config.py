@@ -123,6 +123,10 @@ class DFMConfig(_Serializable):
     kl_weight: float = 1.0
     ce_weight: float = 1.0
     mse_weight: float = 0.1
+    # Divide bin indices by K - 1 in the MSE (a fraction of the range). Off = the paper's raw
+    # indices, whose squared error reaches ~K^2 / 4 and dominates the gradient early on; the
+    # short runs in NOTES.md did not show the normalized form to be better, so it is opt-in.
+    mse_normalize: bool = False
     # Training times are drawn from U[0, 1 - t_eps]: the KL's jump weight diverges at t = 1.
     t_eps: float = 1e-3
     # Euler step of the sampler (paper: 0.1, i.e. 10 network evaluations).
@@ -170,12 +174,16 @@ class CFMConfig(_Serializable):
     # rotation dimension (a flip stage 2 cannot undo) trains on a "noise" anchor instead, so early, wild
     # anchors do not swamp the CFM loss. 0 disables the substitution.
     max_residual_bins: float = 8.0
+    # The ODE state is the residual divided by one rotation bin width and by this many mean
+    # translation bin widths (translation bins are sub-millimetre, so stage-1 translation errors
+    # are many bins; a larger unit keeps the squared CFM loss from being all translation).
+    trans_scale_bins: float = 1.0
     # Share the stage-1 encoder weights for the canonical cloud (False: a second encoder).
     share_encoder: bool = False
 
     def __post_init__(self) -> None:
         _choice("cfm.anchor_source", self.anchor_source, ANCHOR_SOURCES)
-        for name in ("hidden", "num_layers", "time_embedding", "top_n", "sigma_bins", "anchor_steps", "noise_bins"):
+        for name in ("hidden", "num_layers", "time_embedding", "top_n", "sigma_bins", "anchor_steps", "noise_bins", "trans_scale_bins"):
             _positive(f"cfm.{name}", getattr(self, name))
         if self.max_residual_bins < 0:
             raise ValueError(f"cfm.max_residual_bins must be >= 0. Got {self.max_residual_bins}.")

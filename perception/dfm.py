@@ -71,12 +71,16 @@ def posterior_cross_entropy(logits: Tensor, x_1: Tensor) -> Tensor:
     return F.cross_entropy(logits.transpose(1, 2), x_1, reduction="none")
 
 
-def expected_index_mse(logits: Tensor, x_1: Tensor) -> Tensor:
-    """(B, d, K), (B, d) -> (B, d) squared error, in bins, of sum_k p_k k against the true index."""
+def expected_index_mse(logits: Tensor, x_1: Tensor, normalize: bool = False) -> Tensor:
+    """(B, d, K), (B, d) -> (B, d) squared error of sum_k p_k k against the true index.
+
+    In bins (the paper's letter), or with `normalize` in units of the index range (k / (K - 1)).
+    """
     K = logits.shape[-1]
     k = torch.arange(K, device=logits.device, dtype=logits.dtype)
     expected = (logits.softmax(-1) * k).sum(-1)
-    return (expected - x_1.to(logits.dtype)) ** 2
+    err = expected - x_1.to(logits.dtype)
+    return (err / (K - 1)) ** 2 if normalize else err**2
 
 
 @dataclass

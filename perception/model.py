@@ -78,7 +78,7 @@ class Flow6D(nn.Module):
         if bins.num_bins != config.num_bins:
             raise ValueError(f"bins have K = {bins.num_bins} but the config says {config.num_bins}.")
         self.config, self.bins = config, bins
-        self.scale = ResidualScale.from_bins(bins)
+        self.scale = ResidualScale.from_bins(bins, config.cfm.trans_scale_bins)
         c = config
         self.encoder = PointNet2Encoder(c.encoder)
         F_dim = self.encoder.out_dim
@@ -151,13 +151,13 @@ class Flow6D(nn.Module):
         logits = self.dfm(feat, x_t, t)
         gkl = generalized_kl(logits, x1, x_t, t, self.schedule).mean()
         ce = posterior_cross_entropy(logits, x1).mean()
-        mse = expected_index_mse(logits, x1).mean()
+        mse = expected_index_mse(logits, x1, c.dfm.mse_normalize).mean()
         loss_dfm = c.dfm.mse_weight * mse
         if "gkl" in c.dfm.loss:
             loss_dfm = loss_dfm + c.dfm.kl_weight * gkl
         if "ce" in c.dfm.loss:
             loss_dfm = loss_dfm + c.dfm.ce_weight * ce
-        info = {"gkl": gkl.item(), "ce": ce.item(), "mse_bins": mse.item(),
+        info = {"gkl": gkl.item(), "ce": ce.item(), "mse": mse.item(),
                 "bin_acc": (logits.argmax(-1) == x1).float().mean().item()}
         loss = loss_dfm
 

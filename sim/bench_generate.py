@@ -2,9 +2,12 @@
 
     python -m sim.bench_generate --category mug --num 128 --seed 0
 
-Runs `generate` once to warm the instance cache, times a second full generation (one process),
-then replays exactly the same scenes (same instances loaded in the same order, same object poses,
-joint states and camera poses) calling only the renderer, and reports both rates and their ratio.
+Runs `generate` once to warm the instance cache, then, `--repeats` times in alternation, times a
+full generation (one process) and a replay of exactly the same scenes (same instances loaded in
+the same order, same object poses, joint states and camera poses) that calls only the renderer.
+Both CPU time of this process and wall time are reported as the best (minimum) over the
+repeats, the usual estimate of the undisturbed cost when other jobs share the machine;
+`ratio` = bare time / generation time, from CPU time.
 """
 from __future__ import annotations
 
@@ -14,6 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 from sim import dataset
 from sim.camera import Camera
@@ -22,8 +27,8 @@ from sim.generate import GenerationConfig, generate
 from sim.world import World
 
 
-def replay_bare(config: GenerationConfig, data_dir: Path, cache_dir: Path) -> float:
-    """Seconds to load the same instances and render the same views with nothing else."""
+def replay_bare(config: GenerationConfig, data_dir: Path, cache_dir: Path) -> tuple[float, float]:
+    """(CPU, wall) seconds to load the same instances and render the same views, nothing else."""
     ds = dataset.load(data_dir)
     instance_ids = ds.column("instance_id")
     T_world_cam = ds.column("T_world_cam")
@@ -32,7 +37,7 @@ def replay_bare(config: GenerationConfig, data_dir: Path, cache_dir: Path) -> fl
     world = World(config.world)
     camera = Camera(config.camera)
     try:
-        start = time.perf_counter()
+        cpu, wall = time.process_time(), time.perf_counter()
         current = None
         for i in range(len(ds)):
             # Generation loads an instance once per group of views; so does the replay.
@@ -42,7 +47,7 @@ def replay_bare(config: GenerationConfig, data_dir: Path, cache_dir: Path) -> fl
             world.set_joint_states(states[i])
             world.set_object_pose(T_world_cam[i] @ T_cam_obj[i])
             camera.render(world.client, T_world_cam[i])
-        return time.perf_counter() - start
+        return time.process_time() - cpu, time.perf_counter() - wall
     finally:
         world.close()
 
@@ -52,6 +57,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--category", default="mug")
     parser.add_argument("--num", type=int, default=128)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", type=Path, default=None, help="also write the result here")
     args = parser.parse_args(argv)
     config = GenerationConfig(category=args.category, num=args.num, seed=args.seed)
@@ -59,17 +65,25 @@ def main(argv: list[str] | None = None) -> dict:
         tmp = Path(tmp)
         cache = tmp / "objects"
         generate(config, tmp / "warmup", cache_dir=cache)
-        start = time.perf_counter()
-        generate(config, tmp / "timed", cache_dir=cache)
-        gen_s = time.perf_counter() - start
-        bare_s = replay_bare(config, tmp / "timed", cache)
+        gen, bare = [], []
+        for r in range(args.repeats):
+            cpu, wall = time.process_time(), time.perf_counter()
+            generate(config, tmp / f"timed-{r}", cache_dir=cache)
+            gen.append((time.process_time() - cpu, time.perf_counter() - wall))
+            bare.append(replay_bare(config, tmp / f"timed-{r}", cache))
+    gen_cpu, gen_wall = (float(np.min(x)) for x in zip(*gen))
+    bare_cpu, bare_wall = (float(np.min(x)) for x in zip(*bare))
     result = {
         "category": args.category,
         "num": args.num,
         "seed": args.seed,
-        "generate_samples_per_s": round(args.num / gen_s, 2),
-        "bare_render_samples_per_s": round(args.num / bare_s, 2),
-        "ratio": round(bare_s / gen_s, 3),
+        "repeats": args.repeats,
+        "generate_samples_per_cpu_s": round(args.num / gen_cpu, 2),
+        "bare_render_samples_per_cpu_s": round(args.num / bare_cpu, 2),
+        "generate_samples_per_wall_s": round(args.num / gen_wall, 2),
+        "bare_render_samples_per_wall_s": round(args.num / bare_wall, 2),
+        "ratio": round(bare_cpu / gen_cpu, 3),
+        "ratio_wall": round(bare_wall / gen_wall, 3),
     }
     print(json.dumps(result, indent=2))
     if args.json:

@@ -81,9 +81,9 @@ def gl_view_matrix(T_world_cam: np.ndarray) -> np.ndarray:
 
 def buffer_to_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     """Non-linear GL depth buffer in [0, 1] -> metric z-depth; the far plane (1.0) becomes 0."""
-    buffer = np.asarray(buffer, dtype=np.float64)
-    depth = far * near / (far - (far - near) * buffer)
-    return np.where(buffer >= 1.0 - 1e-7, 0.0, depth).astype(np.float32)
+    buffer = np.asarray(buffer, dtype=np.float32)
+    depth = np.float32(far * near) / (np.float32(far) - np.float32(far - near) * buffer)
+    return np.where(buffer >= np.float32(1.0 - 1e-7), np.float32(0.0), depth)
 
 
 @dataclass(frozen=True)

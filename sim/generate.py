@@ -128,9 +128,18 @@ class SceneSampler:
             radius = float(np.linalg.norm(hi - lo)) / 2
             T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng, radius)
             render = self.camera.render(self.world.client, T_world_cam)
-            depth = apply_depth_noise(render.depth, cfg.noise, rng)
             mask = render.seg_body == self.world.object.body_id
-            points, pixels = backproject(depth, self.camera.intrinsics.K, mask)
+            roi = mask_roi(mask)
+            if roi is None:
+                continue
+            # Only the object's region becomes points, so only it gets the (per-pixel) noise model.
+            depth_roi = apply_depth_noise(render.depth[roi], cfg.noise, rng)
+            offset = np.array([roi[0].start, roi[1].start])
+            K_roi = self.camera.intrinsics.K.copy()
+            K_roi[0, 2] -= offset[1]
+            K_roi[1, 2] -= offset[0]
+            points, pixels = backproject(depth_roi, K_roi, mask[roi])
+            pixels += offset
             if len(points) >= cfg.min_visible_pixels:
                 break
         else:
@@ -139,13 +148,18 @@ class SceneSampler:
                 f"{inst.category} instance {inst.instance_id}: fewer than {cfg.min_visible_pixels} object pixels "
                 f"in {cfg.max_view_attempts} random views; check the camera ranges"
             )
-        link_to_part = {link: p for p, link in enumerate(self.world.object.part_links)}
-        labels = np.array([link_to_part.get(int(link), 0) for link in render.seg_link[pixels[:, 0], pixels[:, 1]]])
+        # Link index -> part index as a lookup table (link -1, the base, sits at slot 0).
+        part_links = np.asarray(self.world.object.part_links)
+        lookup = np.zeros(part_links.max() + 2, dtype=np.int8)
+        lookup[part_links + 1] = np.arange(len(part_links))
+        labels = lookup[render.seg_link[pixels[:, 0], pixels[:, 1]] + 1]
         n = cfg.num_points
         choice = rng.choice(len(points), size=n, replace=len(points) < n)
         sample = self._labels(T_world_cam, points[choice], labels[choice], len(points))
         if keep_images:
             obj = self.world.object
+            depth = render.depth.copy()
+            depth[roi] = depth_roi
             return RenderedSample(sample, depth, part_segmentation(render, obj.body_id, obj.part_links))
         return RenderedSample(sample)
 
@@ -173,6 +187,21 @@ class SceneSampler:
             "extents": np.asarray(inst.extents, dtype=np.float32),
             "num_visible": np.int64(visible),
         }
+
+
+def mask_roi(mask: np.ndarray, margin: int = 3) -> tuple[slice, slice] | None:
+    """Row and column slices of the bounding box of `mask` (H, W) grown by `margin` pixels.
+
+    The margin keeps the pixels just outside the object, which edge dropout needs to see the
+    depth jump at the silhouette. None when the mask is empty.
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (slice(max(rows[0] - margin, 0), min(rows[-1] + margin + 1, h)),
+            slice(max(cols[0] - margin, 0), min(cols[-1] + margin + 1, w)))
 
 
 def part_segmentation(render: RenderResult, body_id: int, part_links: tuple[int, ...]) -> np.ndarray:
@@ -371,6 +400,7 @@ __all__ = [
     "shard_samples",
     "handle_visible",
     "part_segmentation",
+    "mask_roi",
     "existing_shards",
     "prepare_output",
     "remove_partial",

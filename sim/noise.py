@@ -9,9 +9,11 @@ Applied in this order to a clean metric depth image, all draws from an RNG passe
    z += N(0, (axial_coeff * z^2)^2).
 3. Edge dropout: pixels next to a depth discontinuity larger than `edge_threshold` metres are
    dropped (set to 0) with probability `edge_dropout`, as stereo matching fails at occlusion edges.
-4. Random dropout of a fraction `pixel_dropout` of the remaining pixels.
+4. Random dropout: every other pixel is dropped with probability `pixel_dropout`.
 
-`DepthNoiseConfig(enabled=False)` returns the input unchanged.
+`DepthNoiseConfig(enabled=False)` returns the input unchanged. Dataset generation applies the model
+to the object's region of interest only (its mask's bounding box plus a margin), the only pixels
+that become points.
 """
 from __future__ import annotations
 
@@ -42,17 +44,19 @@ class DepthNoiseConfig:
 
 
 def _smooth_field(shape: tuple[int, int], cell: int, rng: np.random.Generator) -> np.ndarray:
-    """(H, W) field of unit-variance-ish noise correlated over about `cell` pixels."""
+    """(H, W) float32 noise correlated over about `cell` pixels (bilinear upsampling of a grid).
+
+    Bilinear upsampling is separable: rows first on the small grid, then columns at full size.
+    Plain element-wise numpy on purpose: a BLAS matrix product here would wake OpenBLAS's
+    spinning threads on every frame.
+    """
     h, w = shape
-    gh, gw = h // cell + 2, w // cell + 2
-    grid = rng.standard_normal((gh, gw))
-    ys = np.arange(h) / cell
-    xs = np.arange(w) / cell
-    y0, x0 = np.floor(ys).astype(int), np.floor(xs).astype(int)
-    fy, fx = (ys - y0)[:, None], (xs - x0)[None, :]
-    top = grid[y0][:, x0] * (1 - fx) + grid[y0][:, x0 + 1] * fx
-    bottom = grid[y0 + 1][:, x0] * (1 - fx) + grid[y0 + 1][:, x0 + 1] * fx
-    return top * (1 - fy) + bottom * fy
+    grid = rng.standard_normal((h // cell + 2, w // cell + 2), dtype=np.float32)
+    ys, xs = np.arange(h, dtype=np.float32) / cell, np.arange(w, dtype=np.float32) / cell
+    y0, x0 = ys.astype(np.int64), xs.astype(np.int64)
+    fy, fx = (ys - y0)[:, None], xs - x0
+    rows = grid[y0] * (1 - fy) + grid[y0 + 1] * fy  # (H, grid width)
+    return rows[:, x0] * (1 - fx) + rows[:, x0 + 1] * fx
 
 
 def depth_edges(depth: np.ndarray, threshold: float) -> np.ndarray:
@@ -76,12 +80,14 @@ def apply_depth_noise(depth: np.ndarray, config: DepthNoiseConfig, rng: np.rando
     """Noisy copy of (H, W) metric depth (0 = invalid stays invalid). See the module docstring."""
     if not config.enabled:
         return depth
-    depth = np.asarray(depth, dtype=np.float32)
-    valid = depth > 0
-    edges = depth_edges(depth, config.edge_threshold)
-    z = depth.astype(np.float64)
-    z = z * (1 + config.correlated_scale * _smooth_field(depth.shape, config.correlated_cell, rng))
-    z = z + rng.standard_normal(depth.shape) * config.axial_coeff * z**2
-    drop = (edges & (rng.random(depth.shape) < config.edge_dropout)) | (rng.random(depth.shape) < config.pixel_dropout)
-    keep = valid & ~drop & (z > 0)
-    return np.where(keep, z, 0.0).astype(np.float32)
+    # float32 throughout: this runs on every 640 x 480 frame and must stay cheap next to rendering.
+    z = np.asarray(depth, dtype=np.float32)
+    valid = z > 0
+    edges = depth_edges(z, config.edge_threshold)
+    scale = 1 + np.float32(config.correlated_scale) * _smooth_field(z.shape, config.correlated_cell, rng)
+    noisy = z * scale + rng.standard_normal(z.shape, dtype=np.float32) * (np.float32(config.axial_coeff) * z * z)
+    # One uniform draw per pixel decides both kinds of dropout (edge pixels use the edge rate).
+    u = rng.random(z.shape, dtype=np.float32)
+    drop = u < np.where(edges, np.float32(config.edge_dropout), np.float32(config.pixel_dropout))
+    keep = valid & ~drop & (noisy > 0)
+    return np.where(keep, noisy, np.float32(0.0))

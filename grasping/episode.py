@@ -1,0 +1,405 @@
+"""One closed-loop episode: observe, estimate, plan, act phase by phase, re-observe, check success.
+
+The loop re-renders and re-estimates after the pre-grasp and the approach (re-planning from where
+the arm is when the target has moved), after the lift, and between the segments of an opening
+motion (each segment follows the latest estimate of the joint). Success is read from the
+simulator, never from the estimate:
+- pick: the object's lowest point stays at least `pick_height` (10 cm) above the table for the
+  whole `hold_time` (2 s) after the lift, and both fingers still touch it at the end;
+- open: the target joint's state, after the gripper has let go, exceeds its initial state by
+  max(half the initial remaining range, 30 deg | 10 cm) (capped at the remaining range), and the
+  object stands within `max_tilt_deg` of upright.
+Bad input ends the episode with `Reason.BAD_INPUT` and a one-line detail, never an exception.
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from grasping.control import Controller, ControllerConfig, MotionResult
+from grasping.estimators import Estimator, EstimatorError, ObjectEstimate, make_estimator, to_world
+from grasping.ik import PandaIK
+from grasping.observation import Observation, observe
+from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, joint_motion, raised, retreat
+from grasping.scene import EpisodeScene, SceneConfig, build_scene
+from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
+from sim.bullet import pybullet
+from sim.categories import get_category
+from sim.geometry import invert_transform, rotation_angle_deg
+from sim.noise import DepthNoiseConfig
+from sim.seeding import make_rng
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Everything besides (category, seed, estimator) that decides an episode."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    time_budget: float = 60.0  # simulated seconds for the whole episode
+    max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
+    # Re-plan when a new estimate moves the planned grasp by more than this.
+    replan_translation: float = 0.01
+    replan_rotation_deg: float = 8.0
+    max_actuation_segments: int = 40
+    # Success
+    pick_height: float = 0.10
+    hold_time: float = 2.0
+    max_tilt_deg: float = 20.0
+    min_open_revolute: float = float(np.radians(30.0))
+    min_open_prismatic: float = 0.10
+    # Disturbance: the object is displaced this far (m) and turned (rad) at the pre-grasp pose.
+    disturb_shift: tuple[float, float] = (0.03, 0.06)
+    disturb_yaw: float = 0.5
+    disturb_shift_open: tuple[float, float] = (0.02, 0.04)
+    disturb_yaw_open: float = 0.08
+
+    def __post_init__(self) -> None:
+        if self.time_budget <= 0 or self.max_plans < 1:
+            raise ValueError(f"time_budget must be > 0 and max_plans >= 1. Got {self.time_budget}, {self.max_plans}.")
+
+
+class EpisodeObserver:
+    """Hooks called at clear points of an episode; every one is optional (no-op here).
+
+    A recorder (e.g. the rerun one) subclasses this or provides any subset of the methods.
+    """
+
+    def on_start(self, scene: EpisodeScene) -> None: ...
+    def on_observation(self, observation: Observation) -> None: ...
+    def on_estimate(self, estimate: Any, world_estimate: ObjectEstimate) -> None: ...
+    def on_plan(self, plan: GraspPlan) -> None: ...
+    def on_step(self, controller: Controller) -> None: ...
+    def on_phase(self, name: str, result: MotionResult) -> None: ...
+    def on_outcome(self, result: EpisodeResult) -> None: ...
+
+
+_IK: PandaIK | None = None
+
+
+def shared_ik() -> PandaIK:
+    """One IK model per process (building the chain takes a moment)."""
+    global _IK
+    if _IK is None:
+        _IK = PandaIK()
+    return _IK
+
+
+class _Stop(Exception):
+    """Ends the episode with a result."""
+
+    def __init__(self, reason: Reason, detail: str):
+        super().__init__(detail)
+        self.reason = reason
+        self.detail = detail
+
+
+class _Replan(Exception):
+    """Abandon the current plan and plan again from here."""
+
+    def __init__(self, detail: str, exclude: str | None = None):
+        super().__init__(detail)
+        self.detail = detail
+        self.exclude = exclude
+
+
+def _call(observer: Any, hook: str, *args) -> None:
+    fn = getattr(observer, hook, None) if observer is not None else None
+    if fn is not None:
+        fn(*args)
+
+
+def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle", disturb: bool = False,
+                observer: Any = None, config: EpisodeConfig | None = None,
+                checkpoint_dir: str | None = None) -> EpisodeResult:
+    """Run one headless episode and return its outcome (never raises for bad input).
+
+    Args:
+        category: object category; its task (pick or open) comes from `sim.categories`.
+        seed: fixes the instance, placement, camera, noise and IK restarts.
+        estimator: an `Estimator`, or the name of one ("oracle", "flow6d", "regression").
+        disturb: displace the object while the arm waits at the pre-grasp pose.
+        observer: optional hooks (see `EpisodeObserver`).
+        config: episode parameters.
+        checkpoint_dir: where named estimators find `<category>.pt` (default assets/checkpoints).
+    """
+    cfg = config if config is not None else EpisodeConfig()
+    t0 = time.perf_counter()
+
+    def bad(detail: str) -> EpisodeResult:
+        result = EpisodeResult(False, Reason.BAD_INPUT, int(seed), {"total": time.perf_counter() - t0}, detail)
+        _call(observer, "on_outcome", result)
+        return result
+
+    try:
+        get_category(category)
+        est = make_estimator(estimator, category, checkpoint_dir) if isinstance(estimator, str) else estimator
+    except (ValueError, FileNotFoundError) as exc:
+        return bad(str(exc).splitlines()[0])
+    try:
+        scene = build_scene(category, int(seed), cfg.scene)
+    except (ValueError, RuntimeError, OSError, pybullet.error) as exc:
+        return bad(f"cannot build the {category} scene: {str(exc).splitlines()[0]}")
+    with scene:
+        result = _Episode(scene, est, int(seed), disturb, observer, cfg).run()
+    result.timings["total"] = time.perf_counter() - t0
+    _call(observer, "on_outcome", result)
+    return result
+
+
+class _Episode:
+    def __init__(self, scene: EpisodeScene, estimator: Estimator, seed: int, disturb: bool, observer: Any,
+                 config: EpisodeConfig):
+        self.scene = scene
+        self.estimator = estimator
+        self.seed = seed
+        self.disturb = disturb
+        self.disturbed = False
+        self.observer = observer
+        self.cfg = config
+        self.timings: dict[str, float] = defaultdict(float)
+        self.info: dict[str, float] = {"instance_id": float(scene.instance.instance_id)}
+        self.noise_rng = make_rng("episode-noise", scene.spec.name, seed)
+        self.push_rng = make_rng("episode-disturb", scene.spec.name, seed)
+        step_cb: Callable[[Controller], None] | None = None
+        if observer is not None and getattr(observer, "on_step", None) is not None:
+            step_cb = observer.on_step
+        self.ctl = Controller(scene.robot, shared_ik(), rng=make_rng("episode-ik", scene.spec.name, seed),
+                              config=config.controller, step_callback=step_cb,
+                              forbidden_bodies=[scene.world.table_id])
+        self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
+        self.observations = 0
+
+    # Perception -------------------------------------------------------------------------------
+
+    def perceive(self) -> tuple[Observation, ObjectEstimate]:
+        t = time.perf_counter()
+        obs = observe(self.scene, self.noise_rng, self.cfg.noise, time=self.ctl.time)
+        self.timings["observe"] += time.perf_counter() - t
+        self.observations += 1
+        _call(self.observer, "on_observation", obs)
+        t = time.perf_counter()
+        try:
+            raw = self.estimator.estimate(obs)
+            west = to_world(raw, obs.T_world_cam)
+        except EstimatorError as exc:
+            raise _Stop(Reason.ESTIMATOR_ERROR, str(exc)) from None
+        except Exception as exc:  # a broken estimator must not crash a benchmark
+            raise _Stop(Reason.ESTIMATOR_ERROR, f"{type(exc).__name__}: {exc}") from None
+        finally:
+            self.timings["estimate"] += time.perf_counter() - t
+        _call(self.observer, "on_estimate", raw, west)
+        return obs, west
+
+    # Main loop --------------------------------------------------------------------------------
+
+    def run(self) -> EpisodeResult:
+        t_run = time.perf_counter()
+        _call(self.observer, "on_start", self.scene)
+        self.ctl.set_timeout(self.cfg.time_budget)
+        world = self.scene.world
+        self.initial_states = world.joint_states()
+        try:
+            reason, detail = self._loop()
+        except _Stop as stop:
+            reason, detail = stop.reason, stop.detail
+        self.timings["run"] = time.perf_counter() - t_run
+        self.info.update(sim_time=self.ctl.time, observations=float(self.observations))
+        if self.scene.task == "open" and self.scene.target_joint is not None:
+            j = self.scene.target_joint
+            self.info.update(joint_initial=float(self.initial_states[j]), joint_final=float(world.joint_states()[j]))
+        self.info["tilt_deg"] = self.scene.object_tilt_deg()
+        return EpisodeResult(reason is Reason.SUCCESS, reason, self.seed, dict(self.timings), detail, self.info)
+
+    def _loop(self) -> tuple[Reason, str]:
+        exclude: list[str] = []
+        last = (Reason.NO_GRASP, "no plan tried")
+        for attempt in range(self.cfg.max_plans):
+            self.info["plans"] = float(attempt + 1)
+            obs, west = self.perceive()
+            t = time.perf_counter()
+            plan = self.planner(obs, west, joint=self.scene.target_joint, exclude=tuple(exclude))
+            self.timings["plan"] += time.perf_counter() - t
+            if isinstance(plan, PlanFailure):
+                return plan.reason, plan.detail if attempt == 0 else f"{plan.detail} (after: {last[1]})"
+            _call(self.observer, "on_plan", plan)
+            try:
+                return self._execute(plan)
+            except _Replan as rp:
+                last = (Reason.EMPTY_GRASP if rp.exclude else Reason.NO_GRASP, rp.detail)
+                if rp.exclude:
+                    exclude.append(rp.exclude)
+                self._back_off()
+        return last
+
+    def _phase(self, phase: Phase) -> MotionResult:
+        result = self.ctl.run_phase(phase)
+        _call(self.observer, "on_phase", phase.name, result)
+        return result
+
+    def _moved(self, west: ObjectEstimate, plan: GraspPlan) -> str | None:
+        """Why the planned grasp no longer fits the new estimate, or None."""
+        c = plan.candidate
+        T_new = west.T_world_part[c.part] @ plan.T_part_tcp
+        dt = float(np.linalg.norm(T_new[:3, 3] - c.T_world_tcp[:3, 3]))
+        if dt > self.cfg.replan_translation:
+            return f"target moved {dt * 100:.1f} cm"
+        if not self.scene.spec.symmetric:
+            da = float(rotation_angle_deg(T_new[:3, :3], c.T_world_tcp[:3, :3]))
+            if da > self.cfg.replan_rotation_deg:
+                return f"target turned {da:.0f} deg"
+        return None
+
+    def _execute(self, plan: GraspPlan) -> tuple[Reason, str]:
+        phases = {p.name: p for p in plan.plan.phases}
+        table = self.scene.world.table_id
+        for name in ("open", "pregrasp", "approach", "close"):
+            # Flat objects are pinched with the fingertips brushing the table: allowed from the approach on.
+            if name == "approach" and plan.table_contact:
+                self.ctl.forbidden_bodies.discard(table)
+            result = self._phase(phases[name])
+            if not result.ok:
+                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("pregrasp", "approach"):
+                    raise _Replan(result.detail, exclude=plan.candidate.label)
+                raise _Stop(result.reason, result.detail)
+            if name == "pregrasp":
+                if self.disturb and not self.disturbed:
+                    self._displace()
+                _, west = self.perceive()
+                why = self._moved(west, plan)
+                if why is not None:
+                    raise _Replan(f"re-planned at the pre-grasp: {why}")
+        body = self.scene.body_id
+        link = None
+        if self.scene.task == "open":
+            link = self.scene.world.object.part_links[plan.candidate.part]
+        if not self.scene.robot.grasped(body, link):
+            raise _Replan(f"grasp {plan.candidate.label} closed on nothing (width {self.scene.robot.width() * 1000:.0f} mm)",
+                          exclude=plan.candidate.label)
+        if self.scene.task == "pick":
+            outcome = self._lift_and_hold(phases)
+            self.ctl.forbidden_bodies.add(table)
+            return outcome
+        return self._actuate(plan)
+
+    def _back_off(self) -> None:
+        """After an abandoned grasp: open, and rise straight up out of the way (best effort)."""
+        self.ctl.forbidden_bodies.discard(self.scene.world.table_id)
+        self.ctl.open_gripper()
+        T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
+        self.ctl.move_linear(raised(T, 0.08))
+        self.ctl.forbidden_bodies.add(self.scene.world.table_id)
+
+    # Pick -------------------------------------------------------------------------------------
+
+    def _lift_and_hold(self, phases: dict[str, Phase]) -> tuple[Reason, str]:
+        cfg = self.cfg
+        result = self._phase(phases["lift"])
+        robot, body = self.scene.robot, self.scene.body_id
+        if not result.ok:
+            return result.reason, result.detail
+        self.perceive()  # closed loop: the lifted object, as the estimator now sees it
+        if not robot.grasped(body):
+            return Reason.SLIP, "the object left the fingers during the lift"
+        lowest = np.inf
+        steps = int(round(cfg.hold_time / 0.1))
+        for _ in range(steps):
+            r = self.ctl.wait(0.1)
+            if not r.ok:
+                return r.reason, r.detail
+            lowest = min(lowest, self.scene.object_bottom())
+        self.info["hold_min_height"] = float(lowest)
+        if not robot.grasped(body):
+            return Reason.SLIP, f"the object slipped out while held (lowest {lowest * 100:.1f} cm)"
+        if lowest < cfg.pick_height:
+            return Reason.SLIP, f"object only {lowest * 100:.1f} cm above the table (needs {cfg.pick_height * 100:.0f})"
+        return Reason.SUCCESS, f"held {lowest * 100:.1f} cm above the table for {cfg.hold_time:.0f} s"
+
+    # Open -------------------------------------------------------------------------------------
+
+    def _actuate(self, plan: GraspPlan) -> tuple[Reason, str]:
+        cfg = self.cfg
+        pcfg = self.planner.config
+        j = int(plan.joint)
+        scene = self.scene
+        robot, body = scene.robot, scene.body_id
+        link = scene.world.object.part_links[plan.candidate.part]
+        target = float(plan.target_state)
+        typ = scene.spec.joints[j].type
+        step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
+        failure: tuple[Reason, str] | None = None
+        for k in range(cfg.max_actuation_segments):
+            _, west = self.perceive()
+            state = float(west.joint_state[j])
+            todo = target - state
+            if todo <= 0.25 * step:
+                break
+            T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
+            T_next = joint_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo)) @ T_now
+            result = self.ctl.move_linear(T_next)
+            _call(self.observer, "on_phase", f"actuate{k}", result)
+            if not result.ok:
+                failure = (result.reason, f"actuation segment {k}: {result.detail}")
+                break
+            if not robot.grasped(body, link):
+                failure = (Reason.SLIP, f"the handle left the fingers in actuation segment {k}")
+                break
+        else:
+            failure = (Reason.TIMEOUT, f"joint not at its target after {cfg.max_actuation_segments} segments")
+        self.info["joint_held"] = float(scene.world.joint_states()[j])
+        self._release(plan)
+        return self._open_success(j, failure)
+
+    def _release(self, plan: GraspPlan) -> None:
+        """Let go and back off along the approach axis (best effort: a failure here is not the task's)."""
+        self.ctl.open_gripper()
+        T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
+        self.ctl.move_linear(retreat(T, self.planner.config.retreat_distance))
+        self.ctl.wait(0.3)
+
+    def _open_success(self, j: int, failure: tuple[Reason, str] | None) -> tuple[Reason, str]:
+        cfg = self.cfg
+        spec = self.scene.spec.joints[j]
+        q0 = float(self.initial_states[j])
+        q1 = float(self.scene.world.joint_states()[j])
+        remaining = spec.upper - q0
+        minimum = cfg.min_open_revolute if spec.type == "revolute" else cfg.min_open_prismatic
+        need = min(max(0.5 * remaining, minimum), remaining * 0.98)
+        unit, scale = ("deg", np.degrees(1.0)) if spec.type == "revolute" else ("cm", 100.0)
+        opened = f"opened {(q1 - q0) * scale:.1f} {unit} of the {need * scale:.1f} needed"
+        tilt = self.scene.object_tilt_deg()
+        if tilt > cfg.max_tilt_deg:
+            return Reason.COLLISION, f"object knocked over ({tilt:.0f} deg tilt); {opened}"
+        if q1 - q0 >= need:
+            return Reason.SUCCESS, opened
+        if failure is not None:
+            return failure[0], f"{failure[1]}; {opened}"
+        return Reason.TIMEOUT, f"actuation ended short: {opened}"
+
+    # Disturbance ------------------------------------------------------------------------------
+
+    def _displace(self) -> None:
+        """Move the object while the arm waits at the pre-grasp (someone nudged it)."""
+        cfg, scene, rng = self.cfg, self.scene, self.push_rng
+        self.disturbed = True
+        world = scene.world
+        T = world.object_pose()
+        pick = scene.task == "pick"
+        lo, hi = cfg.disturb_shift if pick else cfg.disturb_shift_open
+        yaw_max = cfg.disturb_yaw if pick else cfg.disturb_yaw_open
+        a = rng.uniform(-np.pi, np.pi)
+        d = rng.uniform(lo, hi)
+        xy = T[:2, 3] + d * np.array([np.cos(a), np.sin(a)])
+        yaw = float(np.arctan2(T[1, 0], T[0, 0]) + rng.uniform(-yaw_max, yaw_max))
+        world.rest_on_table(xy, yaw)
+        self.info["disturb_shift"] = float(d)
+        self.ctl.wait(0.3)
+
+
+__all__ = ["EpisodeConfig", "EpisodeObserver", "run_episode", "shared_ik"]

@@ -1,0 +1,591 @@
+"""Grasp planning from a pose estimate: category rules on the estimated part boxes, checked and scored.
+
+The planner is a callable `(observation, estimate) -> Plan | PlanFailure`. It never reads the
+simulator: everything comes from the estimate (part poses, box sizes, joints, world frame) and the
+observed points (clearance of the fingers, handle location on a part's front).
+
+Per category (part frames: canonical axes, origin at the part's box centre; z up, +x front):
+- can: top-down around the top of the body, any yaw; side grasps around the middle.
+- bottle: side grasps around the lower body; top-down on the cap.
+- box: top-down across the narrow horizontal side.
+- bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially.
+- mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle.
+- scissors: top-down across the lower (root) blade, where the observed points of that part lie,
+  fingers clear of every other observed point.
+- eyeglasses: top-down across the bridge of the front frame (the root part), clear of the temples.
+- drawer, dishwasher: horizontal grasp of the handle (points standing out of the part's front),
+  fingers closing vertically; laptop: pinch of the lid's front edge.
+Open tasks then follow the estimated joint: an arc about the hinge axis or a line along the slide.
+
+TCP frame (grasping.robot): z = approach, y = closing direction; pads at the TCP, fingertips
+`FINGER_TIP` beyond it along z.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasping.control import Controller
+from grasping.estimators import ObjectEstimate
+from grasping.observation import Observation
+from grasping.robot import MAX_WIDTH
+from grasping.types import Grasp, Phase, PhaseKind, Plan, Reason
+from sim.categories import get_category
+from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
+
+# Finger and hand geometry in the TCP frame (pybullet_data's panda collision meshes).
+FINGER_TIP = 0.0088  # fingertips beyond the TCP along the approach axis
+FINGER_HALF_X = 0.0105  # half the finger's width (TCP x)
+FINGER_THICKNESS = 0.022  # outward from the pad face (TCP y)
+FINGER_BACK = 0.045  # finger length behind the TCP, to the hand
+HAND_HALF = (0.032, 0.104)  # the hand's half sizes along TCP x and y
+HAND_FRONT = 0.037  # the hand's face lies this far behind the TCP
+
+UP = np.array([0.0, 0.0, 1.0])
+FLAT_LABELS = ("blade",)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Distances in metres, angles in radians."""
+
+    pregrasp_distance: float = 0.10  # retreat along the approach axis before the straight approach
+    lift_height: float = 0.17  # straight up after closing (pick); success needs 0.10
+    hold_time: float = 2.0  # seconds held after the lift (pick success window)
+    table_clearance: float = 0.003  # fingertips stay this far above the table at the grasp
+    # Flat objects (scissors: 2 to 3 mm blades) are pinched with the fingertips just off the table.
+    flat_clearance: float = 0.0012
+    min_side_height: float = 0.045  # side grasps: TCP height so the hand clears the table
+    max_width: float = MAX_WIDTH - 0.004
+    ik_restarts: int = 4  # random IK restarts per candidate when screening reachability
+    max_checked: int = 6  # candidates whose full paths are checked before giving up
+    # Open tasks: the joint is driven to state + max(open_fraction * remaining, min_open) + margin.
+    open_fraction: float = 0.5
+    min_open_revolute: float = np.radians(30.0)
+    min_open_prismatic: float = 0.10
+    open_margin_revolute: float = 0.15
+    open_margin_prismatic: float = 0.03
+    arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
+    line_step: float = 0.03
+    retreat_distance: float = 0.08
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A scored grasp and the rule that made it."""
+
+    T_world_tcp: np.ndarray
+    width: float
+    score: float
+    label: str
+    part: int = 0
+
+
+@dataclass(frozen=True)
+class PlanFailure:
+    reason: Reason
+    detail: str
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """A plan plus what the episode loop needs to run and correct it.
+
+    Attributes:
+        plan: the phases up to and including close (pick: then lift and hold).
+        candidate: the chosen grasp.
+        q_grasp: (7,) joints at the grasp. T_object_tcp: (4, 4) the grasp in the frame of the part
+            it holds (from the estimate), to tell whether a new estimate moved the target.
+        target_state: open tasks: the joint state to reach. joint: the joint to drive.
+    """
+
+    plan: Plan
+    candidate: Candidate
+    q_grasp: np.ndarray
+    T_part_tcp: np.ndarray
+    joint: int | None = None
+    target_state: float | None = None
+    table_contact: bool = False  # the fingertips may brush the table (flat objects)
+
+
+def tcp_pose(position: np.ndarray, approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """(4, 4) TCP pose at `position` with z along `approach` and y along `closing` (orthogonalised)."""
+    z = np.asarray(approach, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(closing, dtype=np.float64)
+    y = y - np.dot(y, z) * z
+    y = y / np.linalg.norm(y)
+    return make_transform(np.stack([np.cross(y, z), y, z], axis=-1), np.asarray(position, dtype=np.float64))
+
+
+def retreat(T: np.ndarray, distance: float) -> np.ndarray:
+    """The pose moved back by `distance` along its approach (z) axis."""
+    out = T.copy()
+    out[:3, 3] -= distance * T[:3, 2]
+    return out
+
+
+def raised(T: np.ndarray, dz: float) -> np.ndarray:
+    out = T.copy()
+    out[2, 3] += dz
+    return out
+
+
+def flipped(T: np.ndarray) -> np.ndarray:
+    out = T.copy()
+    out[:3, :2] = -out[:3, :2]
+    return out
+
+
+def horizontal(v: np.ndarray) -> np.ndarray:
+    v = np.array([v[0], v[1], 0.0])
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+
+
+# Clearance ------------------------------------------------------------------------------------
+
+
+def finger_collisions(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray, sweep: float) -> int:
+    """Observed points inside either open finger, swept back `sweep` along the approach axis."""
+    if len(points_world) == 0:
+        return 0
+    p = transform_points(invert_transform(T_world_tcp), points_world)
+    in_x = np.abs(p[:, 0]) < FINGER_HALF_X
+    in_z = (p[:, 2] < FINGER_TIP) & (p[:, 2] > -FINGER_BACK - sweep)
+    in_y = (np.abs(p[:, 1]) > width / 2) & (np.abs(p[:, 1]) < width / 2 + FINGER_THICKNESS)
+    hand = ((np.abs(p[:, 0]) < HAND_HALF[0]) & (np.abs(p[:, 1]) < HAND_HALF[1])
+            & (p[:, 2] < -HAND_FRONT) & (p[:, 2] > -HAND_FRONT - 0.09 - sweep))
+    return int(np.sum((in_x & in_y & in_z) | hand))
+
+
+def points_between(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray) -> int:
+    """Observed points in the closing region between the pads."""
+    if len(points_world) == 0:
+        return 0
+    p = transform_points(invert_transform(T_world_tcp), points_world)
+    return int(np.sum((np.abs(p[:, 0]) < FINGER_HALF_X) & (np.abs(p[:, 1]) < width / 2)
+                      & (p[:, 2] < FINGER_TIP) & (p[:, 2] > -0.0095)))
+
+
+def lowest_finger_z(T_world_tcp: np.ndarray, width: float) -> float:
+    """World z of the lowest corner of the open fingers and the hand's face."""
+    xs = (-FINGER_HALF_X, FINGER_HALF_X)
+    ys = (-width / 2 - FINGER_THICKNESS, width / 2 + FINGER_THICKNESS)
+    zs = (-FINGER_BACK, FINGER_TIP)
+    corners = [[x, y, z] for x in xs for y in ys for z in zs]
+    corners += [[x, y, -HAND_FRONT] for x in (-HAND_HALF[0], HAND_HALF[0]) for y in (-HAND_HALF[1], HAND_HALF[1])]
+    return float(transform_points(T_world_tcp, np.asarray(corners))[:, 2].min())
+
+
+def part_points(estimate: ObjectEstimate, points_world: np.ndarray, margin: float = 0.01) -> np.ndarray:
+    """(N,) index of the part whose (grown) box each point lies in, nearest box centre on ties; -1 none."""
+    N, P = len(points_world), estimate.num_parts
+    if N == 0:
+        return np.zeros(0, dtype=np.int64)
+    excess = np.empty((N, P))
+    for p in range(P):
+        local = transform_points(invert_transform(estimate.T_world_part[p]), points_world)
+        excess[:, p] = (np.abs(local) - estimate.extents[p] / 2).max(axis=1)
+    best = np.argmin(excess, axis=1)
+    return np.where(excess[np.arange(N), best] <= margin, best, -1)
+
+
+# Candidate rules ------------------------------------------------------------------------------
+
+
+class GraspPlanner:
+    """Plans a grasp (and the lift or the joint motion) for one category.
+
+    Args:
+        category: the object category (its task and rules).
+        controller: gives the robot's IK, base pose and current joints (reachability checks).
+        config: distances and limits.
+    """
+
+    def __init__(self, category: str, controller: Controller, config: PlannerConfig | None = None):
+        self.spec = get_category(category)
+        self.category = category
+        self.controller = controller
+        self.config = config if config is not None else PlannerConfig()
+
+    # Public ---------------------------------------------------------------------------------
+
+    def __call__(self, observation: Observation, estimate: ObjectEstimate, joint: int | None = None,
+                 exclude: tuple[str, ...] = ()) -> GraspPlan | PlanFailure:
+        """A checked plan for the object as estimated, or why there is none.
+
+        Args:
+            observation: gives the points for clearance checks and handle location.
+            estimate: the object's estimate in the world frame.
+            joint: open tasks: which joint to open (default: the first).
+            exclude: labels of candidates that already failed in this episode.
+        """
+        points = observation.points_world()
+        if self.spec.task == "open":
+            joint = 0 if joint is None else int(joint)
+            if len(estimate.joint_type) <= joint:
+                return PlanFailure(Reason.ESTIMATOR_ERROR, f"estimate has {len(estimate.joint_type)} joints; "
+                                                           f"the task needs joint {joint}")
+        candidates = self.candidates(estimate, points, joint)
+        candidates = [c for c in candidates if c.label not in exclude]
+        if not candidates:
+            return PlanFailure(Reason.NO_GRASP, f"no {self.category} grasp candidate passes the clearance checks")
+        return self._choose(candidates, estimate, joint)
+
+    def candidates(self, estimate: ObjectEstimate, points: np.ndarray, joint: int | None = None) -> list[Candidate]:
+        """Every rule's candidates for this estimate, filtered by table and finger clearance, best first."""
+        rule = getattr(self, f"_rule_{self.category}", None)
+        if rule is None:
+            return []
+        raw: list[Candidate] = rule(estimate, points, joint) if self.spec.task == "open" else rule(estimate, points)
+        out = []
+        for c in raw:
+            if c.width > self.config.max_width + 1e-9:
+                continue
+            clearance = self.config.flat_clearance if c.label.startswith(FLAT_LABELS) else self.config.table_clearance
+            if lowest_finger_z(c.T_world_tcp, c.width) < clearance - 1e-6:
+                continue
+            if finger_collisions(c.T_world_tcp, c.width, points, self.config.pregrasp_distance) > 2:
+                continue
+            out.append(c)
+        return sorted(out, key=lambda c: -c.score)
+
+    # Category rules (world frame) -------------------------------------------------------------
+
+    def _root(self, estimate: ObjectEstimate, p: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        T = estimate.T_world_part[p]
+        return T[:3, :3], T[:3, 3], estimate.extents[p]
+
+    def _base_xy(self) -> np.ndarray:
+        return self.controller.robot.T_world_base[:3, 3]
+
+    def _top_down_ring(self, center: np.ndarray, z: float, width: float, label: str, score: float,
+                       n: int = 12) -> list[Candidate]:
+        out = []
+        for k in range(n):  # a parallel gripper repeats after pi
+            a = np.pi * k / n
+            T = tcp_pose(np.array([center[0], center[1], z]), -UP, [np.cos(a), np.sin(a), 0.0])
+            out.append(Candidate(T, width, score, f"{label}{k}"))
+        return out
+
+    def _side(self, center: np.ndarray, z: float, width: float, label: str, score: float) -> list[Candidate]:
+        """Horizontal approaches from the robot's side, fanned out by up to 50 degrees."""
+        toward = horizontal(center - self._base_xy())
+        out = []
+        for k, deg in enumerate((0, -25, 25, -50, 50)):
+            d = axis_angle_to_matrix(UP, np.radians(deg)) @ toward
+            T = tcp_pose(np.array([center[0], center[1], z]), d, np.cross(UP, d))
+            out.append(Candidate(T, width, score - 0.002 * abs(deg), f"{label}{k}"))
+        return out
+
+    def _upright(self, R: np.ndarray) -> bool:
+        return R[2, 2] > np.cos(np.radians(35))
+
+    def _cylinder(self, estimate: ObjectEstimate) -> tuple[np.ndarray, float, float, float]:
+        """Axis point at the bottom, diameter, height, bottom z of an upright solid of revolution."""
+        R, c, e = self._root(estimate)
+        diameter = float(max(e[0], e[1]))
+        bottom = c - R[:, 2] * e[2] / 2
+        return bottom, diameter, float(e[2]), float(bottom[2])
+
+    def _rule_can(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        if not self._upright(R):
+            return self._lying_cylinder(estimate)
+        bottom, dia, h, _ = self._cylinder(estimate)
+        top = bottom[2] + h
+        width = min(self.config.max_width, dia + 0.02)
+        out = self._top_down_ring(c, max(top - 0.016, 0.012), width, "top", 1.0)
+        out += self._side(c, float(np.clip(bottom[2] + 0.5 * h, self.config.min_side_height, top - 0.015)),
+                          width, "side", 0.8)
+        return out
+
+    def _rule_bottle(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        if not self._upright(R):
+            return self._lying_cylinder(estimate)
+        bottom, dia, h, _ = self._cylinder(estimate)
+        width = min(self.config.max_width, dia + 0.02)
+        out = self._side(c, float(np.clip(bottom[2] + 0.3 * h, self.config.min_side_height, bottom[2] + 0.5 * h)),
+                         width, "side", 1.0)
+        out += self._top_down_ring(c, bottom[2] + h - 0.011, 0.06, "cap", 0.7)
+        return out
+
+    def _lying_cylinder(self, estimate: ObjectEstimate) -> list[Candidate]:
+        """A can or bottle on its side: top-down across the body, fingers perpendicular to its axis."""
+        R, c, e = self._root(estimate)
+        axis = horizontal(R[:, 2])
+        dia = float(max(e[0], e[1]))
+        closing = np.cross(UP, axis)
+        out = []
+        for k, s in enumerate((0.0, -0.2, 0.2)):
+            pos = c + axis * s * e[2]
+            pos[2] = max(pos[2] + 0.3 * dia - 0.01, 0.013)
+            out.append(Candidate(tcp_pose(pos, -UP, closing), min(self.config.max_width, dia + 0.02), 0.6 - abs(s),
+                                 f"lying{k}"))
+        return out
+
+    def _rule_box(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        # The box's vertical axis is the one most aligned with world z; grasp across the narrower other.
+        up = int(np.argmax(np.abs(R[2])))
+        others = [a for a in range(3) if a != up]
+        narrow, long = sorted(others, key=lambda a: e[a])
+        top = c[2] + sum(abs(R[2, a]) * e[a] / 2 for a in range(3))
+        z = max(top - 0.02, 0.013)
+        width = min(self.config.max_width, e[narrow] + 0.025)
+        out = []
+        for k, s in enumerate((0.0, -0.25, 0.25)):
+            pos = c + R[:, long] * s * e[long]
+            pos[2] = z
+            out.append(Candidate(tcp_pose(pos, -UP, R[:, narrow]), width, 1.0 - abs(s), f"narrow{k}"))
+        if e[long] + 0.025 <= self.config.max_width:  # a cube-like box: the other side too
+            pos = c.copy()
+            pos[2] = z
+            out.append(Candidate(tcp_pose(pos, -UP, R[:, long]), min(self.config.max_width, e[long] + 0.025), 0.7,
+                                 "long"))
+        return out
+
+    def _rim(self, center: np.ndarray, radius: float, top: float, forbidden: np.ndarray | None,
+             n: int = 16) -> list[Candidate]:
+        """Top-down pinches of a rim of `radius` around `center` at height `top`, closing radially."""
+        base = self._base_xy()
+        toward_robot = horizontal(base - center)
+        out = []
+        for k in range(n):
+            a = 2 * np.pi * k / n
+            d = np.array([np.cos(a), np.sin(a), 0.0])
+            if forbidden is not None and np.dot(d, forbidden) > np.cos(np.radians(60)):
+                continue
+            pos = center + radius * d
+            pos[2] = top - 0.012
+            score = 1.0 + 0.3 * float(np.dot(d, toward_robot))
+            out.append(Candidate(tcp_pose(pos, -UP, d), 0.036, score, f"rim{k}"))
+        return out
+
+    def _rule_bowl(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        top = c[2] + e[2] / 2
+        return self._rim(c, max(e[0], e[1]) / 2 - 0.003, top, None)
+
+    def _rule_mug(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        radius = e[1] / 2
+        handle_reach = max(e[0] - e[1], 0.0)
+        body = c - R[:, 0] * handle_reach / 2
+        top = c[2] + e[2] / 2
+        return self._rim(body, radius - 0.0025, top, horizontal(R[:, 0]))
+
+    def _flat_part_grasps(self, estimate: ObjectEstimate, points: np.ndarray, fractions: tuple[float, ...],
+                          label: str) -> list[Candidate]:
+        """Top-down grasps across a flat root part's y axis at fractions of its x length (scissors)."""
+        R, c, e = self._root(estimate)
+        owner = part_points(estimate, points, margin=0.004)
+        own = points[owner == 0]
+        local = transform_points(invert_transform(estimate.T_world_part[0]), own) if len(own) else np.zeros((0, 3))
+        out = []
+        for k, f in enumerate(fractions):
+            x = -e[0] / 2 + f * e[0]
+            sl = local[np.abs(local[:, 0] - x) < 0.005] if len(local) else local
+            if len(sl) < 3:
+                continue
+            y = float(np.median(sl[:, 1]))
+            pos = transform_points(estimate.T_world_part[0], np.array([[x, y, 0.0]]))[0]
+            pos[2] = FINGER_TIP + self.config.flat_clearance
+            T = tcp_pose(pos, -UP, R[:, 1])
+            out.append(Candidate(T, 0.032, 1.0 - abs(f - 0.72), f"{label}{k}"))
+        return out
+
+    def _rule_scissors(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        # The blades run along the part's +x; the rings and shank fill its -x end.
+        return self._flat_part_grasps(estimate, points, (0.72, 0.65, 0.8, 0.58, 0.86), "blade")
+
+    def _rule_eyeglasses(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
+        R, c, e = self._root(estimate)
+        owner = part_points(estimate, points, margin=0.004)
+        local = transform_points(invert_transform(estimate.T_world_part[0]), points[owner == 0])
+        out = []
+        for k, y in enumerate((0.0, 0.02, -0.02, 0.04, -0.04)):
+            sl = local[np.abs(local[:, 1] - y) < 0.006]
+            # The lenses' plane: the frame's front, whatever the hinge blocks add behind it.
+            x = float(np.median(sl[:, 0])) if len(sl) >= 3 else e[0] / 2 - 0.003
+            top = float(sl[:, 2].max()) if len(sl) >= 3 else e[2] / 2
+            pos = transform_points(estimate.T_world_part[0], np.array([[x, y, top - 0.011]]))[0]
+            pos[2] = max(pos[2], FINGER_TIP + self.config.table_clearance + 0.002)
+            out.append(Candidate(tcp_pose(pos, -UP, R[:, 0]), 0.04, 1.0 - 5 * abs(y), f"frame{k}"))
+        return out
+
+    # Open tasks -------------------------------------------------------------------------------
+
+    def _handle(self, estimate: ObjectEstimate, points: np.ndarray, part: int) -> tuple[np.ndarray, float] | None:
+        """Handle centre in the part's frame from points standing out of its front (+x), and its y spread."""
+        owner = part_points(estimate, points, margin=0.01)
+        own = points[owner == part]
+        if len(own) < 10:
+            return None
+        local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+        x_max = float(local[:, 0].max())
+        front = local[local[:, 0] > x_max - 0.012]
+        if len(front) < 3:
+            return None
+        spread = float(np.percentile(front[:, 1], 95) - np.percentile(front[:, 1], 5))
+        return np.array([x_max, float(np.median(front[:, 1])), float(np.median(front[:, 2]))]), spread
+
+    def _front_handle_grasp(self, estimate: ObjectEstimate, points: np.ndarray, part: int, fallback_z: float,
+                            label: str) -> list[Candidate]:
+        R, c, e = self._root(estimate, part)
+        found = self._handle(estimate, points, part)
+        if found is not None:
+            h, spread = found
+            knob = spread < 0.045
+            h = h - np.array([0.0045 if knob else 0.0065, 0.0, 0.0])
+            width = 0.06 if knob else 0.045
+        else:  # no points on the front: the category's typical handle place
+            h = np.array([e[0] / 2 - 0.007, 0.0, fallback_z])
+            width = 0.06
+        pos = transform_points(estimate.T_world_part[part], h[None])[0]
+        out = []
+        for k, roll in enumerate((0.0,)):
+            T = tcp_pose(pos, -R[:, 0], R[:, 2])
+            out.append(Candidate(T, width, 1.0, f"{label}{k}", part))
+        return out
+
+    def _rule_drawer(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
+        part = get_category("drawer").joints[joint].child
+        e = estimate.extents[part]
+        return self._front_handle_grasp(estimate, points, part, -e[2] / 2 + 0.575 * e[2], "handle")
+
+    def _rule_dishwasher(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
+        part = get_category("dishwasher").joints[joint].child
+        e = estimate.extents[part]
+        return self._front_handle_grasp(estimate, points, part, e[2] / 2 - 0.05, "handle")
+
+    def _rule_laptop(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
+        part = get_category("laptop").joints[joint].child
+        R, c, e = self._root(estimate, part)
+        out = []
+        for k, y in enumerate((0.0, 0.05, -0.05)):
+            pos = transform_points(estimate.T_world_part[part], np.array([[e[0] / 2 + 0.003, y, 0.0]]))[0]
+            T = tcp_pose(pos, -R[:, 0], R[:, 2])
+            out.append(Candidate(T, 0.034, 1.0 - abs(y), f"edge{k}", part))
+        return out
+
+    # Choosing and checking --------------------------------------------------------------------
+
+    def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None
+                ) -> GraspPlan | PlanFailure:
+        cfg = self.config
+        ctl = self.controller
+        q_now = ctl.robot.joint_positions()
+        # Screen: IK of every grasp and its twin (turned by pi about the approach) in one batch.
+        poses = []
+        for c in candidates:
+            poses += [c.T_world_tcp, flipped(c.T_world_tcp)]
+        res = ctl.solve_ik(np.stack(poses), q_seed=q_now, num_restarts=cfg.ik_restarts)
+        options = []
+        for i, c in enumerate(candidates):
+            for twin in (0, 1):
+                k = 2 * i + twin
+                if res.success[k]:
+                    dist = float(np.linalg.norm(res.q[k] - q_now))
+                    options.append((c.score - 0.02 * dist, i, twin, res.q[k]))
+        if not options:
+            best = int(np.argmin(res.pos_err))
+            return PlanFailure(Reason.NO_GRASP, f"none of {len(candidates)} candidates is reachable "
+                                                f"(best {res.pos_err[best] * 1000:.0f} mm off)")
+        options.sort(key=lambda o: -o[0])
+        last: PlanFailure | None = None
+        for _, i, twin, q_grasp in options[: cfg.max_checked]:
+            c = candidates[i]
+            T = c.T_world_tcp if twin == 0 else flipped(c.T_world_tcp)
+            c = Candidate(T, c.width, c.score, c.label, c.part)
+            checked = self._check_paths(c, q_grasp, estimate, joint)
+            if isinstance(checked, GraspPlan):
+                return checked
+            last = checked
+        assert last is not None
+        return last
+
+    def _check_paths(self, c: Candidate, q_grasp: np.ndarray, estimate: ObjectEstimate, joint: int | None
+                     ) -> GraspPlan | PlanFailure:
+        cfg = self.config
+        ctl = self.controller
+        T_pre = retreat(c.T_world_tcp, cfg.pregrasp_distance)
+        res = ctl.solve_ik(T_pre, q_seed=q_grasp, num_restarts=0)
+        if not res.success[0]:
+            return PlanFailure(Reason.IK_FAILURE, f"{c.label}: pre-grasp not reachable")
+        q_pre = res.q[0]
+        path, failure = ctl.plan_linear(c.T_world_tcp, q_start=q_pre)
+        if failure is not None:
+            return PlanFailure(failure.reason, f"{c.label} approach: {failure.detail}")
+        q_at = path[-1]
+        phases = [
+            Phase("open", PhaseKind.OPEN, width=c.width),
+            Phase("pregrasp", PhaseKind.MOVE, T_world_tcp=T_pre),
+            Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp),
+            Phase("close", PhaseKind.CLOSE),
+        ]
+        T_part_tcp = invert_transform(estimate.T_world_part[c.part]) @ c.T_world_tcp
+        grasp = Grasp(c.T_world_tcp, c.width, c.score)
+        if self.spec.task == "pick":
+            T_lift = raised(c.T_world_tcp, cfg.lift_height)
+            _, failure = ctl.plan_linear(T_lift, q_start=q_at)
+            if failure is not None:
+                return PlanFailure(failure.reason, f"{c.label} lift: {failure.detail}")
+            phases += [Phase("lift", PhaseKind.LINEAR, T_world_tcp=T_lift),
+                       Phase("hold", PhaseKind.HOLD, duration=cfg.hold_time)]
+            return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp,
+                             table_contact=c.label.startswith(FLAT_LABELS))
+        target = self.target_state(estimate, joint)
+        waypoints = self.actuation_waypoints(c.T_world_tcp, estimate, joint, target)
+        q = q_at
+        for k, T in enumerate(waypoints):
+            path, failure = ctl.plan_linear(T, q_start=q)
+            if failure is not None:
+                return PlanFailure(failure.reason, f"{c.label} actuation segment {k}: {failure.detail}")
+            q = path[-1]
+        return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target)
+
+    # Actuation --------------------------------------------------------------------------------
+
+    def target_state(self, estimate: ObjectEstimate, joint: int) -> float:
+        """The joint state to drive to: past the success threshold by a margin, inside the limit."""
+        cfg = self.config
+        j = self.spec.joints[joint]
+        state = float(estimate.joint_state[joint])
+        remaining = max(j.upper - state, 0.0)
+        revolute = j.type == "revolute"
+        need = max(cfg.open_fraction * remaining, cfg.min_open_revolute if revolute else cfg.min_open_prismatic)
+        margin = cfg.open_margin_revolute if revolute else cfg.open_margin_prismatic
+        return float(min(state + need + margin, j.upper - (0.03 if revolute else 0.008)))
+
+    def actuation_waypoints(self, T_world_tcp: np.ndarray, estimate: ObjectEstimate, joint: int, target: float
+                            ) -> list[np.ndarray]:
+        """TCP poses from `T_world_tcp` that move the grasped part along the estimated joint to `target`."""
+        cfg = self.config
+        typ = estimate.joint_type[joint]
+        axis, origin = estimate.joint_axis[joint], estimate.joint_origin[joint]
+        delta = target - float(estimate.joint_state[joint])
+        if delta <= 0:
+            return []
+        step = cfg.arc_step if typ == "revolute" else cfg.line_step
+        n = max(1, int(np.ceil(delta / step)))
+        out = []
+        for k in range(1, n + 1):
+            out.append(joint_motion(typ, axis, origin, delta * k / n) @ T_world_tcp)
+        return out
+
+
+def joint_motion(joint_type: str, axis: np.ndarray, origin: np.ndarray, amount: float) -> np.ndarray:
+    """(4, 4) world motion of a part turned (radians) or slid (metres) by `amount` about a joint line."""
+    axis = np.asarray(axis, dtype=np.float64)
+    if joint_type == "revolute":
+        R = axis_angle_to_matrix(axis / np.linalg.norm(axis), amount)
+        return make_transform(R, origin - R @ origin)
+    return make_transform(np.eye(3), axis / np.linalg.norm(axis) * amount)
+
+
+__all__ = ["GraspPlanner", "PlannerConfig", "Candidate", "GraspPlan", "PlanFailure", "tcp_pose", "joint_motion",
+           "finger_collisions", "lowest_finger_z", "part_points"]

@@ -1,0 +1,245 @@
+"""An episode's scene: the sim World with a Panda on the table, one seeded object and a camera.
+
+World frame (sim.world): z up, table top at z = 0, the robot stands at negative x and looks
+towards +x. Placement rules per task:
+- pick (rigid, scissors, eyeglasses): any yaw, anywhere in a patch in front of the robot;
+- open (laptop, drawer, dishwasher): the object's front (+x canonical) faces the robot (yaw about
+  pi with a small random offset), its front at a set distance from the robot base, its joints a
+  little open at most.
+Everything random comes from `make_rng("episode", category, seed)`, so a seed fixes the scene.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from grasping.robot import Panda, PandaConfig
+from sim.bullet import pybullet
+from sim.camera import Camera, CameraConfig, RenderResult
+from sim.categories import CategorySpec, Instance, build_instance, get_category, instance_ids
+from sim.geometry import look_at, transform_points
+from sim.seeding import make_rng
+from sim.world import World, WorldConfig
+
+DEFAULT_CACHE_DIR = Path("data") / "objects"
+
+
+def default_cache_dir() -> Path:
+    """Where episode instances are built: $FLOW6D_OBJECTS, else ./data/objects."""
+    return Path(os.environ.get("FLOW6D_OBJECTS", DEFAULT_CACHE_DIR))
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Robot mounting, object placement and camera of an episode (metres, radians, degrees)."""
+
+    # Robot: from x = -0.45 a grid of top-down picks 0.4 to 0.6 m ahead all reach (grasping tests).
+    robot_base: tuple[float, float, float] = (-0.45, 0.0, 0.0)
+    # Objects are drawn from the test split's first `num_instances` ids (never seen in training).
+    split: str = "test"
+    num_instances: int = 1000
+    # Pick: object centre ranges (world) and any yaw.
+    pick_x_range: tuple[float, float] = (0.0, 0.12)
+    pick_y_range: tuple[float, float] = (-0.15, 0.15)
+    # Open: x of the object's front face (the side facing the robot), y of its centre, the yaw
+    # offset from facing the robot exactly, and the initial opening as a fraction of the range.
+    open_front_x_range: tuple[float, float] = (-0.08, -0.02)
+    open_y_range: tuple[float, float] = (-0.08, 0.08)
+    open_yaw_jitter: float = 0.15
+    open_initial_fraction: tuple[float, float] = (0.0, 0.08)
+    # Laptop lids start slightly open, so a fingertip can get under the front edge.
+    laptop_initial_range: tuple[float, float] = (0.25, 0.45)
+    # Eyeglasses start with their temples open (as worn): folded flat they cannot stand upright.
+    eyeglasses_initial_range: tuple[float, float] = (1.3, 1.65)
+    # Seconds of physics after placement, so the object rests before the first observation.
+    settle_time: float = 0.5
+    # Camera: looks at the object from above the robot's left shoulder.
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    # Distance: `camera_distance_per_size` times the object's box diagonal, clipped to the range
+    # the estimators were trained on (sim.camera.CameraConfig: 0.45 to 0.9 m).
+    camera_distance_per_size: float = 2.5
+    camera_distance_range: tuple[float, float] = (0.5, 0.9)
+    camera_elevation_deg: float = 50.0
+    camera_azimuth_deg: float = 140.0  # from +x world about z: 180 would be straight from the robot
+    camera_jitter_deg: float = 5.0
+    solver_iterations: int = 150
+    # Joint friction (N m or N) per category, as a zero-velocity motor with this force cap. The
+    # generated URDFs have none (pybullet ignores <dynamics friction>), so a laptop lid falls
+    # shut under its own weight; a real hinge holds it. Stand-in until sim.categories adds it.
+    joint_friction: tuple[tuple[str, float], ...] = (("laptop", 1.0),)
+    cache_dir: str | None = None  # None: default_cache_dir()
+
+    def __post_init__(self) -> None:
+        if self.settle_time < 0 or not 0 < self.camera_distance_range[0] <= self.camera_distance_range[1]:
+            raise ValueError(f"settle_time must be >= 0 and 0 < camera_distance_range low <= high. Got "
+                             f"{self.settle_time}, {self.camera_distance_range}.")
+        if self.num_instances < 1:
+            raise ValueError(f"num_instances must be >= 1. Got {self.num_instances}.")
+
+
+@dataclass(frozen=True)
+class TruthSnapshot:
+    """Simulator ground truth at one instant, world frame (what the oracle reads).
+
+    Attributes:
+        T_world_part: (P, 4, 4) part box frames. extents: (P, 3) part box sizes.
+        joint_type: (J,) names. joint_axis, joint_origin: (J, 3) world. joint_state: (J,).
+    """
+
+    T_world_part: np.ndarray
+    extents: np.ndarray
+    joint_type: tuple[str, ...]
+    joint_axis: np.ndarray
+    joint_origin: np.ndarray
+    joint_state: np.ndarray
+
+
+class EpisodeScene:
+    """One episode's world, robot, camera and object; built by `build_scene`.
+
+    Attributes:
+        world: the sim World (owns the client). robot: the Panda in it. camera: the depth camera.
+        spec, instance: the object's category and instance. task: "pick" or "open".
+        T_world_cam: (4, 4) the camera viewpoint (fixed for the episode).
+        target_joint: the joint an open task must open (drawer: the seed's drawer), else None.
+        rng: the episode's RNG (noise, IK restarts, disturbance), derived from the seed.
+    """
+
+    def __init__(self, world: World, robot: Panda, camera: Camera, spec: CategorySpec, instance: Instance,
+                 T_world_cam: np.ndarray, target_joint: int | None, rng: np.random.Generator,
+                 config: SceneConfig):
+        self.world = world
+        self.robot = robot
+        self.camera = camera
+        self.spec = spec
+        self.instance = instance
+        self.task = spec.task
+        self.T_world_cam = T_world_cam
+        self.target_joint = target_joint
+        self.rng = rng
+        self.config = config
+
+    @property
+    def client(self):
+        return self.world.client
+
+    @property
+    def body_id(self) -> int:
+        return self.world.object.body_id
+
+    def close(self) -> None:
+        self.world.close()
+
+    def render(self) -> RenderResult:
+        return self.camera.render(self.client, self.T_world_cam)
+
+    def truth(self) -> TruthSnapshot:
+        axes, origins, states = self.world.joint_params()
+        return TruthSnapshot(
+            T_world_part=self.world.part_poses(),
+            extents=np.asarray(self.instance.part_extents, dtype=np.float64),
+            joint_type=tuple(self.instance.joint_types),
+            joint_axis=axes, joint_origin=origins, joint_state=states,
+        )
+
+    def object_tilt_deg(self) -> float:
+        """Angle between the root part's up axis and world z."""
+        z = self.world.object_pose()[:3, 2]
+        return float(np.degrees(np.arccos(np.clip(z[2], -1.0, 1.0))))
+
+    def object_bottom(self) -> float:
+        """Lowest world z of the object (its AABB)."""
+        return float(self.world.object_aabb()[0][2])
+
+    def points_world(self, points_cam: np.ndarray) -> np.ndarray:
+        return transform_points(self.T_world_cam, points_cam)
+
+    def __enter__(self) -> "EpisodeScene":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def pick_instance(category: str, rng: np.random.Generator, config: SceneConfig) -> int:
+    ids = instance_ids(config.split, config.num_instances)
+    return int(ids[int(rng.integers(len(ids)))])
+
+
+def build_scene(category: str, seed: int, config: SceneConfig | None = None, instance: Instance | None = None
+                ) -> EpisodeScene:
+    """The scene of episode (`category`, `seed`); raises ValueError for an unknown category.
+
+    Args:
+        category: a `sim.categories` name.
+        seed: the episode seed; it chooses the instance, pose, joint states, camera jitter.
+        config: placement and camera.
+        instance: use this instance instead of the seed's (e.g. a user object).
+    """
+    cfg = config if config is not None else SceneConfig()
+    spec = get_category(category)
+    rng = make_rng("episode", category, int(seed))
+    if instance is None:
+        cache = Path(cfg.cache_dir) if cfg.cache_dir is not None else default_cache_dir()
+        instance = build_instance(category, pick_instance(category, rng, cfg), cache)
+    world = World(WorldConfig())
+    try:
+        world.client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations)
+        body = world.load_object(instance)
+        friction = dict(cfg.joint_friction).get(category, 0.0)
+        for j in body.joint_ids if friction > 0 else ():
+            world.client.setJointMotorControl2(body.body_id, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
+                                               force=friction)
+        target_joint = _place(world, spec, instance, rng, cfg)
+        robot = Panda(world.client, PandaConfig(base_position=cfg.robot_base))
+        for _ in range(int(round(cfg.settle_time / world.config.time_step))):
+            world.client.stepSimulation()
+        camera = Camera(cfg.camera)
+        T_world_cam = _viewpoint(world, rng, cfg)
+    except Exception:
+        world.close()
+        raise
+    return EpisodeScene(world, robot, camera, spec, instance, T_world_cam, target_joint, rng, cfg)
+
+
+def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Generator, cfg: SceneConfig
+           ) -> int | None:
+    """Pose and joint states by the task's rule; returns the joint an open task must open."""
+    limits = inst.joint_limits.reshape(-1, 2)
+    if spec.task == "pick":
+        states = rng.uniform(limits[:, 0], limits[:, 1]) if spec.num_joints else np.zeros(0)
+        if spec.name == "eyeglasses":
+            states = rng.uniform(*cfg.eyeglasses_initial_range, size=spec.num_joints)
+        world.set_joint_states(states)
+        xy = np.array([rng.uniform(*cfg.pick_x_range), rng.uniform(*cfg.pick_y_range)])
+        world.rest_on_table(xy, rng.uniform(-np.pi, np.pi))
+        return None
+    target = int(rng.integers(spec.num_joints))
+    span = limits[:, 1] - limits[:, 0]
+    states = limits[:, 0] + span * rng.uniform(*cfg.open_initial_fraction, size=spec.num_joints)
+    if spec.name == "laptop":
+        states[:] = rng.uniform(*cfg.laptop_initial_range, size=spec.num_joints)
+    world.set_joint_states(states)
+    yaw = np.pi + rng.uniform(-cfg.open_yaw_jitter, cfg.open_yaw_jitter)
+    # Front face at the drawn x: the canonical +x half-extent, turned by the yaw, points at -x.
+    half = inst.extents / 2
+    reach_x = abs(np.cos(yaw)) * half[0] + abs(np.sin(yaw)) * half[1]
+    xy = np.array([rng.uniform(*cfg.open_front_x_range) + reach_x, rng.uniform(*cfg.open_y_range)])
+    world.rest_on_table(xy, yaw)
+    return target
+
+
+def _viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
+    lo, hi = world.object_aabb()
+    target = (lo + hi) / 2
+    az = np.radians(cfg.camera_azimuth_deg + rng.uniform(-1, 1) * cfg.camera_jitter_deg)
+    el = np.radians(cfg.camera_elevation_deg + rng.uniform(-1, 1) * cfg.camera_jitter_deg)
+    dist = float(np.clip(cfg.camera_distance_per_size * np.linalg.norm(hi - lo), *cfg.camera_distance_range))
+    eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return look_at(eye, target)
+
+
+__all__ = ["SceneConfig", "EpisodeScene", "TruthSnapshot", "build_scene", "default_cache_dir"]
