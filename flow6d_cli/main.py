@@ -5,9 +5,9 @@ import argparse
 import os
 import sys
 
-from flow6d_cli import generate
+from flow6d_cli import evaluate, generate, train
 
-SUBCOMMANDS = (generate,)
+SUBCOMMANDS = (generate, train, evaluate)
 
 
 class CommandError(Exception):

@@ -259,13 +259,20 @@ class _Episode:
     def _execute(self, plan: GraspPlan) -> tuple[Reason, str]:
         phases = {p.name: p for p in plan.plan.phases}
         table = self.scene.world.table_id
-        for name in ("open", "pregrasp", "approach", "close"):
+        for name in [p.name for p in plan.plan.phases if p.name in ("open", "staging", "pregrasp", "approach", "close")]:
             # Flat objects are pinched with the fingertips brushing the table: allowed from the approach on.
             if name == "approach" and plan.table_contact:
                 self.ctl.forbidden_bodies.discard(table)
-            result = self._phase(phases[name])
+            phase = phases[name]
+            if phase.kind is PhaseKind.MOVE and plan.q_first is not None:
+                result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
+                if not result.ok:
+                    result.detail = f"phase {name!r}: {result.detail}"
+                _call(self.observer, "on_phase", name, result)
+            else:
+                result = self._phase(phase)
             if not result.ok:
-                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("pregrasp", "approach"):
+                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("staging", "pregrasp", "approach"):
                     raise _Replan(result.detail, exclude=plan.candidate.label)
                 raise _Stop(result.reason, result.detail)
             if name == "pregrasp":
@@ -279,7 +286,7 @@ class _Episode:
         link = None
         if self.scene.task == "open":
             link = self.scene.world.object.part_links[plan.candidate.part]
-        if not self.scene.robot.grasped(body, link):
+        if not plan.push and not self.scene.robot.grasped(body, link):
             raise _Replan(f"grasp {plan.candidate.label} closed on nothing (width {self.scene.robot.width() * 1000:.0f} mm)",
                           exclude=plan.candidate.label)
         if self.scene.task == "pick":
@@ -289,11 +296,11 @@ class _Episode:
         return self._actuate(plan)
 
     def _back_off(self) -> None:
-        """After an abandoned grasp: open, and rise straight up out of the way (best effort)."""
+        """After an abandoned grasp: open, and back off along the approach axis (best effort)."""
         self.ctl.forbidden_bodies.discard(self.scene.world.table_id)
         self.ctl.open_gripper()
         T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
-        self.ctl.move_linear(raised(T, 0.08))
+        self.ctl.move_linear(retreat(T, 0.08))
         self.ctl.forbidden_bodies.add(self.scene.world.table_id)
 
     # Pick -------------------------------------------------------------------------------------
@@ -341,13 +348,15 @@ class _Episode:
             if todo <= 0.25 * step:
                 break
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
+            if plan.push:  # nothing holds the part to the hand: follow the part as now estimated
+                T_now = west.T_world_part[plan.candidate.part] @ plan.T_part_tcp
             T_next = joint_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo)) @ T_now
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:
                 failure = (result.reason, f"actuation segment {k}: {result.detail}")
                 break
-            if not robot.grasped(body, link):
+            if not plan.push and not robot.grasped(body, link):
                 failure = (Reason.SLIP, f"the handle left the fingers in actuation segment {k}")
                 break
         else:

@@ -44,6 +44,8 @@ HAND_FRONT = 0.037  # the hand's face lies this far behind the TCP
 
 UP = np.array([0.0, 0.0, 1.0])
 FLAT_LABELS = ("blade",)
+PUSH_LABELS = ("lift",)  # the part is pushed by the closed fingers, not grasped
+STAGED = ("drawer", "dishwasher")  # tall fronts: reach the pre-grasp by a straight line from further back
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,7 @@ class PlannerConfig:
     flat_clearance: float = 0.0012
     min_side_height: float = 0.045  # side grasps: TCP height so the hand clears the table
     max_width: float = MAX_WIDTH - 0.004
-    ik_restarts: int = 4  # random IK restarts per candidate when screening reachability
+    ik_restarts: int = 8  # random IK restarts per candidate when screening reachability
     max_checked: int = 6  # candidates whose full paths are checked before giving up
     # Open tasks: the joint is driven to state + max(open_fraction * remaining, min_open) + margin.
     open_fraction: float = 0.5
@@ -69,6 +71,9 @@ class PlannerConfig:
     arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
     line_step: float = 0.03
     retreat_distance: float = 0.08
+    # Open tasks: a free motion goes to this much further back, then a straight line to the
+    # pre-grasp, so the arm never swings into the cabinet on its way.
+    staging_distance: float = 0.10
 
 
 @dataclass(frozen=True)
@@ -95,7 +100,7 @@ class GraspPlan:
     Attributes:
         plan: the phases up to and including close (pick: then lift and hold).
         candidate: the chosen grasp.
-        q_grasp: (7,) joints at the grasp. T_object_tcp: (4, 4) the grasp in the frame of the part
+        q_grasp: (7,) joints at the grasp. T_part_tcp: (4, 4) the grasp in the frame of the part
             it holds (from the estimate), to tell whether a new estimate moved the target.
         target_state: open tasks: the joint state to reach. joint: the joint to drive.
     """
@@ -106,7 +111,9 @@ class GraspPlan:
     T_part_tcp: np.ndarray
     joint: int | None = None
     target_state: float | None = None
+    q_first: np.ndarray | None = None  # (7,) joints of the free motion's goal, as checked
     table_contact: bool = False  # the fingertips may brush the table (flat objects)
+    push: bool = False  # the fingers push the part (closed), rather than grasp it
 
 
 def tcp_pose(position: np.ndarray, approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
@@ -435,21 +442,28 @@ class GraspPlanner:
 
     def _front_handle_grasp(self, estimate: ObjectEstimate, points: np.ndarray, part: int, fallback_z: float,
                             label: str) -> list[Candidate]:
+        """Grasps of a handle on the part's front, centred across it (drawer and door handles are).
+
+        The fingers close across the handle's horizontal bar (or knob), so the approach may pitch
+        about the bar's axis; the arm reaches low handles best level and handles near its
+        shoulder height from above or below.
+        """
         R, c, e = self._root(estimate, part)
         found = self._handle(estimate, points, part)
         if found is not None:
             h, spread = found
             knob = spread < 0.045
-            h = h - np.array([0.0045 if knob else 0.0065, 0.0, 0.0])
+            h = np.array([h[0] - (0.0045 if knob else 0.0065), 0.0, h[2]])
             width = 0.06 if knob else 0.045
         else:  # no points on the front: the category's typical handle place
             h = np.array([e[0] / 2 - 0.007, 0.0, fallback_z])
             width = 0.06
         pos = transform_points(estimate.T_world_part[part], h[None])[0]
         out = []
-        for k, roll in enumerate((0.0,)):
-            T = tcp_pose(pos, -R[:, 0], R[:, 2])
-            out.append(Candidate(T, width, 1.0, f"{label}{k}", part))
+        for k, deg in enumerate((0.0, 20.0, -20.0, 40.0, -40.0)):
+            Rp = axis_angle_to_matrix(R[:, 1], np.radians(deg))
+            T = tcp_pose(pos, Rp @ -R[:, 0], Rp @ R[:, 2])
+            out.append(Candidate(T, width, 1.0 - 0.003 * abs(deg), f"{label}{k}", part))
         return out
 
     def _rule_drawer(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
@@ -463,34 +477,62 @@ class GraspPlanner:
         return self._front_handle_grasp(estimate, points, part, e[2] / 2 - 0.05, "handle")
 
     def _rule_laptop(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
+        """Lift the lid from below: closed fingers slid flat under its front edge, then the arc.
+
+        A pinch of the edge would need the hand's 20 cm along the closing axis to stand across
+        the lid, below the table for a lid a few centimetres up; the fingertips fit under it.
+        The TCP frame's x is the lid's normal, so the fingers' top faces sit just under the lid.
+        """
         part = get_category("laptop").joints[joint].child
         R, c, e = self._root(estimate, part)
         out = []
         for k, y in enumerate((0.0, 0.05, -0.05)):
-            pos = transform_points(estimate.T_world_part[part], np.array([[e[0] / 2 + 0.003, y, 0.0]]))[0]
-            T = tcp_pose(pos, -R[:, 0], R[:, 2])
-            out.append(Candidate(T, 0.034, 1.0 - abs(y), f"edge{k}", part))
+            local = np.array([[e[0] / 2 - 0.012, y, -e[2] / 2 - FINGER_HALF_X - 0.002]])
+            pos = transform_points(estimate.T_world_part[part], local)[0]
+            T = tcp_pose(pos, -R[:, 0], R[:, 1])
+            out.append(Candidate(T, 0.0, 1.0 - abs(y), f"lift{k}", part))
         return out
 
     # Choosing and checking --------------------------------------------------------------------
+
+    def posture_cost(self, q: np.ndarray) -> np.ndarray:
+        """(..., 7) -> (...): low for relaxed configurations, steep near joint limits.
+
+        The IK returns whichever branch converged; a wrist or elbow at its limit reaches the grasp
+        but cannot follow a line or an arc from it, so solutions are ranked by posture.
+        """
+        ik = self.controller.ik
+        mid, half = (ik.upper + ik.lower) / 2, (ik.upper - ik.lower) / 2
+        u = (np.asarray(q) - mid) / half
+        home = self.controller.robot.home_q
+        return np.sum(u**8, axis=-1) + 0.05 * np.sum((np.asarray(q) - home) ** 2, axis=-1)
 
     def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None
                 ) -> GraspPlan | PlanFailure:
         cfg = self.config
         ctl = self.controller
-        q_now = ctl.robot.joint_positions()
-        # Screen: IK of every grasp and its twin (turned by pi about the approach) in one batch.
+        home = ctl.robot.home_q
+        # Screen: IK of every grasp and its twin (turned by pi about the approach) in one batch,
+        # from the relaxed home posture plus random restarts; keep the two best-postured branches.
         poses = []
         for c in candidates:
             poses += [c.T_world_tcp, flipped(c.T_world_tcp)]
-        res = ctl.solve_ik(np.stack(poses), q_seed=q_now, num_restarts=cfg.ik_restarts)
+        res = ctl.solve_ik(np.stack(poses), q_seed=home, num_restarts=cfg.ik_restarts)
         options = []
         for i, c in enumerate(candidates):
             for twin in (0, 1):
                 k = 2 * i + twin
-                if res.success[k]:
-                    dist = float(np.linalg.norm(res.q[k] - q_now))
-                    options.append((c.score - 0.02 * dist, i, twin, res.q[k]))
+                qs = res.all_q[k][res.all_success[k]]
+                if len(qs) == 0:
+                    continue
+                cost = self.posture_cost(qs)
+                kept: list[np.ndarray] = []
+                for m in np.argsort(cost):
+                    if all(np.abs(qs[m] - q).max() > 0.3 for q in kept):
+                        kept.append(qs[m])
+                        options.append((c.score - 0.05 * float(cost[m]), i, twin, qs[m]))
+                    if len(kept) == 2:
+                        break
         if not options:
             best = int(np.argmin(res.pos_err))
             return PlanFailure(Reason.NO_GRASP, f"none of {len(candidates)} candidates is reachable "
@@ -513,20 +555,31 @@ class GraspPlanner:
         cfg = self.config
         ctl = self.controller
         T_pre = retreat(c.T_world_tcp, cfg.pregrasp_distance)
-        res = ctl.solve_ik(T_pre, q_seed=q_grasp, num_restarts=0)
+        staged = self.category in STAGED
+        T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
+        res = ctl.solve_ik(T_first, q_seed=q_grasp, num_restarts=0)
         if not res.success[0]:
-            return PlanFailure(Reason.IK_FAILURE, f"{c.label}: pre-grasp not reachable")
-        q_pre = res.q[0]
-        path, failure = ctl.plan_linear(c.T_world_tcp, q_start=q_pre)
+            return PlanFailure(Reason.IK_FAILURE, f"{c.label}: {'staging' if staged else 'pre-grasp'} pose not reachable")
+        q = res.q[0]
+        q_first = q.copy()
+        phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
+        if staged:
+            phases.append(Phase("staging", PhaseKind.MOVE, T_world_tcp=T_first))
+            path, failure = ctl.plan_linear(T_pre, q_start=q)
+            if failure is not None:
+                return PlanFailure(failure.reason, f"{c.label} to the pre-grasp: {failure.detail}")
+            q = path[-1]
+            phases.append(Phase("pregrasp", PhaseKind.LINEAR, T_world_tcp=T_pre))
+        else:
+            phases.append(Phase("pregrasp", PhaseKind.MOVE, T_world_tcp=T_pre))
+        path, failure = ctl.plan_linear(c.T_world_tcp, q_start=q)
         if failure is not None:
             return PlanFailure(failure.reason, f"{c.label} approach: {failure.detail}")
         q_at = path[-1]
-        phases = [
-            Phase("open", PhaseKind.OPEN, width=c.width),
-            Phase("pregrasp", PhaseKind.MOVE, T_world_tcp=T_pre),
-            Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp),
-            Phase("close", PhaseKind.CLOSE),
-        ]
+        push = c.label.startswith(PUSH_LABELS)
+        phases.append(Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp))
+        if not push:
+            phases.append(Phase("close", PhaseKind.CLOSE))
         T_part_tcp = invert_transform(estimate.T_world_part[c.part]) @ c.T_world_tcp
         grasp = Grasp(c.T_world_tcp, c.width, c.score)
         if self.spec.task == "pick":
@@ -536,7 +589,7 @@ class GraspPlanner:
                 return PlanFailure(failure.reason, f"{c.label} lift: {failure.detail}")
             phases += [Phase("lift", PhaseKind.LINEAR, T_world_tcp=T_lift),
                        Phase("hold", PhaseKind.HOLD, duration=cfg.hold_time)]
-            return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp,
+            return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, q_first=q_first,
                              table_contact=c.label.startswith(FLAT_LABELS))
         target = self.target_state(estimate, joint)
         waypoints = self.actuation_waypoints(c.T_world_tcp, estimate, joint, target)
@@ -546,7 +599,7 @@ class GraspPlanner:
             if failure is not None:
                 return PlanFailure(failure.reason, f"{c.label} actuation segment {k}: {failure.detail}")
             q = path[-1]
-        return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target)
+        return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target, q_first=q_first, push=push)
 
     # Actuation --------------------------------------------------------------------------------
 

@@ -46,10 +46,14 @@ class SceneConfig:
     pick_y_range: tuple[float, float] = (-0.15, 0.15)
     # Open: x of the object's front face (the side facing the robot), y of its centre, the yaw
     # offset from facing the robot exactly, and the initial opening as a fraction of the range.
-    open_front_x_range: tuple[float, float] = (-0.08, -0.02)
+    open_front_x_range: tuple[float, float] = (0.04, 0.10)
+    # Per-category overrides: a laptop's lid edge is reached low and near, then moves away.
+    open_front_x_overrides: tuple[tuple[str, tuple[float, float]], ...] = (("laptop", (-0.02, 0.04)),)
     open_y_range: tuple[float, float] = (-0.08, 0.08)
     open_yaw_jitter: float = 0.15
     open_initial_fraction: tuple[float, float] = (0.0, 0.08)
+    # Drawers whose handle sits lower than this are not chosen (see _target_joint).
+    min_handle_height: float = 0.12
     # Laptop lids start slightly open, so a fingertip can get under the front edge.
     laptop_initial_range: tuple[float, float] = (0.25, 0.45)
     # Eyeglasses start with their temples open (as worn): folded flat they cannot stand upright.
@@ -66,10 +70,12 @@ class SceneConfig:
     camera_azimuth_deg: float = 140.0  # from +x world about z: 180 would be straight from the robot
     camera_jitter_deg: float = 5.0
     solver_iterations: int = 150
-    # Joint friction (N m or N) per category, as a zero-velocity motor with this force cap. The
-    # generated URDFs have none (pybullet ignores <dynamics friction>), so a laptop lid falls
-    # shut under its own weight; a real hinge holds it. Stand-in until sim.categories adds it.
-    joint_friction: tuple[tuple[str, float], ...] = (("laptop", 1.0),)
+    # Hinge friction per category, as a multiple of the child part's largest gravity torque about
+    # the hinge, applied as a zero-velocity motor with that torque cap. The generated URDFs have
+    # none (pybullet ignores <dynamics friction>), so a laptop lid falls shut under its own
+    # weight; a real hinge holds it at any angle. The torque is also kept below what would tip
+    # the base over its back edge when the lid is lifted. Stand-in until sim.categories has it.
+    joint_friction: tuple[tuple[str, float], ...] = (("laptop", 1.1),)
     cache_dir: str | None = None  # None: default_cache_dir()
 
     def __post_init__(self) -> None:
@@ -189,12 +195,13 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
     try:
         world.client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations)
         body = world.load_object(instance)
-        friction = dict(cfg.joint_friction).get(category, 0.0)
-        for j in body.joint_ids if friction > 0 else ():
-            world.client.setJointMotorControl2(body.body_id, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
-                                               force=friction)
+        factor = dict(cfg.joint_friction).get(category, 0.0)
+        if factor > 0:
+            _add_hinge_friction(world, factor)
         target_joint = _place(world, spec, instance, rng, cfg)
-        robot = Panda(world.client, PandaConfig(base_position=cfg.robot_base))
+        # Open tasks grasp handles fixed to a heavy body: coupled fingers would stop as soon as one
+        # touches an off-centre handle, so each finger closes on its own there.
+        robot = Panda(world.client, PandaConfig(base_position=cfg.robot_base, couple_fingers=spec.task == "pick"))
         for _ in range(int(round(cfg.settle_time / world.config.time_step))):
             world.client.stepSimulation()
         camera = Camera(cfg.camera)
@@ -203,6 +210,32 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
         world.close()
         raise
     return EpisodeScene(world, robot, camera, spec, instance, T_world_cam, target_joint, rng, cfg)
+
+
+def _add_hinge_friction(world: World, factor: float) -> None:
+    """Friction on every revolute joint: `factor` times the child's gravity torque at rest, capped.
+
+    Lifting the child against friction and gravity must not tip the root part over: that takes
+    the root's own gravity torque, so the friction stays below the mean of the two.
+    """
+    c, obj = world.client, world.object
+    world.set_joint_states(np.zeros(len(obj.joint_ids)))
+    world.set_object_pose(np.eye(4))
+    axes, origins, _ = world.joint_params()
+    root_mass = c.getDynamicsInfo(obj.body_id, -1)[0]
+    for j, (axis, origin) in enumerate(zip(axes, origins)):
+        if obj.instance.joint_types[j] != "revolute":
+            continue
+        link = obj.joint_ids[j]
+        mass = c.getDynamicsInfo(obj.body_id, link)[0]
+        com = np.asarray(c.getLinkState(obj.body_id, link, computeForwardKinematics=True)[0])
+        arm = com - origin
+        arm = arm - np.dot(arm, axis) * axis
+        lever = float(np.linalg.norm(arm[:2]))  # horizontal distance: gravity's lever at rest
+        torque = mass * 9.81 * lever
+        cap = 0.5 * (1.0 + root_mass / max(mass, 1e-9)) * torque
+        c.setJointMotorControl2(obj.body_id, link, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
+                                force=float(min(factor * torque, cap)))
 
 
 def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Generator, cfg: SceneConfig
@@ -217,7 +250,6 @@ def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Gene
         xy = np.array([rng.uniform(*cfg.pick_x_range), rng.uniform(*cfg.pick_y_range)])
         world.rest_on_table(xy, rng.uniform(-np.pi, np.pi))
         return None
-    target = int(rng.integers(spec.num_joints))
     span = limits[:, 1] - limits[:, 0]
     states = limits[:, 0] + span * rng.uniform(*cfg.open_initial_fraction, size=spec.num_joints)
     if spec.name == "laptop":
@@ -227,9 +259,27 @@ def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Gene
     # Front face at the drawn x: the canonical +x half-extent, turned by the yaw, points at -x.
     half = inst.extents / 2
     reach_x = abs(np.cos(yaw)) * half[0] + abs(np.sin(yaw)) * half[1]
-    xy = np.array([rng.uniform(*cfg.open_front_x_range) + reach_x, rng.uniform(*cfg.open_y_range)])
-    world.rest_on_table(xy, yaw)
-    return target
+    front = dict(cfg.open_front_x_overrides).get(spec.name, cfg.open_front_x_range)
+    xy = np.array([rng.uniform(*front) + reach_x, rng.uniform(*cfg.open_y_range)])
+    T = world.rest_on_table(xy, yaw)
+    return _target_joint(spec, inst, T, rng, cfg)
+
+
+def _target_joint(spec: CategorySpec, inst: Instance, T_world_obj: np.ndarray, rng: np.random.Generator,
+                  cfg: SceneConfig) -> int:
+    """The joint to open, drawn by the seed among those whose handle the hand can reach.
+
+    The Panda hand reaches 10 cm to either side of its closing axis, so a bar grasped with the
+    fingers closing vertically must sit at least `min_handle_height` above the table.
+    """
+    joints = list(range(spec.num_joints))
+    if spec.num_joints > 1 and "handle" in inst.features:
+        points, parts = inst.feature("handle")
+        z = transform_points(T_world_obj, points)[:, 2]
+        child = {j.child: k for k, j in enumerate(spec.joints)}
+        ok = [child[int(p)] for p, zk in zip(parts, z) if zk >= cfg.min_handle_height and int(p) in child]
+        joints = sorted(ok) or joints
+    return int(joints[int(rng.integers(len(joints)))])
 
 
 def _viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:

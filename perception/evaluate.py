@@ -19,7 +19,7 @@ from perception.frames import symmetry_reference
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
 from perception.metrics import (gt_in_top_n, rotation_errors_deg, size_errors_cm, summarize,
                                 translation_errors_cm)
-from perception.processor import is_symmetric
+from perception.processor import symmetry_order
 
 ESTIMATORS: tuple[str, ...] = ("flow6d", "stage1", "regression")
 
@@ -37,13 +37,15 @@ class EvaluationResult:
 
 
 def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
-    """True bins of the root in the estimate's own working frame (same centroid), symmetric-canonical."""
+    """True bins of the root in the estimate's own working frame (same centroid), symmetry-canonical.
+
+    `sym` (M,) holds symmetry orders (see `processor.symmetry_order`)."""
     T = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64)[0] for s in samples])
     R_w = pose.R_work_cam @ T[:, :3, :3]
     t_w = np.einsum("bij,bj->bi", pose.R_work_cam, T[:, :3, 3] - pose.centroid)
     R_t = torch.from_numpy(R_w)
     ref = torch.from_numpy(symmetry_reference(est.frame))
-    R_t = torch.where(torch.from_numpy(sym).view(-1, 1, 1), canonical_symmetric_rotation(R_t, ref), R_t)
+    R_t = canonical_symmetric_rotation(R_t, ref, torch.from_numpy(sym))
     assert est.bins is not None
     return est.bins.encode(matrix_to_euler(R_t), torch.from_numpy(t_w)).numpy()
 
@@ -77,7 +79,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         pose = estimator.estimate([np.asarray(s["points"]) for s in chunk], T_world_cam=Tw, top_n=top_n,
                                   stage1_only=stage1, seed=seed + b0)
         T_gt = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64) for s in chunk])
-        sym = np.array([bool(is_symmetric(str(s["category"]), bool(s.get("handle_visible", True)))) for s in chunk])
+        sym = np.array([symmetry_order(str(s["category"]), bool(s.get("handle_visible", True))) for s in chunk])
         rot_e.append(rotation_errors_deg(pose.R[:, 0], T_gt[:, 0, :3, :3], sym))
         tr_e.append(translation_errors_cm(pose.t[:, 0], T_gt[:, 0, :3, 3]))
         sz_e.append(size_errors_cm(pose.extents, np.stack([np.asarray(s["part_extents"]) for s in chunk])))
@@ -105,8 +107,8 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
     gt_T = np.stack([np.asarray(samples[i]["T_cam_part"], dtype=np.float64) for i in range(M)])
     parts = []
     for p in range(P):
-        sym_all = np.array([bool(is_symmetric(str(samples[i]["category"]), bool(samples[i].get("handle_visible", True))))
-                            for i in range(M)]) if p == 0 else np.zeros(M, dtype=bool)
+        sym_all = np.array([symmetry_order(str(samples[i]["category"]), bool(samples[i].get("handle_visible", True)))
+                            for i in range(M)]) if p == 0 else np.ones(M, dtype=np.int64)
         re = rotation_errors_deg(R_pred[:, p], gt_T[:, p, :3, :3], sym_all)
         te = np.linalg.norm(t_pred[:, p] - gt_T[:, p, :3, 3], axis=-1)
         diag = np.linalg.norm(np.stack([np.asarray(samples[i]["part_extents"], dtype=np.float64)[p] for i in range(M)]), axis=-1)

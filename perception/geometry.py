@@ -99,28 +99,45 @@ def up_axis_angle(R_a: Tensor, R_b: Tensor) -> Tensor:
     return torch.atan2(cross, dot)
 
 
-def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetric: Tensor | bool) -> Tensor:
-    """Symmetry-aware rotation error in radians: up-axis angle where `symmetric`, geodesic elsewhere.
+def _symmetry_tensor(symmetry: Tensor | int | bool, shape: torch.Size, device: torch.device) -> Tensor:
+    """Symmetry orders as an int64 tensor of `shape`; a bool means continuous (True) or none (False)."""
+    sym = torch.as_tensor(symmetry, device=device)
+    if sym.dtype == torch.bool:
+        sym = torch.where(sym, 0, 1)
+    return sym.long().expand(shape)
+
+
+def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetry: Tensor | int | bool) -> Tensor:
+    """Symmetry-aware rotation error in radians.
 
     Args:
         R_pred, R_gt: (..., 3, 3).
-        symmetric: bool or (...) bool tensor.
+        symmetry: symmetry order about the object's z axis, scalar or (...): 0 continuous (the
+            up-axis angle), n >= 1 n-fold (the smallest geodesic angle to any R_gt Rz(2 pi k / n);
+            1 is plain geodesic). A bool means continuous (True) or none (False).
     """
-    sym = torch.as_tensor(symmetric, device=R_pred.device).expand(R_pred.shape[:-2])
-    return torch.where(sym, up_axis_angle(R_pred, R_gt), geodesic_angle(R_pred, R_gt))
+    order = _symmetry_tensor(symmetry, R_pred.shape[:-2], R_pred.device)
+    err = geodesic_angle(R_pred, R_gt)
+    max_order = int(order.max()) if order.numel() else 1
+    for k in range(1, max_order):
+        angle = 2 * math.pi * k / order.clamp(min=1).to(R_gt.dtype)
+        alt = geodesic_angle(R_pred, R_gt @ rotz(angle))
+        err = torch.where(k < order, torch.minimum(err, alt), err)
+    return torch.where(order == 0, up_axis_angle(R_pred, R_gt), err)
 
 
-def canonical_symmetric_rotation(R: Tensor, reference: Tensor) -> Tensor:
-    """Pick the one member of {R Rz(theta)} whose x axis leans most toward `reference`.
+def canonical_symmetric_rotation(R: Tensor, reference: Tensor, symmetry: Tensor | int | bool = 0) -> Tensor:
+    """Pick the member of R's symmetry family whose x axis leans most toward `reference`.
 
-    For an object symmetric about its z axis every R Rz(theta) explains the cloud equally well;
-    fixing theta by a direction of the observation frame makes the training target a function of
-    the cloud. Where the object z axis is parallel to `reference` the choice falls back to the
-    frame's y axis.
+    For an object symmetric about its z axis every R Rz(theta) explains the cloud equally well
+    (for an n-fold symmetric one, every R Rz(2 pi k / n)); fixing the member by a direction of
+    the observation frame makes the training target a function of the cloud. Where the object
+    z axis is parallel to `reference` the choice falls back to the frame's y axis.
 
     Args:
         R: (..., 3, 3) object rotations in the observation frame.
         reference: (3,) or (..., 3) direction in the observation frame.
+        symmetry: order, scalar or (...): 0 continuous, n >= 1 n-fold (1 returns R unchanged).
     Returns:
         (..., 3, 3) canonical rotations with the same z axis as R.
     """
@@ -130,4 +147,7 @@ def canonical_symmetric_rotation(R: Tensor, reference: Tensor) -> Tensor:
     degenerate = a[..., :2].norm(dim=-1, keepdim=True) < 1e-6
     a = torch.where(degenerate, fallback, a)
     theta = torch.atan2(a[..., 1], a[..., 0])
-    return R @ rotz(theta)
+    order = _symmetry_tensor(symmetry, R.shape[:-2], R.device)
+    step = 2 * math.pi / order.clamp(min=1).to(R.dtype)
+    theta = torch.where(order == 0, theta, torch.round(theta / step) * step)
+    return torch.where((order == 1).unsqueeze(-1).unsqueeze(-1), R, R @ rotz(theta))

@@ -9,10 +9,13 @@ from perception.geometry import rotation_error
 THRESHOLDS: tuple[tuple[int, int], ...] = ((5, 2), (5, 5), (10, 2), (10, 5))
 
 
-def rotation_errors_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetric: np.ndarray | bool) -> np.ndarray:
-    """(M, 3, 3) x2, (M,) bool -> (M,) degrees: up-axis angle for symmetric samples, geodesic otherwise."""
+def rotation_errors_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetry: np.ndarray | int | bool) -> np.ndarray:
+    """(M, 3, 3) x2, (M,) symmetry orders (0 continuous, n-fold; bools accepted) -> (M,) degrees.
+
+    See `perception.geometry.rotation_error`.
+    """
     err = rotation_error(torch.tensor(np.asarray(R_pred), dtype=torch.float64), torch.tensor(np.asarray(R_gt), dtype=torch.float64),
-                         torch.as_tensor(np.asarray(symmetric, dtype=bool)))
+                         torch.as_tensor(np.asarray(symmetry)))
     return np.degrees(err.numpy())
 
 

@@ -133,7 +133,7 @@ class Flow6D(nn.Module):
 
         Args:
             batch: prepared tensors: points (B, N, 3), grouping indices, R (B, P, 3, 3), t (B, P, 3),
-                extents (B, P, 3), symmetric (B,).
+                extents (B, P, 3), symmetry (B,) orders (see `processor.symmetry_order`).
         Returns:
             (scalar loss, info dict of floats).
         """
@@ -183,10 +183,10 @@ class Flow6D(nn.Module):
                 top_idx, top_p = top_n(probs, c.cfm.top_n)
                 R_a, T_a = self.anchor_pose(top_idx[..., 0])
                 z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, None)
-                sym = batch["symmetric"].bool()
+                order = batch["symmetry"]
                 # Symmetric: aim at the family member nearest the anchor, since the canonical cloud
                 # cannot show a rotation about the symmetry axis.
-                R_tgt = torch.where(sym.view(-1, 1, 1), canonical_symmetric_rotation(R_gt, R_a[:, :, 0]), R_gt)
+                R_tgt = canonical_symmetric_rotation(R_gt, R_a[:, :, 0], order)
                 z1 = pose_to_residual(R_a, T_a, R_tgt, T_gt, self.scale)
                 info["anchor_in_topn"] = (top_idx == x1.unsqueeze(-1)).any(-1).all(-1).float().mean().item()
                 info["z1_abs"] = z1.abs().mean().item()

@@ -18,28 +18,18 @@ import torch
 from perception.config import EncoderConfig
 from perception.frames import symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation
+from sim.categories import get_category
 
-# Fallback when sim.categories has no registry yet: (always symmetric, symmetric when the handle is hidden).
-_SYMMETRY_FALLBACK = {"bottle": (True, False), "bowl": (True, False), "can": (True, False), "mug": (False, True)}
 MIN_POINTS = 32
 
 
-def category_symmetry(category: str) -> tuple[bool, bool]:
-    """(symmetric, symmetric_when_hidden) about the canonical z axis, from sim's category spec."""
-    try:
-        from sim.categories import get_category  # type: ignore[attr-defined]
+def symmetry_order(category: str, handle_visible: bool = True) -> int:
+    """Rotational symmetry about z of one observation: 0 continuous, n >= 1 n-fold (1 = none).
 
-        spec = get_category(category)
-        return bool(spec.symmetric), bool(spec.symmetric_when_hidden)
-    except (ImportError, AttributeError):
-        return _SYMMETRY_FALLBACK.get(category, (False, False))
-
-
-def is_symmetric(category: str, handle_visible: bool | np.ndarray) -> np.ndarray:
-    """Per-sample flag: evaluate / canonicalize the root pose as symmetric about its z axis."""
-    sym, when_hidden = category_symmetry(category)
-    hv = np.asarray(handle_visible, dtype=bool)
-    return np.logical_or(sym, np.logical_and(when_hidden, ~hv))
+    From the category's spec in `sim.categories` (bottle, bowl, can: continuous; mug: continuous
+    when its handle is out of view; box: 2-fold).
+    """
+    return get_category(category).symmetry_order(bool(handle_visible))
 
 
 def check_points(points: np.ndarray) -> np.ndarray:
@@ -127,22 +117,23 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
 def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], frame: str) -> dict[str, np.ndarray]:
     """Ground truth in the working frame, relative to the cloud centroid.
 
-    The root part's rotation of a symmetric sample is replaced by its canonical member (see
-    `canonical_symmetric_rotation`), so the target is a function of the cloud.
+    The root part's rotation of a symmetric sample (continuous or n-fold) is replaced by its
+    canonical member (see `canonical_symmetric_rotation`), so the target is a function of the cloud.
 
     Returns:
         R (P, 3, 3), t (P, 3) float64 part poses (working frame, t relative to the centroid);
-        extents (P, 3) float32; symmetric () bool.
+        extents (P, 3) float32; symmetry () int64 (see `symmetry_order`).
     """
     R_wc = cloud["R_work_cam"]
     T = np.asarray(sample["T_cam_part"], dtype=np.float64)
     R = R_wc @ T[:, :3, :3]
     t = (T[:, :3, 3] - cloud["centroid"]) @ R_wc.T
-    sym = bool(is_symmetric(str(sample["category"]), bool(sample.get("handle_visible", True))))
-    if sym:
+    order = symmetry_order(str(sample["category"]), bool(sample.get("handle_visible", True)))
+    if order != 1:
         ref = torch.from_numpy(symmetry_reference(frame))
-        R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref).numpy()
-    return {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32), "symmetric": np.array(sym)}
+        R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref, order).numpy()
+    return {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32),
+            "symmetry": np.array(order, dtype=np.int64)}
 
 
 def prepare_dataset(samples: Sequence[Mapping[str, Any]], frame: str, cfg: EncoderConfig, seed: int = 0,

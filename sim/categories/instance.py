@@ -21,7 +21,7 @@ from sim.geometry import make_transform
 
 INSTANCE_FILE = "instance.json"
 # Bump when a generator or the file layout changes: cached instances of another version are rebuilt.
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 # Floats in instance.json are rounded so the file's bytes do not depend on last-bit noise.
 _DECIMALS = 9
 

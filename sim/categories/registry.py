@@ -46,7 +46,7 @@ CATEGORIES: dict[str, CategorySpec] = {
     "bowl": _rigid("bowl", symmetric=True),
     "can": _rigid("can", symmetric=True),
     "mug": _rigid("mug", symmetric_when_hidden=True),
-    "box": _rigid("box"),
+    "box": _rigid("box", discrete_symmetry=2),
     "laptop": _articulated("laptop", ("base", "lid"), (JointSpec("lid_hinge", 0, 1, "revolute", 0.0, 2.0),), "open"),
     "eyeglasses": _articulated(
         "eyeglasses",

@@ -184,7 +184,9 @@ def box(instance_id: int) -> ObjectModel:
     rng = make_rng("box", instance_id)
     style = ("plain", "rounded", "chamfered", "lidded")[int(rng.integers(4))]
     narrow = rng.uniform(0.03, 0.066 if style == "lidded" else 0.07)
-    length = rng.uniform(0.05, 0.22)
+    # At least 2 cm longer than wide: the footprint has a clear long axis, so a box looks the same
+    # only under a half turn about z (the 2-fold symmetry its category declares), not a quarter turn.
+    length = rng.uniform(max(0.05, narrow + 0.02), 0.22)
     height = rng.uniform(0.04, 0.22)
 
     if style == "plain":

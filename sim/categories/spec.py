@@ -49,15 +49,26 @@ class CategorySpec:
     symmetric: bool = False
     # Symmetric only when a feature (the mug handle) is out of view.
     symmetric_when_hidden: bool = False
+    # Order n of a discrete rotational symmetry about z: R and R Rz(2 pi k / n) look the same
+    # (2 for a box). 1 = none; ignored where `symmetric` (continuous) applies.
+    discrete_symmetry: int = 1
     num_points: int = 1024
     # The task the grasping package runs on this category.
     task: Literal["pick", "open"] = "pick"
     tags: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
+        if self.discrete_symmetry < 1:
+            raise ValueError(f"{self.name}: discrete_symmetry must be >= 1. Got {self.discrete_symmetry}.")
         for j in self.joints:
             if not (0 <= j.parent < len(self.part_names) and 0 < j.child < len(self.part_names)):
                 raise ValueError(f"{self.name}: joint {j.name} names a part outside 0..{len(self.part_names) - 1}.")
+
+    def symmetry_order(self, handle_visible: bool = True) -> int:
+        """Rotational symmetry about z of one observation: 0 continuous, n >= 1 n-fold (1 = none)."""
+        if self.symmetric or (self.symmetric_when_hidden and not handle_visible):
+            return 0
+        return self.discrete_symmetry
 
     @property
     def num_parts(self) -> int:

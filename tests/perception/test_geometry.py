@@ -79,3 +79,25 @@ def test_canonical_symmetric_rotation_is_a_function_of_the_z_axis():
     assert (a[:, :, 2] - R[:, :, 2]).abs().max() < 1e-12  # same up axis
     # x axis leans toward the reference: its projection on ref is maximal over spins
     assert ((a[:, :, 0] * ref).sum(-1) >= ((R @ spin)[:, :, 0] * ref).sum(-1) - 1e-12).all()
+
+
+def test_two_fold_symmetric_error_and_canonical_member():
+    eye = torch.eye(3, dtype=torch.float64)
+    half_turn = g.rotz(torch.tensor(math.pi, dtype=torch.float64))
+    quarter = g.rotz(torch.tensor(math.pi / 2, dtype=torch.float64))
+    small = g.rotz(torch.tensor(math.radians(3.0), dtype=torch.float64))
+    # a box looks the same after a half turn, not after a quarter turn
+    assert g.rotation_error(half_turn @ small, eye, 2).item() == pytest.approx(math.radians(3.0), abs=1e-9)
+    assert g.rotation_error(quarter, eye, 2).item() == pytest.approx(math.pi / 2, abs=1e-9)
+    assert g.rotation_error(half_turn, eye, 1).item() == pytest.approx(math.pi, abs=1e-9)
+    batch = g.rotation_error(torch.stack([half_turn, half_turn, small]), torch.stack([eye, eye, eye]),
+                             torch.tensor([2, 1, 0]))
+    assert batch[0] < 1e-9 and abs(batch[1] - math.pi) < 1e-9 and batch[2] < 1e-9
+    # the canonical member is one of {R, R Rz(pi)} and does not depend on which was given
+    R = random_rotations(20, 5)
+    ref = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    a = g.canonical_symmetric_rotation(R, ref, 2)
+    b = g.canonical_symmetric_rotation(R @ half_turn, ref, 2)
+    assert (a - b).abs().max() < 1e-10
+    assert torch.minimum(g.geodesic_angle(a, R), g.geodesic_angle(a, R @ half_turn)).max() < 1e-9
+    assert (g.canonical_symmetric_rotation(R, ref, 1) - R).abs().max() == 0

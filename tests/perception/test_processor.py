@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from perception.config import EncoderConfig
-from perception.processor import (check_points, compute_grouping, is_symmetric, prepare_cloud, prepare_dataset,
+from perception.processor import (check_points, compute_grouping, symmetry_order, prepare_cloud, prepare_dataset,
                                   prepare_targets)
 from sim.geometry import euler_to_matrix
 from tests.perception.conftest import tiny_encoder
@@ -57,11 +57,11 @@ def test_prepare_cloud_and_targets(samples):
 
 
 def test_symmetry_flags():
-    assert is_symmetric("can", True) and is_symmetric("bottle", False)
-    assert is_symmetric("mug", False) and not is_symmetric("mug", True)
-    assert not is_symmetric("box", False)
+    assert symmetry_order("can", True) == 0 and symmetry_order("bottle", False) == 0
+    assert symmetry_order("mug", False) == 0 and symmetry_order("mug", True) == 1
+    assert symmetry_order("box", False) == 2 and symmetry_order("laptop") == 1
 
 
 def test_prepare_dataset_stacks(samples):
     d = prepare_dataset(samples[:4], "gravity", tiny_encoder())
-    assert d["points"].shape == (4, 256, 3) and d["R"].shape == (4, 1, 3, 3) and d["symmetric"].shape == (4,)
+    assert d["points"].shape == (4, 256, 3) and d["R"].shape == (4, 1, 3, 3) and d["symmetry"].shape == (4,)

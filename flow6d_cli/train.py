@@ -1,0 +1,87 @@
+"""`flow6d train`: train Flow6D (or the regression baseline) for one category."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from perception.config import TrainConfig
+from sim.categories import CATEGORIES, get_category
+from sim.dataset import read_manifest
+
+
+def apply_overrides(d: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply `a.b.c=value` overrides (value parsed as JSON when it parses) to a config dict."""
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set needs KEY=VALUE. Got {item!r}.")
+        try:
+            value: Any = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = d
+        *parents, leaf = key.split(".")
+        for p in parents:
+            if not isinstance(node.get(p), dict):
+                raise ValueError(f"unknown config key {key!r}")
+            node = node[p]
+        if leaf not in node:
+            raise ValueError(f"unknown config key {key!r}")
+        node[leaf] = value
+    return d
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a Flow6D or regression checkpoint on a generated dataset",
+        description=(
+            "Train one category's estimator: lr 5e-4 with cosine decay over the time budget, batch 128, "
+            "periodic atomic checkpoints; rerunning the same command resumes. Loss curves go to CKPT's "
+            "stem + .loss.csv, resume state to CKPT + .state."
+        ),
+    )
+    p.add_argument("--category", required=True, help=f"one of: {', '.join(CATEGORIES)}")
+    p.add_argument("--data", type=Path, required=True, help="training dataset folder (flow6d generate)")
+    p.add_argument("--out", type=Path, required=True, help="checkpoint path, e.g. assets/checkpoints/mug.pt")
+    p.add_argument("--model", choices=("flow6d", "regression"), default="flow6d",
+                   help="flow6d (two-stage flow matching) or the regression baseline (default: flow6d)")
+    p.add_argument("--minutes", type=float, default=10.0, help="training time budget (default: 10)")
+    p.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (0: no limit)")
+    p.add_argument("--batch-size", type=int, default=128, help="batch size (default: 128, as in the paper)")
+    p.add_argument("--seed", type=int, default=0, help="seed of initialization and batching (default: 0)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config field, e.g. --set flow6d.dfm.loss=ce (repeatable)")
+    p.add_argument("--debug", action="store_true", help="train 3 steps only (smoke test)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from perception.train import train
+
+    spec = get_category(args.category)
+    data_category = read_manifest(args.data)["config"]["category"]
+    if data_category != args.category:
+        raise ValueError(f"--data {args.data} holds {data_category!r} samples, not {args.category!r}")
+    base = TrainConfig(
+        data_dir=str(args.data), out=str(args.out), model=args.model, minutes=args.minutes,
+        max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed, device=args.device,
+        num_threads=args.threads, debug=args.debug, progress=not args.no_progress,
+    ).to_dict()
+    for model in ("flow6d", "regression"):
+        base[model]["category"] = args.category
+        base[model]["num_parts"] = spec.num_parts
+        if "num_joints" in base[model]:
+            base[model]["num_joints"] = spec.num_joints
+        if "encoder" in base[model]:
+            base[model]["encoder"]["num_points"] = spec.num_points
+    config = TrainConfig.from_dict(apply_overrides(base, args.set))
+    result = train(config)
+    print(f"trained {result.steps} steps in {result.elapsed_s:.0f} s ({result.s_per_step:.2f} s/step); "
+          f"checkpoint: {result.checkpoint}")
+    return 0
