@@ -2,7 +2,16 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from perception.estimator import Flow6DEstimator
+    from recording import RecorderLike
+
+# Each recorded sample carries its full DFM and CFM traces, so recording everything is heavy.
+RECORD_SAMPLES = 20
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
     p.add_argument("--plots", type=Path, default=None, help="write error-CDF plots (PNG) to this folder")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
+                   help="also write a rerun recording: ground truth, estimate and the estimator's internals")
+    p.add_argument("--record-samples", type=int, default=RECORD_SAMPLES, metavar="K",
+                   help=f"record the first K evaluated samples only (default: {RECORD_SAMPLES}; 0: all)")
+    p.add_argument("--spawn", action="store_true", help="stream the recording to a rerun viewer (needs a display)")
     p.set_defaults(func=run)
 
 
@@ -37,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     from perception.evaluate import evaluate, format_table, plot_error_cdfs, write_json, write_predictions
     from sim.dataset import load
 
+    if args.record_samples < 0:
+        raise ValueError(f"--record-samples must be >= 0. Got {args.record_samples}.")
     if args.threads:
         torch.set_num_threads(args.threads)
     if not args.checkpoint.is_file():
@@ -48,14 +64,51 @@ def run(args: argparse.Namespace) -> int:
     kind = "regression" if estimator.model_type == "regression" else args.estimator
     if kind == "regression" and args.estimator == "stage1":
         raise ValueError("--estimator stage1 needs a Flow6D checkpoint; this one is a regression baseline")
-    result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
-                      seed=args.seed, progress=True)
-    print(format_table(result.report))
-    if args.json:
-        write_json(result.report, args.json)
-    if args.predictions:
-        write_predictions(result, args.predictions)
-    if args.plots:
-        for path in plot_error_cdfs(result, args.plots):
-            print(f"plot: {path}")
+    recorder = None
+    if args.record is not None or args.spawn:
+        from recording import open_recorder
+
+        # Opened before the evaluation so that an unwritable file fails before the long part.
+        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"evaluate {estimator.category} {kind}")
+    try:
+        result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
+                          seed=args.seed, progress=True)
+        print(format_table(result.report))
+        if args.json:
+            write_json(result.report, args.json)
+        if args.predictions:
+            write_predictions(result, args.predictions)
+        if args.plots:
+            for path in plot_error_cdfs(result, args.plots):
+                print(f"plot: {path}")
+        if recorder is not None:
+            record_estimates(recorder, estimator, data, kind, args, result.report["num_samples"])
+    finally:
+        if recorder is not None:
+            recorder.close()
+    if args.record is not None:
+        print(f"recording: {args.record}")
     return 0
+
+
+def record_estimates(recorder: RecorderLike, estimator: Flow6DEstimator, data: Sequence[Mapping[str, Any]],
+                     kind: str, args: argparse.Namespace, num_samples: int) -> None:
+    """Re-estimate the first `--record-samples` samples with traces and log them.
+
+    Runs after `evaluate` and apart from it, so recording changes no reported number. Each sample
+    is estimated alone with seed `--seed + i`, exactly as `evaluate`'s batch-1 latency pass does,
+    so the recorded estimate is reproducible; the accuracy figures come from the batched pass,
+    whose random draws differ, so a recorded error can differ from that sample's scored one.
+    """
+    from tqdm import tqdm
+
+    from recording import log_estimate
+    from sim.categories import get_category
+
+    part_names = list(get_category(estimator.category).part_names)
+    count = num_samples if args.record_samples == 0 else min(args.record_samples, num_samples)
+    for i in tqdm(range(count), desc="record", leave=False):
+        sample = data[i]
+        pose = estimator.estimate(sample["points"], T_world_cam=sample.get("T_world_cam"), top_n=args.top_n,
+                                  stage1_only=kind == "stage1", return_trace=True, seed=args.seed + i)
+        log_estimate(recorder, pose, i, sample=sample, part_names=part_names)

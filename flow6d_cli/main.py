@@ -5,9 +5,9 @@ import argparse
 import os
 import sys
 
-from flow6d_cli import evaluate, generate, train
+from flow6d_cli import benchmark, episode, evaluate, generate, train
 
-SUBCOMMANDS = (generate, train, evaluate)
+SUBCOMMANDS = (generate, train, evaluate, episode, benchmark)
 
 
 class CommandError(Exception):

@@ -24,12 +24,12 @@ from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, ObjectEstimate, make_estimator, to_world
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
-from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, joint_motion, raised, retreat
+from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, joint_motion, retreat
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
 from sim.bullet import pybullet
 from sim.categories import get_category
-from sim.geometry import invert_transform, rotation_angle_deg
+from sim.geometry import rotation_angle_deg
 from sim.noise import DepthNoiseConfig
 from sim.seeding import make_rng
 
@@ -103,10 +103,11 @@ class _Stop(Exception):
 class _Replan(Exception):
     """Abandon the current plan and plan again from here."""
 
-    def __init__(self, detail: str, exclude: str | None = None):
+    def __init__(self, detail: str, exclude: str | None = None, reason: Reason = Reason.NO_GRASP):
         super().__init__(detail)
         self.detail = detail
         self.exclude = exclude
+        self.reason = reason
 
 
 def _call(observer: Any, hook: str, *args) -> None:
@@ -232,7 +233,7 @@ class _Episode:
             try:
                 return self._execute(plan)
             except _Replan as rp:
-                last = (Reason.EMPTY_GRASP if rp.exclude else Reason.NO_GRASP, rp.detail)
+                last = (rp.reason, rp.detail)
                 if rp.exclude:
                     exclude.append(rp.exclude)
                 self._back_off()
@@ -259,7 +260,7 @@ class _Episode:
     def _execute(self, plan: GraspPlan) -> tuple[Reason, str]:
         phases = {p.name: p for p in plan.plan.phases}
         table = self.scene.world.table_id
-        for name in [p.name for p in plan.plan.phases if p.name in ("open", "staging", "pregrasp", "approach", "close")]:
+        for name in [p.name for p in plan.plan.phases if p.name in ("open", "via", "staging", "pregrasp", "approach", "close")]:
             # Flat objects are pinched with the fingertips brushing the table: allowed from the approach on.
             if name == "approach" and plan.table_contact:
                 self.ctl.forbidden_bodies.discard(table)
@@ -272,8 +273,11 @@ class _Episode:
             else:
                 result = self._phase(phase)
             if not result.ok:
-                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("staging", "pregrasp", "approach"):
-                    raise _Replan(result.detail, exclude=plan.candidate.label)
+                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("via", "staging", "pregrasp", "approach"):
+                    raise _Replan(result.detail, exclude=plan.candidate.label, reason=result.reason)
+                if result.reason in (Reason.STUCK, Reason.COLLISION) and phase.kind is PhaseKind.MOVE:
+                    # The free motion is not collision-checked against the object: try another grasp.
+                    raise _Replan(result.detail, exclude=plan.candidate.label, reason=result.reason)
                 raise _Stop(result.reason, result.detail)
             if name == "pregrasp":
                 if self.disturb and not self.disturbed:
@@ -288,7 +292,7 @@ class _Episode:
             link = self.scene.world.object.part_links[plan.candidate.part]
         if not plan.push and not self.scene.robot.grasped(body, link):
             raise _Replan(f"grasp {plan.candidate.label} closed on nothing (width {self.scene.robot.width() * 1000:.0f} mm)",
-                          exclude=plan.candidate.label)
+                          exclude=plan.candidate.label, reason=Reason.EMPTY_GRASP)
         if self.scene.task == "pick":
             outcome = self._lift_and_hold(phases)
             self.ctl.forbidden_bodies.add(table)
@@ -322,6 +326,8 @@ class _Episode:
                 return r.reason, r.detail
             lowest = min(lowest, self.scene.object_bottom())
         self.info["hold_min_height"] = float(lowest)
+        _call(self.observer, "on_phase", "hold", MotionResult(True, Reason.SUCCESS, "", cfg.hold_time,
+                                                               width=robot.width()))
         if not robot.grasped(body):
             return Reason.SLIP, f"the object slipped out while held (lowest {lowest * 100:.1f} cm)"
         if lowest < cfg.pick_height:

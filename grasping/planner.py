@@ -53,7 +53,7 @@ class PlannerConfig:
     """Distances in metres, angles in radians."""
 
     pregrasp_distance: float = 0.10  # retreat along the approach axis before the straight approach
-    lift_height: float = 0.17  # straight up after closing (pick); success needs 0.10
+    lift_height: float = 0.22  # straight up after closing (pick); success needs 0.10, a tilting bowl sags
     hold_time: float = 2.0  # seconds held after the lift (pick success window)
     table_clearance: float = 0.003  # fingertips stay this far above the table at the grasp
     # Flat objects (scissors: 2 to 3 mm blades) are pinched with the fingertips just off the table.
@@ -61,7 +61,7 @@ class PlannerConfig:
     min_side_height: float = 0.045  # side grasps: TCP height so the hand clears the table
     max_width: float = MAX_WIDTH - 0.004
     ik_restarts: int = 8  # random IK restarts per candidate when screening reachability
-    max_checked: int = 6  # candidates whose full paths are checked before giving up
+    max_checked: int = 20  # candidates whose full paths are checked before giving up
     # Open tasks: the joint is driven to state + max(open_fraction * remaining, min_open) + margin.
     open_fraction: float = 0.5
     min_open_revolute: float = np.radians(30.0)
@@ -74,6 +74,10 @@ class PlannerConfig:
     # Open tasks: a free motion goes to this much further back, then a straight line to the
     # pre-grasp, so the arm never swings into the cabinet on its way.
     staging_distance: float = 0.10
+    # Arm links (elbow, forearm, wrist) stay this far above the table along every checked path;
+    # a free motion that would dip lower goes through a pose `via_height` above its goal.
+    arm_clearance: float = 0.07
+    via_height: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -278,13 +282,22 @@ class GraspPlanner:
         return out
 
     def _side(self, center: np.ndarray, z: float, width: float, label: str, score: float) -> list[Candidate]:
-        """Horizontal approaches from the robot's side, fanned out by up to 50 degrees."""
+        """Approaches from the robot's side, fanned out by up to 50 degrees and pitched down.
+
+        The closing axis stays horizontal, so the pads still meet an upright body along vertical
+        lines; the pitch is what the arm needs: its wrist cannot point level this low and this near.
+        """
         toward = horizontal(center - self._base_xy())
         out = []
-        for k, deg in enumerate((0, -25, 25, -50, 50)):
-            d = axis_angle_to_matrix(UP, np.radians(deg)) @ toward
-            T = tcp_pose(np.array([center[0], center[1], z]), d, np.cross(UP, d))
-            out.append(Candidate(T, width, score - 0.002 * abs(deg), f"{label}{k}"))
+        k = 0
+        for pitch in (35.0, 50.0, 15.0):
+            for deg in (0, -25, 25, -50, 50):
+                d = axis_angle_to_matrix(UP, np.radians(deg)) @ toward
+                closing = np.cross(UP, d)
+                approach = axis_angle_to_matrix(closing, np.radians(pitch)) @ d
+                T = tcp_pose(np.array([center[0], center[1], z]), approach, closing)
+                out.append(Candidate(T, width, score - 0.002 * abs(deg) - 0.001 * abs(pitch - 35), f"{label}{k}"))
+                k += 1
         return out
 
     def _upright(self, R: np.ndarray) -> bool:
@@ -486,14 +499,48 @@ class GraspPlanner:
         part = get_category("laptop").joints[joint].child
         R, c, e = self._root(estimate, part)
         out = []
-        for k, y in enumerate((0.0, 0.05, -0.05)):
+        k = 0
+        for y in (0.0, 0.06, -0.06):
             local = np.array([[e[0] / 2 - 0.012, y, -e[2] / 2 - FINGER_HALF_X - 0.002]])
             pos = transform_points(estimate.T_world_part[part], local)[0]
-            T = tcp_pose(pos, -R[:, 0], R[:, 1])
-            out.append(Candidate(T, 0.0, 1.0 - abs(y), f"lift{k}", part))
+            # The fingers may slide in obliquely (turned about the lid's normal): the arm reaches
+            # the lid's arc far better from the side than straight on.
+            for deg in (0.0, 30.0, -30.0, 55.0, -55.0):
+                Ry = axis_angle_to_matrix(R[:, 2], np.radians(deg))
+                T = tcp_pose(pos, Ry @ -R[:, 0], Ry @ R[:, 1])
+                out.append(Candidate(T, 0.0, 1.0 - abs(y) - 0.002 * abs(deg), f"lift{k}", part))
+                k += 1
         return out
 
     # Choosing and checking --------------------------------------------------------------------
+
+    def arm_height(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest world z per configuration of a joint path (K, 7): of the upper arm and forearm
+        centre line (shoulder to wrist), and of the wrist to the hand, each (K,)."""
+        import torch
+
+        ik = self.controller.ik
+        q = torch.as_tensor(np.asarray(path, dtype=np.float64).reshape(-1, 7), dtype=ik.dtype)
+        with torch.no_grad():
+            frames = ik.chain.forward_kinematics(q, end_only=False)
+        z0 = float(self.controller.robot.T_world_base[2, 3])
+
+        def low(names: tuple[str, ...]) -> np.ndarray:
+            pts = [frames[n].get_matrix()[:, :3, 3].numpy() for n in names]
+            out = np.full(q.shape[0], np.inf)
+            for a, b in zip(pts[:-1], pts[1:]):
+                for t in np.linspace(0.0, 1.0, 5):
+                    out = np.minimum(out, ((1 - t) * a + t * b)[:, 2])
+            return out + z0
+
+        return low(("panda_link3", "panda_link4", "panda_link5")), low(("panda_link5", "panda_link7", "panda_link8"))
+
+    def _clear(self, path: np.ndarray) -> bool:
+        """The path keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
+        above it; the wrist never lower than at the path's ends, where a low grasp brings it down."""
+        arm, wrist = self.arm_height(path)
+        limit = min(self.config.arm_clearance, wrist[0], wrist[-1]) - 0.005
+        return bool(arm.min() >= self.config.arm_clearance and wrist.min() >= limit)
 
     def posture_cost(self, q: np.ndarray) -> np.ndarray:
         """(..., 7) -> (...): low for relaxed configurations, steep near joint limits.
@@ -505,7 +552,7 @@ class GraspPlanner:
         mid, half = (ik.upper + ik.lower) / 2, (ik.upper - ik.lower) / 2
         u = (np.asarray(q) - mid) / half
         home = self.controller.robot.home_q
-        return np.sum(u**8, axis=-1) + 0.05 * np.sum((np.asarray(q) - home) ** 2, axis=-1)
+        return np.sum(u**8, axis=-1) + 0.3 * np.sum((np.asarray(q) - home) ** 2, axis=-1)
 
     def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None
                 ) -> GraspPlan | PlanFailure:
@@ -562,19 +609,33 @@ class GraspPlanner:
             return PlanFailure(Reason.IK_FAILURE, f"{c.label}: {'staging' if staged else 'pre-grasp'} pose not reachable")
         q = res.q[0]
         q_first = q.copy()
+        q_now = ctl.robot.joint_positions()
         phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
+        first = "staging" if staged else "pregrasp"
+        if self._clear(np.linspace(q_now, q, 20)):
+            phases.append(Phase(first, PhaseKind.MOVE, T_world_tcp=T_first))
+        else:  # the free motion would sweep the arm through the table: go via a pose above
+            T_via = raised(T_first, cfg.via_height)
+            rv = ctl.solve_ik(T_via, q_seed=q, num_restarts=0)
+            if not rv.success[0] or not self._clear(np.linspace(q_now, rv.q[0], 20)):
+                return PlanFailure(Reason.COLLISION, f"{c.label}: the free motion to it would hit the table")
+            path, failure = ctl.plan_linear(T_first, q_start=rv.q[0])
+            if failure is not None or not self._clear(path):
+                return PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
+            q_first = rv.q[0]
+            q = path[-1]
+            phases += [Phase("via", PhaseKind.MOVE, T_world_tcp=T_via), Phase(first, PhaseKind.LINEAR, T_world_tcp=T_first)]
         if staged:
-            phases.append(Phase("staging", PhaseKind.MOVE, T_world_tcp=T_first))
             path, failure = ctl.plan_linear(T_pre, q_start=q)
             if failure is not None:
                 return PlanFailure(failure.reason, f"{c.label} to the pre-grasp: {failure.detail}")
             q = path[-1]
             phases.append(Phase("pregrasp", PhaseKind.LINEAR, T_world_tcp=T_pre))
-        else:
-            phases.append(Phase("pregrasp", PhaseKind.MOVE, T_world_tcp=T_pre))
         path, failure = ctl.plan_linear(c.T_world_tcp, q_start=q)
         if failure is not None:
             return PlanFailure(failure.reason, f"{c.label} approach: {failure.detail}")
+        if not self._clear(np.concatenate([[q_first], path])):
+            return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the approach")
         q_at = path[-1]
         push = c.label.startswith(PUSH_LABELS)
         phases.append(Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp))
@@ -598,6 +659,8 @@ class GraspPlanner:
             path, failure = ctl.plan_linear(T, q_start=q)
             if failure is not None:
                 return PlanFailure(failure.reason, f"{c.label} actuation segment {k}: {failure.detail}")
+            if not self._clear(path):
+                return PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
             q = path[-1]
         return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target, q_first=q_first, push=push)
 

@@ -22,7 +22,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
+from sim.bullet import pybullet
 import pybullet_data
 
 from sim.geometry import euler_to_matrix, invert_transform, make_transform, quat_to_matrix

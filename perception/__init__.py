@@ -3,6 +3,7 @@
 Public API:
     Flow6DEstimator, PoseEstimate        (perception.estimator)
     Flow6DConfig, RegressionConfig, TrainConfig and their parts   (perception.config)
+    KinematicTree, JointHead              (perception.joints: articulated categories)
     train                                 (perception.train)
     evaluate, write_json, write_predictions, format_table, plot_error_cdfs   (perception.evaluate)
     checkpoint.load / checkpoint.save     (perception.checkpoint)
@@ -24,6 +25,9 @@ _EXPORTS = {
     "BinConfig": "perception.config",
     "DFMConfig": "perception.config",
     "CFMConfig": "perception.config",
+    "JointConfig": "perception.config",
+    "KinematicTree": "perception.joints",
+    "JointHead": "perception.joints",
     "Flow6D": "perception.model",
     "RegressionModel": "perception.regression",
     "train": "perception.train",

@@ -194,20 +194,60 @@ class CFMConfig(_Serializable):
 
 
 @dataclass
+class JointConfig(_Serializable):
+    """Articulated categories: the joint head on the root-canonicalized cloud (see perception/joints.py).
+
+    For every joint it predicts the axis u, a point q on the axis and the state s in the root part's
+    frame, plus each child part's rest-state box centre in that frame; child poses follow by
+    composing along the category's kinematic tree. Outputs are residuals around priors measured on
+    the training data (stored in the checkpoint as buffers).
+    """
+
+    hidden: int = 256
+    num_layers: int = 3
+    # Loss weights: 1 - cos for the axis (signed: the sign is the category's declared convention),
+    # smooth-L1 of the point-to-line distance of q (decimetres), smooth-L1 of s divided by the
+    # joint's range, smooth-L1 of the rest centres (decimetres), and the mean distance (decimetres)
+    # between the child boxes' corners under the predicted and true root-to-child transforms.
+    axis_weight: float = 1.0
+    origin_weight: float = 1.0
+    # Pins q along the line (to the foot of the perpendicular from the root origin) so the output is
+    # unique; small, since the position along the line does not change the motion.
+    origin_along_weight: float = 0.1
+    state_weight: float = 1.0
+    rest_weight: float = 1.0
+    pose_weight: float = 1.0
+    # Training canonicalizes the cloud with the true root pose perturbed by these (per Euler angle
+    # and per axis std), so the head tolerates the root errors stage 1 + 2 leave at inference.
+    rot_noise_deg: float = 5.0
+    trans_noise_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "num_layers"):
+            _positive(f"joints.{name}", getattr(self, name))
+        for name in ("axis_weight", "origin_weight", "origin_along_weight", "state_weight", "rest_weight", "pose_weight",
+                     "rot_noise_deg", "trans_noise_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"joints.{name} must be >= 0. Got {getattr(self, name)}.")
+
+
+@dataclass
 class Flow6DConfig(_Serializable):
     """The full two-stage estimator for one category."""
 
     category: str = "mug"
     num_parts: int = 1
-    # Joints are issue 4's: a head on the canonical features will predict axis, origin, state.
+    # Articulated categories: the category's joint count (a joint head is built when > 0).
     num_joints: int = 0
     frame: str = "gravity"
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     bins: BinConfig = field(default_factory=BinConfig)
     dfm: DFMConfig = field(default_factory=DFMConfig)
     cfm: CFMConfig = field(default_factory=CFMConfig)
+    joints: JointConfig = field(default_factory=JointConfig)
     cfm_weight: float = 1.0
     size_weight: float = 1.0
+    joint_weight: float = 1.0
     # Gaussian jitter (metres) added to training points; grouping indices stay valid.
     jitter_std: float = 0.001
 
@@ -218,7 +258,7 @@ class Flow6DConfig(_Serializable):
             raise ValueError(f"num_joints must be >= 0. Got {self.num_joints}.")
         if self.num_bins < self.cfm.top_n:
             raise ValueError(f"cfm.top_n must not exceed num_bins. Got {self.cfm.top_n} > {self.num_bins}.")
-        for name in ("cfm_weight", "size_weight", "jitter_std"):
+        for name in ("cfm_weight", "size_weight", "joint_weight", "jitter_std"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0. Got {getattr(self, name)}.")
 
@@ -238,9 +278,12 @@ class RegressionConfig(_Serializable):
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     hidden: int = 512
     num_layers: int = 3
+    # Articulated categories: the same joint head as Flow6D's, on this model's (observed-cloud) features.
+    joints: JointConfig = field(default_factory=JointConfig)
     rot_weight: float = 1.0
     trans_weight: float = 1.0
     size_weight: float = 1.0
+    joint_weight: float = 1.0
     jitter_std: float = 0.001
     # Translation targets are divided by this (metres) so all terms are O(1).
     trans_scale: float = 0.02
@@ -249,7 +292,9 @@ class RegressionConfig(_Serializable):
         _choice("frame", self.frame, FRAMES)
         for name in ("num_parts", "hidden", "num_layers", "trans_scale"):
             _positive(name, getattr(self, name))
-        for name in ("rot_weight", "trans_weight", "size_weight", "jitter_std"):
+        if self.num_joints < 0:
+            raise ValueError(f"num_joints must be >= 0. Got {self.num_joints}.")
+        for name in ("rot_weight", "trans_weight", "size_weight", "joint_weight", "jitter_std"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0. Got {getattr(self, name)}.")
 

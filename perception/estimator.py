@@ -51,8 +51,9 @@ class PoseEstimate:
         top_bins, top_probs: (B, 6, N) stage-1 top-N bins and probabilities per pose dimension
             (roll, pitch, yaw, tx, ty, tz of the root in the working frame); None for regression.
         anchor_bins: (B, 6) the anchor (top-1) bins; None for regression.
-        joint_type: J names ("revolute" | "prismatic"); joint_axis, joint_origin: (B, J, 3)
-            camera frame; joint_state: (B, J). Empty for rigid categories.
+        joint_type: J names ("revolute" | "prismatic"); joint_axis (unit), joint_origin (a point on
+            the axis): (B, J, 3) camera frame; joint_state: (B, J) radians or metres, 0 = closed.
+            Empty for rigid categories.
         timings_ms: per-stage wall time for the whole batch: preprocess, encoder, dfm, cfm, joints, total.
         frame: the working frame ("camera" | "gravity"); R_work_cam: (B, 3, 3); centroid: (B, 3).
         trace: filled when asked for.
@@ -117,7 +118,11 @@ class Flow6DEstimator:
     def estimate(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None = None,
                  top_n: int | None = None, stage1_only: bool = False, return_trace: bool = False,
                  seed: int | None = None) -> PoseEstimate:
-        """Estimate every part's pose.
+        """Estimate every part's pose (and, for articulated categories, every joint's parameters).
+
+        Articulated categories: part 0 is the root from the two-stage pipeline; child parts come
+        from the joint head's axis, origin and state composed along the category's kinematic tree
+        (perception/joints.py); `timings_ms["joints"]` is that step.
 
         Args:
             points: (N, 3) or (B, N, 3) array, or a list of (N_i, 3) arrays; camera frame, metres.
@@ -176,6 +181,14 @@ class Flow6DEstimator:
                 bin_centers=self.bins.all_centers().numpy(),
             )
         J = self.config.num_joints
+        joint_type: tuple[str, ...] = ()
+        axis, origin, state = np.zeros((B, J, 3)), np.zeros((B, J, 3)), np.zeros((B, J))
+        if pred.joint_axis is not None and pred.joint_origin is not None and pred.joint_state is not None:
+            tree = self.model.tree  # type: ignore[attr-defined]
+            joint_type = tree.types
+            axis = (R_cw @ pred.joint_axis.cpu().numpy()[..., None])[..., 0]
+            origin = (R_cw @ pred.joint_origin.cpu().numpy()[..., None])[..., 0] + c[:, None]
+            state = pred.joint_state.cpu().numpy()
 
         def _np(x: torch.Tensor | None) -> np.ndarray | None:
             return None if x is None else x.cpu().numpy()
@@ -183,7 +196,7 @@ class Flow6DEstimator:
         return PoseEstimate(
             R=R, t=t, extents=pred.extents.cpu().numpy().astype(np.float64),
             top_bins=_np(pred.top_idx), top_probs=_np(pred.top_p), anchor_bins=_np(pred.bins),
-            joint_type=(), joint_axis=np.zeros((B, J, 3)), joint_origin=np.zeros((B, J, 3)), joint_state=np.zeros((B, J)),
+            joint_type=joint_type, joint_axis=axis, joint_origin=origin, joint_state=state,
             timings_ms=timings, frame=self.frame, R_work_cam=R_wc, centroid=c, trace=trace,
         )
 

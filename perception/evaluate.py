@@ -17,8 +17,8 @@ import torch
 from perception.estimator import STAGES, Flow6DEstimator, PoseEstimate
 from perception.frames import symmetry_reference
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
-from perception.metrics import (gt_in_top_n, rotation_errors_deg, size_errors_cm, summarize,
-                                translation_errors_cm)
+from perception.metrics import (axis_errors_deg, gt_in_top_n, line_distances, rotation_errors_deg, size_errors_cm,
+                                summarize, translation_errors_cm)
 from perception.processor import symmetry_order
 
 ESTIMATORS: tuple[str, ...] = ("flow6d", "stage1", "regression")
@@ -34,6 +34,10 @@ class EvaluationResult:
     rot_err_deg: np.ndarray  # (M,) root part
     trans_err_cm: np.ndarray  # (M,)
     size_err_cm: np.ndarray  # (M,)
+    # Articulated categories (J = 0 otherwise): camera frame, dataset order.
+    joint_axis_pred: np.ndarray | None = None  # (M, J, 3)
+    joint_origin_pred: np.ndarray | None = None  # (M, J, 3)
+    joint_state_pred: np.ndarray | None = None  # (M, J)
 
 
 def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
@@ -67,7 +71,9 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
     if M == 0:
         raise ValueError("the dataset is empty.")
     stage1 = kind == "stage1"
+    J = estimator.config.num_joints
     R_all, t_all, ext_all, rot_e, tr_e, sz_e, top_r, top_t = [], [], [], [], [], [], [], []
+    ax_all, org_all, st_all = [], [], []
     starts = range(0, M, batch_size)
     if progress:
         from tqdm import tqdm
@@ -90,6 +96,9 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         R_all.append(pose.R)
         t_all.append(pose.t)
         ext_all.append(pose.extents)
+        ax_all.append(pose.joint_axis)
+        org_all.append(pose.joint_origin)
+        st_all.append(pose.joint_state)
     rot, tr, sz = np.concatenate(rot_e), np.concatenate(tr_e), np.concatenate(sz_e)
     metrics = summarize(rot, tr, sz, np.concatenate(top_r) if top_r else None, np.concatenate(top_t) if top_t else None)
 
@@ -105,6 +114,11 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
     R_pred, t_pred = np.concatenate(R_all), np.concatenate(t_all)
     P = R_pred.shape[1]
     gt_T = np.stack([np.asarray(samples[i]["T_cam_part"], dtype=np.float64) for i in range(M)])
+    if gt_T.shape[1] != P:
+        raise ValueError(f"the dataset's samples have {gt_T.shape[1]} parts but the {estimator.category} model predicts {P}.")
+    from sim.categories import get_category
+
+    part_names = get_category(estimator.category).part_names
     parts = []
     for p in range(P):
         sym_all = np.array([symmetry_order(str(samples[i]["category"]), bool(samples[i].get("handle_visible", True)))
@@ -112,18 +126,52 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         re = rotation_errors_deg(R_pred[:, p], gt_T[:, p, :3, :3], sym_all)
         te = np.linalg.norm(t_pred[:, p] - gt_T[:, p, :3, 3], axis=-1)
         diag = np.linalg.norm(np.stack([np.asarray(samples[i]["part_extents"], dtype=np.float64)[p] for i in range(M)]), axis=-1)
-        parts.append({"rot_err_deg_mean": float(re.mean()), "trans_err_m_mean": float(te.mean()),
+        parts.append({"name": part_names[p] if p < len(part_names) else str(p), "rot_err_deg_mean": float(re.mean()), "trans_err_m_mean": float(te.mean()),
                       "trans_err_norm_mean": float((te / diag).mean())})
+    joints, ax, org, st = [], None, None, None
+    if J > 0:
+        ax, org, st = np.concatenate(ax_all), np.concatenate(org_all), np.concatenate(st_all)
+        joints = joint_report(estimator, samples, M, ax, org, st)
     report = {
         "category": estimator.category,
         "num_samples": int(M),
         "estimator": kind,
         "metrics": metrics,
         "parts": parts,
-        "joints": [],
+        "joints": joints,
         "latency_ms": latency,
     }
-    return EvaluationResult(report, R_pred, t_pred, rot, tr, sz)
+    return EvaluationResult(report, R_pred, t_pred, rot, tr, sz, ax, org, st)
+
+
+def joint_report(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], M: int, axis: np.ndarray,
+                 origin: np.ndarray, state: np.ndarray) -> list[dict[str, Any]]:
+    """One entry per joint: signed axis angle, line-to-line distance of the axes, |state error|.
+
+    Args:
+        axis, origin: (M, J, 3), state: (M, J) predictions in the camera frame, dataset order.
+    """
+    tree = estimator.model.tree  # type: ignore[attr-defined]
+    J = tree.num_joints
+    try:
+        gt_axis = np.stack([np.asarray(samples[i]["joint_axis"], dtype=np.float64).reshape(J, 3) for i in range(M)])
+        gt_origin = np.stack([np.asarray(samples[i]["joint_origin"], dtype=np.float64).reshape(J, 3) for i in range(M)])
+        gt_state = np.stack([np.asarray(samples[i]["joint_state"], dtype=np.float64).reshape(J) for i in range(M)])
+    except (KeyError, ValueError) as e:
+        raise ValueError(f"the dataset's samples do not carry the {J} joints of {tree.category}: {e}") from None
+    from sim.categories import get_category
+
+    names = [j.name for j in get_category(tree.category).joints]
+    out = []
+    for j in range(J):
+        out.append({
+            "name": names[j], "type": tree.types[j],
+            "axis_err_deg_mean": float(axis_errors_deg(axis[:, j], gt_axis[:, j]).mean()),
+            "origin_err_m_mean": float(line_distances(origin[:, j], axis[:, j], gt_origin[:, j], gt_axis[:, j]).mean()),
+            "state_err_mean": float(np.abs(state[:, j] - gt_state[:, j]).mean()),
+            "state_unit": tree.state_units[j],
+        })
+    return out
 
 
 def write_json(report: Mapping[str, Any], path: str | os.PathLike) -> None:
@@ -135,10 +183,15 @@ def write_json(report: Mapping[str, Any], path: str | os.PathLike) -> None:
 
 
 def write_predictions(result: EvaluationResult, path: str | os.PathLike) -> None:
-    """npz with R_pred (M, P, 3, 3) and t_pred (M, P, 3), dataset order."""
+    """npz with R_pred (M, P, 3, 3) and t_pred (M, P, 3), dataset order; articulated categories add
+    joint_axis_pred, joint_origin_pred (M, J, 3) and joint_state_pred (M, J), camera frame."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, R_pred=result.R_pred, t_pred=result.t_pred)
+    extra = {}
+    if result.joint_axis_pred is not None:
+        extra = {"joint_axis_pred": result.joint_axis_pred, "joint_origin_pred": result.joint_origin_pred,
+                 "joint_state_pred": result.joint_state_pred}
+    np.savez(path, R_pred=result.R_pred, t_pred=result.t_pred, **extra)
 
 
 def format_table(report: Mapping[str, Any]) -> str:
@@ -156,6 +209,13 @@ def format_table(report: Mapping[str, Any]) -> str:
         f"10deg5cm {f(m['acc_10deg5cm'])}%   GT-in-top-N rot {f(m['gt_in_topn_rot'])}% trans {f(m['gt_in_topn_trans'])}%",
         "  latency ms (median, batch 1): " + "  ".join(f"{k} {f(v, '{:.2f}')}" for k, v in lat.items()),
     ]
+    if len(report.get("parts", [])) > 1:
+        for p, part in enumerate(report["parts"]):
+            lines.append(f"  part {p}: rot {part['rot_err_deg_mean']:.2f} deg  trans {100 * part['trans_err_m_mean']:.2f} cm "
+                         f"({part['trans_err_norm_mean']:.3f} of its diagonal)")
+    for j in report.get("joints", []):
+        lines.append(f"  joint {j['name']}: axis {j['axis_err_deg_mean']:.2f} deg  origin {100 * j['origin_err_m_mean']:.2f} cm  "
+                     f"state {j['state_err_mean']:.4f} {j['state_unit']}")
     return "\n".join(lines)
 
 

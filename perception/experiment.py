@@ -3,6 +3,7 @@
     python -m perception.experiment --train DIR --test DIR --out runs/mug-ce.pt --minutes 3 \\
         --set flow6d.dfm.loss=ce --set flow6d.frame=camera [--model regression] [--threads 1]
     python -m perception.experiment --train DIR --frame-stats      # pitch / tilt per frame
+    python -m perception.experiment --train DIR --test DIR --joints-given-true-root CKPT   # articulated
 
 Writes `<out>.eval.json` (flow6d and stage1 reports, or the regression report) and prints tables.
 """
@@ -63,6 +64,49 @@ def frame_stats(data_dir: str, num_bins: int = 60, limit: int = 500) -> dict[str
     return out
 
 
+def joints_given_true_root(checkpoint: str, data_dir: str, max_samples: int = 200, seed: int = 0) -> dict[str, Any]:
+    """Diagnostic for articulated checkpoints: the joint head's own error, with the true root pose in
+    place of the estimated one (Flow6D: the cloud canonicalized by the true root; both models: child
+    parts placed from the true root). Returns the `parts` / `joints` blocks of the report."""
+    from perception.evaluate import joint_report
+    from perception.joints import place
+    from perception.metrics import rotation_errors_deg
+    from perception.model import GROUP_KEYS, Flow6D, canonicalize
+    from perception.processor import prepare_dataset, to_torch
+    from sim.dataset import load
+
+    est = Flow6DEstimator.from_checkpoint(checkpoint)
+    model, cfg = est.model, est.config
+    ds = load(data_dir)
+    samples = [ds[i] for i in range(min(max_samples, len(ds)))]
+    b = to_torch(prepare_dataset(samples, cfg.frame, cfg.encoder, seed=seed))
+    R0, T0 = b["R"][:, 0], b["t"][:, 0]
+    groups = [b[k] for k in GROUP_KEYS]
+    with torch.no_grad():
+        if isinstance(model, Flow6D):
+            feat = model.cfm_encoder(canonicalize(b["points"], R0, T0), *groups)
+        else:
+            feat = model.encoder(b["points"], *groups)
+        out = model.joint_head(feat)
+        R, t, axis, origin = place(model.joint_head, out, R0, T0)
+    # working frame -> camera frame
+    R_cw = b["R_work_cam"].transpose(-1, -2).unsqueeze(1)
+    c = b["centroid"].unsqueeze(1)
+    R_c = (R_cw @ R).numpy()
+    t_c = ((R_cw @ t.unsqueeze(-1)).squeeze(-1) + c).numpy()
+    ax_c = (R_cw @ axis.unsqueeze(-1)).squeeze(-1).numpy()
+    org_c = ((R_cw @ origin.unsqueeze(-1)).squeeze(-1) + c).numpy()
+    gt = np.stack([np.asarray(s["T_cam_part"]) for s in samples])
+    diag = np.linalg.norm(np.stack([np.asarray(s["part_extents"], dtype=np.float64) for s in samples]), axis=-1)
+    parts = []
+    for p in range(R_c.shape[1]):
+        te = np.linalg.norm(t_c[:, p] - gt[:, p, :3, 3], axis=-1)
+        parts.append({"rot_err_deg_mean": float(rotation_errors_deg(R_c[:, p], gt[:, p, :3, :3], 1).mean()),
+                      "trans_err_m_mean": float(te.mean()), "trans_err_norm_mean": float((te / diag[:, p]).mean())})
+    joints = joint_report(est, samples, len(samples), ax_c, org_c, out.state.double().numpy())
+    return {"checkpoint": str(checkpoint), "num_samples": len(samples), "parts": parts, "joints": joints}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", required=True)
@@ -76,19 +120,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--eval-samples", type=int, default=300)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--frame-stats", action="store_true")
+    ap.add_argument("--joints-given-true-root", metavar="CKPT", default=None,
+                    help="articulated diagnostic: evaluate CKPT's joint head on --test with the true root pose")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.frame_stats:
         print(json.dumps(frame_stats(args.train), indent=2))
         return
+    if args.joints_given_true_root:
+        print(json.dumps(joints_given_true_root(args.joints_given_true_root, args.test, args.eval_samples, args.seed), indent=2))
+        return
     from perception.train import train
     from sim.dataset import load
 
+    from sim.categories import get_category
+
     category = load(args.train).category
+    spec = get_category(category)
     base = TrainConfig(data_dir=args.train, out=args.out, model=args.model, minutes=args.minutes, max_steps=args.max_steps,
                        seed=args.seed, progress=not args.no_progress).to_dict()
-    base["flow6d"]["category"] = base["regression"]["category"] = category
+    for model in ("flow6d", "regression"):  # as `flow6d train` does: the category's parts, joints, point budget
+        base[model].update(category=category, num_parts=spec.num_parts, num_joints=spec.num_joints)
+        base[model]["encoder"]["num_points"] = spec.num_points
     cfg = TrainConfig.from_dict(apply_overrides(base, args.set))
     res = train(cfg)
     print(f"trained {res.steps} steps in {res.elapsed_s:.0f} s ({res.s_per_step:.2f} s/step); last {res.last_info}")

@@ -52,3 +52,38 @@ def summarize(rot_deg: np.ndarray, trans_cm: np.ndarray, size_cm: np.ndarray | N
     out["gt_in_topn_trans"] = None if topn_trans is None else float(100.0 * np.mean(topn_trans))
     out["size_err_cm_mean"] = None if size_cm is None else float(np.mean(size_cm))
     return out
+
+
+def axis_errors_deg(u_pred: np.ndarray, u_gt: np.ndarray) -> np.ndarray:
+    """(..., 3) x2 axes -> (...) angle between them in degrees (0..180).
+
+    Signed: the axis's sign fixes which way a positive state turns (the category's convention), so
+    a flipped axis counts as 180 degrees, not 0.
+    """
+    a = np.asarray(u_pred, dtype=np.float64)
+    b = np.asarray(u_gt, dtype=np.float64)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1)))
+
+
+def line_distances(q_pred: np.ndarray, u_pred: np.ndarray, q_gt: np.ndarray, u_gt: np.ndarray,
+                   parallel_eps: float = 1e-6) -> np.ndarray:
+    """(..., 3) points and directions of two lines each -> (...) their distance (shortest segment), in
+    the points' unit.
+
+    Skew lines: |(q_p - q_g) . (u_p x u_g)| / |u_p x u_g|. (Nearly) parallel lines, |u_p x u_g| <
+    `parallel_eps`: the distance from q_p to the true line, |(q_p - q_g) x u_g|.
+    """
+    qp, qg = np.asarray(q_pred, dtype=np.float64), np.asarray(q_gt, dtype=np.float64)
+    up = np.asarray(u_pred, dtype=np.float64)
+    ug = np.asarray(u_gt, dtype=np.float64)
+    up = up / np.linalg.norm(up, axis=-1, keepdims=True)
+    ug = ug / np.linalg.norm(ug, axis=-1, keepdims=True)
+    d = qp - qg
+    n = np.cross(up, ug)
+    n_norm = np.linalg.norm(n, axis=-1)
+    parallel = n_norm < parallel_eps
+    skew = np.abs((d * n).sum(-1)) / np.where(parallel, 1.0, n_norm)
+    par = np.linalg.norm(np.cross(d, ug), axis=-1)
+    return np.where(parallel, par, skew)

@@ -21,6 +21,8 @@ from perception.dfm import (DFMHead, DiscreteEulerSampler, DiscreteTrace, Mixtur
                             expected_index_mse, generalized_kl, posterior_cross_entropy)
 from perception.encoder import PointNet2Encoder, mlp
 from perception.geometry import canonical_symmetric_rotation, euler_to_matrix, matrix_to_euler
+from perception.joints import JointHead, KinematicTree, joint_loss, perturb_pose, place
+from sim.categories import get_category
 
 GROUP_KEYS = ("idx1", "nbr1", "idx2", "nbr2")
 
@@ -35,6 +37,8 @@ class Prediction:
         R_anchor, t_anchor: (B, 3, 3), (B, 3) the anchor pose (bin centres).
         timings_ms: encoder / dfm / cfm / joints stage times for the whole batch.
         dfm_trace, cfm_trace: optional sampler traces (see `DiscreteTrace`; cfm: (S + 1, B, 6) states).
+        joint_axis, joint_origin: (B, J, 3) float64 working frame (origin relative to the centroid);
+            joint_state: (B, J). None for rigid categories.
     """
 
     R: Tensor
@@ -48,6 +52,9 @@ class Prediction:
     timings_ms: dict[str, float] = field(default_factory=dict)
     dfm_trace: DiscreteTrace | None = None
     cfm_trace: Tensor | None = None
+    joint_axis: Tensor | None = None
+    joint_origin: Tensor | None = None
+    joint_state: Tensor | None = None
 
 
 class _Timer:
@@ -63,18 +70,37 @@ class _Timer:
         return dt
 
 
+def check_articulation(config) -> KinematicTree | None:
+    """The category's kinematic tree when the config is articulated (None for rigid), checked against it."""
+    spec = get_category(config.category)
+    if config.num_joints == 0 and spec.num_joints == 0:
+        return None
+    if config.num_joints != spec.num_joints or config.num_parts != spec.num_parts:
+        raise ValueError(f"category {config.category!r} has {spec.num_parts} parts and {spec.num_joints} joints; "
+                         f"the config says {config.num_parts} and {config.num_joints}.")
+    return KinematicTree.from_category(config.category)
+
+
+def check_batch_points(points: Tensor, num_points: int) -> None:
+    """A prepared batch must hold exactly the encoder's point budget per cloud."""
+    if points.dim() != 3 or points.shape[-1] != 3:
+        raise ValueError(f"prepared points must have shape (B, N, 3). Got {tuple(points.shape)}.")
+    if points.shape[1] != num_points:
+        raise ValueError(f"this model takes {num_points} points per cloud (its category's budget). Got {points.shape[1]}; "
+                         "prepare clouds with perception.processor.prepare_cloud, which resamples.")
+
+
 def canonicalize(points: Tensor, R_a: Tensor, T_a: Tensor) -> Tensor:
     """P_inv = R_a^T (P - T_a) for row-vector clouds: (B, N, 3), (B, 3, 3), (B, 3) -> (B, N, 3)."""
     return ((points.double() - T_a.unsqueeze(1)) @ R_a).to(points.dtype)
 
 
 class Flow6D(nn.Module):
-    """The two-stage estimator of one category (root part; joints are issue 4's)."""
+    """The two-stage estimator of one category; for articulated ones a joint head places the child parts."""
 
     def __init__(self, config: Flow6DConfig, bins: PoseBins):
         super().__init__()
-        if config.num_joints > 0:
-            raise ValueError(f"articulated categories (num_joints > 0) are not implemented yet. Got {config.num_joints}.")
+        self.tree = check_articulation(config)
         if bins.num_bins != config.num_bins:
             raise ValueError(f"bins have K = {bins.num_bins} but the config says {config.num_bins}.")
         self.config, self.bins = config, bins
@@ -91,6 +117,8 @@ class Flow6D(nn.Module):
         self.ot_path = OTPath(c.cfm.sigma_min)
         self.ode = EulerODESolver(c.cfm.step_size)
         self.size_head = mlp(F_dim, 256, 3 * c.num_parts, 2)
+        # Articulated: reads the canonical-cloud encoder (cfm_encoder) on the root-canonicalized cloud.
+        self.joint_head = None if self.tree is None else JointHead(F_dim, self.tree, c.joints, c.encoder.point_scale)
 
     # -- pieces ---------------------------------------------------------------------------------
     def _groups(self, batch: dict[str, Tensor]) -> list[Tensor]:
@@ -139,6 +167,7 @@ class Flow6D(nn.Module):
         """
         c = self.config
         points, groups = batch["points"], self._groups(batch)
+        check_batch_points(points, c.encoder.num_points)
         R_gt, T_gt = batch["R"][:, 0], batch["t"][:, 0]
         B, dev = points.shape[0], points.device
         x1 = self.target_bins(R_gt, T_gt)
@@ -202,6 +231,14 @@ class Flow6D(nn.Module):
             l_size = F.smooth_l1_loss(size * c.encoder.point_scale, batch["extents"] * c.encoder.point_scale)
             loss = loss + c.size_weight * l_size
             info["size"] = l_size.item()
+        if self.joint_head is not None:
+            # Canonicalize by the true root pose, perturbed about as much as stages 1 + 2 miss it,
+            # so the head learns root-frame joints from clouds that are nearly, not exactly, canonical.
+            R_c, T_c = perturb_pose(R_gt, T_gt, c.joints.rot_noise_deg, c.joints.trans_noise_m)
+            g_j = self.cfm_encoder(canonicalize(points, R_c, T_c), *groups)
+            l_j, info_j = joint_loss(self.joint_head, self.joint_head(g_j), batch, c.joints)
+            loss = loss + c.joint_weight * l_j
+            info.update(info_j)
         info["loss"] = loss.item()
         return loss, info
 
@@ -213,6 +250,7 @@ class Flow6D(nn.Module):
         c = self.config
         n = top_n_bins or c.cfm.top_n
         points, groups = batch["points"], self._groups(batch)
+        check_batch_points(points, c.encoder.num_points)
         B, dev = points.shape[0], points.device
         timer = _Timer(dev)
         timings: dict[str, float] = {}
@@ -236,6 +274,14 @@ class Flow6D(nn.Module):
             R, T = residual_to_pose(R_a, T_a, z, self.scale)
         size = self._size(g)
         timings["cfm"] = timer.lap()
-        timings["joints"] = 0.0
-        return Prediction(R=R.unsqueeze(1), t=T.unsqueeze(1), extents=size, bins=anchor, top_idx=top_idx, top_p=top_p,
-                          R_anchor=R_a, t_anchor=T_a, timings_ms=timings, dfm_trace=s.trace, cfm_trace=traj)
+        R_parts, t_parts = R.unsqueeze(1), T.unsqueeze(1)
+        axis = origin = state = None
+        if self.joint_head is not None:
+            # The root-canonicalized cloud of the final root pose, through the canonical-cloud encoder.
+            out = self.joint_head(self.cfm_encoder(canonicalize(points, R, T), *groups))
+            R_parts, t_parts, axis, origin = place(self.joint_head, out, R, T)
+            state = out.state.double()
+        timings["joints"] = timer.lap() if self.joint_head is not None else 0.0
+        return Prediction(R=R_parts, t=t_parts, extents=size, bins=anchor, top_idx=top_idx, top_p=top_p,
+                          R_anchor=R_a, t_anchor=T_a, timings_ms=timings, dfm_trace=s.trace, cfm_trace=traj,
+                          joint_axis=axis, joint_origin=origin, joint_state=state)

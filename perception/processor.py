@@ -18,6 +18,7 @@ import torch
 from perception.config import EncoderConfig
 from perception.frames import symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation
+from perception.joints import KinematicTree, joint_targets
 from sim.categories import get_category
 
 MIN_POINTS = 32
@@ -57,8 +58,16 @@ def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray
 
 
 def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
-    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (unsorted)."""
-    d2 = (query * query).sum(-1)[:, None] - 2.0 * query @ ref.T + (ref * ref).sum(-1)[None, :]
+    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (unsorted).
+
+    Squared distances one coordinate at a time, not `query @ ref.T`: a BLAS product this small
+    wakes OpenBLAS's spinning threads (up to 20 ms a call on a busy 2-core machine), and a
+    (S, M, 3) broadcast costs a large temporary; this is about 2 ms for 128 x 2048.
+    """
+    d2 = np.zeros((len(query), len(ref)), dtype=np.result_type(query, ref))
+    for axis in range(3):
+        diff = query[:, None, axis] - ref[None, :, axis]
+        d2 += diff * diff
     return np.argpartition(d2, k - 1, axis=1)[:, :k]
 
 
@@ -122,7 +131,8 @@ def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], 
 
     Returns:
         R (P, 3, 3), t (P, 3) float64 part poses (working frame, t relative to the centroid);
-        extents (P, 3) float32; symmetry () int64 (see `symmetry_order`).
+        extents (P, 3) float32; symmetry () int64 (see `symmetry_order`); for articulated
+        categories also the joint head's targets in the root part's frame (`joints.joint_targets`).
     """
     R_wc = cloud["R_work_cam"]
     T = np.asarray(sample["T_cam_part"], dtype=np.float64)
@@ -132,8 +142,11 @@ def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], 
     if order != 1:
         ref = torch.from_numpy(symmetry_reference(frame))
         R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref, order).numpy()
-    return {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32),
-            "symmetry": np.array(order, dtype=np.int64)}
+    out = {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32),
+           "symmetry": np.array(order, dtype=np.int64)}
+    if get_category(str(sample["category"])).num_joints:
+        out.update(joint_targets(KinematicTree.from_category(str(sample["category"])), sample))
+    return out
 
 
 def prepare_dataset(samples: Sequence[Mapping[str, Any]], frame: str, cfg: EncoderConfig, seed: int = 0,

@@ -62,13 +62,22 @@ def cosine_lr(progress: float, lr: float, min_factor: float) -> float:
 
 
 def build_model(config: TrainConfig, data: Mapping[str, np.ndarray]) -> nn.Module:
-    """A fresh model; Flow6D's translation bins span the training translations (root part)."""
+    """A fresh model; Flow6D's translation bins span the training translations (root part); an
+    articulated model's joint head starts from the training data's mean joints and rest offsets."""
     mc = config.model_config
+    model: nn.Module
     if isinstance(mc, Flow6DConfig):
         bins = PoseBins.from_translations(mc.num_bins, torch.from_numpy(data["t"][:, 0]), mc.bins.trans_margin,
                                           mc.bins.merge_gimbal)
-        return Flow6D(mc, bins)
-    return RegressionModel(mc)
+        model = Flow6D(mc, bins)
+    else:
+        model = RegressionModel(mc)
+    head = getattr(model, "joint_head", None)
+    if head is not None:
+        if "joint_axis_root" not in data:
+            raise ValueError(f"the training data has no joint targets; is it {mc.category!r} data?")
+        head.set_priors(data)
+    return model
 
 
 def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:
@@ -103,6 +112,8 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if n == 0:
         raise ValueError("no training samples.")
     mc = config.model_config
+    if str(samples[0].get("category", mc.category)) != mc.category:
+        raise ValueError(f"the training samples are of category {samples[0]['category']!r} but the model is configured for {mc.category!r}.")
     t_prep = time.perf_counter()
     data = prepare_dataset([samples[i] for i in range(n)], mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
     prep_s = time.perf_counter() - t_prep
@@ -113,7 +124,8 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     step, elapsed = 0, 0.0
     if state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
-        if _run_identity(state["train_config"]) != _run_identity(config.to_dict()):
+        # Round trip the stored config so fields added to the code since (with defaults) compare equal.
+        if _run_identity(TrainConfig.from_dict(state["train_config"]).to_dict()) != _run_identity(config.to_dict()):
             raise ValueError(f"{state_path} belongs to a run with another configuration; remove it or pick another --out.")
         loaded = ckpt_io.build_from_dict(state["model"], str(state_path), device=device)
         model = loaded.model.to(device)

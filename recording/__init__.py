@@ -26,6 +26,7 @@ from recording.geometry3d import (
 )
 from recording.readback import RecordingSummary, read_component, read_entities, read_recording
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
+from recording.estimates import log_estimate, root_errors
 from recording.samples import log_sample
 
 __all__ = [
@@ -36,6 +37,8 @@ __all__ = [
     "RecorderLike",
     "open_recorder",
     "log_sample",
+    "log_estimate",
+    "root_errors",
     "log_axes",
     "log_bar_chart",
     "log_bin_distributions",

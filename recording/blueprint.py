@@ -35,7 +35,10 @@ def default_blueprint(timeline: str = paths.SAMPLE) -> rrb.Blueprint:
         grid_columns=4,
         name="Estimator",
     )
+    # Per-sample errors first: on an `evaluate` recording they say which samples to look at.
     plots = rrb.Tabs(
+        rrb.TimeSeriesView(name="Errors", origin=paths.ESTIMATOR_ERROR),
+        rrb.TextDocumentView(name="Estimate", origin=paths.ESTIMATOR_SUMMARY),
         rrb.TimeSeriesView(name="Timings", origin=paths.TIMINGS),
         rrb.TimeSeriesView(name="Benchmark", origin=paths.BENCHMARK),
         rrb.TextLogView(name="Episode", origin=paths.EPISODE_ROOT),

@@ -7,7 +7,7 @@ import numpy as np
 import rerun as rr
 
 from recording import paths
-from recording._args import ColorLike
+from recording._args import ColorLike, as_array, as_labels
 from recording.recorder import RecorderLike
 
 
@@ -23,7 +23,12 @@ def log_scalar(rec: RecorderLike, path: str, value: float | np.ndarray) -> None:
 
 
 def log_scalar_trajectory(
-    rec: RecorderLike, path: str, values: np.ndarray, *, timeline: str = paths.CFM_STEP
+    rec: RecorderLike,
+    path: str,
+    values: np.ndarray,
+    *,
+    timeline: str = paths.CFM_STEP,
+    names: Sequence[str] | None = None,
 ) -> None:
     """A whole trajectory at once, one row per step on `timeline`, e.g. the CFM residual.
 
@@ -32,11 +37,14 @@ def log_scalar_trajectory(
     Args:
         values: (S, D) values for S steps; or (S,) for one series.
         timeline: the step timeline.
+        names: D series names for the plot legend (logged static), e.g. `paths.POSE_DIMS`.
     """
     if not rec.enabled:
         return
     values = np.asarray(values, dtype=np.float64)
     values = values.reshape(len(values), -1)
+    if names is not None:
+        rec.log(path, rr.SeriesLines(names=as_labels(names, values.shape[1])), static=True)
     for step, row in enumerate(values):
         rec.set_time(timeline, sequence=step)
         rec.log(path, rr.Scalars(row))
@@ -80,6 +88,7 @@ def log_bin_distributions(
     *,
     dim_names: Sequence[str] = paths.POSE_DIMS,
     timeline: str = paths.DFM_STEP,
+    abscissa: np.ndarray | None = None,
 ) -> None:
     """Each pose dimension's bin distribution at every discrete-flow step.
 
@@ -91,15 +100,25 @@ def log_bin_distributions(
         probs: (S, D, K) probabilities over K bins for D dimensions at S steps.
         dim_names: D entity names, the six pose dimensions by default.
         timeline: the step timeline.
+        abscissa: (D, K) x position of every bar (e.g. bin centres in degrees / cm); bars are then
+            one bin spacing wide. None places bar k at x = k.
     """
     if not rec.enabled:
         return
     probs = np.asarray(probs, dtype=np.float64)
     if probs.ndim != 3 or probs.shape[1] != len(dim_names):
         raise ValueError(f"probs must be (S, {len(dim_names)}, K). Got {probs.shape}.")
+    x = widths = None
+    if abscissa is not None:
+        x = as_array(abscissa, probs.shape[1:], "abscissa")
+        # Median spacing: a periodic grid stored wrapped has one negative jump, ignored here.
+        widths = np.median(np.abs(np.diff(x, axis=-1)), axis=-1) if x.shape[-1] > 1 else np.ones(len(x))
     dim_paths = [f"{path_prefix}/{name}" for name in dim_names]
     for step in range(probs.shape[0]):
         rec.set_time(timeline, sequence=step)
         for d, dim_path in enumerate(dim_paths):
-            rec.log(dim_path, rr.BarChart(probs[step, d]))
+            if x is None:
+                rec.log(dim_path, rr.BarChart(probs[step, d]))
+            else:
+                rec.log(dim_path, rr.BarChart(probs[step, d], abscissa=x[d], widths=float(widths[d])))
     rec.disable_timeline(timeline)

@@ -43,7 +43,11 @@ CAMERA_SEGMENTATION = "world/camera/segmentation"
 ESTIMATOR = "estimator"
 ESTIMATOR_DFM = "estimator/dfm"  # one bar chart per pose dimension, see `dfm_dim`
 ESTIMATOR_TOPN = "estimator/topn"
-ESTIMATOR_CFM_RESIDUAL = "estimator/cfm/residual"
+ESTIMATOR_CFM_RESIDUAL = "estimator/cfm/residual"  # 6 series (POSE_DIMS), bin-width units
+ESTIMATOR_SUMMARY = "estimator/summary"  # text document: anchor, top-N bins with values, errors
+ESTIMATOR_ERROR = "estimator/error"  # per-sample root-part errors against ground truth
+ESTIMATOR_ERROR_ROT = "estimator/error/rot_deg"
+ESTIMATOR_ERROR_TRANS = "estimator/error/trans_cm"
 
 # The six discretised pose dimensions in the order the DFM predicts them (Euler x, y, z, then
 # translation x, y, z; see the paper, "Discrete Bins Sampling").

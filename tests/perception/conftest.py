@@ -42,3 +42,31 @@ def trained_ckpt(tmp_path_factory, samples):
     out = tmp_path_factory.mktemp("ckpt") / "mug.pt"
     train(tiny_train(out, max_steps=2), samples=samples)
     return out
+
+
+def tiny_laptop_train(out, model: str = "flow6d", **kw) -> TrainConfig:
+    """A tiny articulated (laptop: 2 parts, 1 joint) run on `make_laptop_samples` clouds."""
+    from perception.config import JointConfig
+
+    joints = JointConfig(hidden=64, num_layers=2)
+    f = tiny_flow6d()
+    f.category, f.num_parts, f.num_joints, f.joints = "laptop", 2, 1, joints
+    r = RegressionConfig(category="laptop", num_parts=2, num_joints=1, encoder=tiny_encoder(), hidden=64, num_layers=2,
+                         joints=joints)
+    return TrainConfig(out=str(out), model=model, flow6d=f, regression=r, minutes=0, batch_size=16, progress=False, **kw)
+
+
+@pytest.fixture(scope="session")
+def laptop_samples():
+    from tests.perception.synthetic import make_laptop_samples
+
+    return make_laptop_samples(40, seed=0, num_points=300)
+
+
+@pytest.fixture(scope="session")
+def laptop_ckpt(tmp_path_factory, laptop_samples):
+    from perception.train import train
+
+    out = tmp_path_factory.mktemp("laptop") / "laptop.pt"
+    train(tiny_laptop_train(out, max_steps=2), samples=laptop_samples)
+    return out

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.geometry import euler_to_matrix, invert_transform, look_at, make_transform, transform_points
+from sim.geometry import euler_to_matrix, invert_transform, joint_transform, look_at, make_transform, transform_points
 
 
 def _box_surface(ext: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -83,3 +83,44 @@ def make_sample(rng: np.random.Generator, category: str = "mug", num_points: int
 def make_samples(n: int, seed: int = 0, category: str = "mug", num_points: int = 1024, tilt_deg: float = 0.0) -> list[dict[str, Any]]:
     rng = np.random.default_rng(seed)
     return [make_sample(rng, category, num_points, tilt_deg) for _ in range(n)]
+
+
+def make_laptop_sample(rng: np.random.Generator, num_points: int = 512) -> dict[str, Any]:
+    """A laptop-like two-box sample (base and lid hinged about -y at the base's back top edge) in the
+    dataset format, posed by `sim.geometry.joint_transform` (the pybullet comparison lives in
+    test_joints.py). Points cover both boxes' surfaces (no visibility culling)."""
+    depth, width = rng.uniform(0.2, 0.25), rng.uniform(0.28, 0.34)
+    base_t, lid_t = rng.uniform(0.012, 0.02), rng.uniform(0.005, 0.009)
+    H = base_t + lid_t
+    ext = np.array([[depth, width, base_t], [depth, width, lid_t]])
+    c = np.array([[0.0, 0.0, -H / 2 + base_t / 2], [0.0, 0.0, H / 2 - lid_t / 2]])
+    axis, q = np.array([0.0, -1.0, 0.0]), np.array([-depth / 2, 0.0, -H / 2 + base_t])
+    state = rng.uniform(0.0, 2.0)
+    M = joint_transform("revolute", axis, q, state)
+    T_obj_part = np.stack([make_transform(np.eye(3), c[0]), M @ make_transform(np.eye(3), c[1])])
+    n0 = num_points // 2
+    p0, _ = _box_surface(ext[0], n0, rng)
+    p1, _ = _box_surface(ext[1], num_points - n0, rng)
+    p = np.concatenate([transform_points(T_obj_part[0], p0), transform_points(T_obj_part[1], p1)])
+    labels = np.concatenate([np.zeros(n0, np.int8), np.ones(num_points - n0, np.int8)])
+    yaw = rng.uniform(-np.pi, np.pi)
+    T_wo = make_transform(euler_to_matrix(np.array([0.0, 0.0, yaw])), np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), H / 2]))
+    el, az, dist = rng.uniform(np.radians(30), np.radians(60)), rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 0.8)
+    T_wc = look_at(np.array([0.0, 0.0, 0.05]) + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]),
+                   np.array([0.0, 0.0, 0.05]))
+    T_co = invert_transform(T_wc) @ T_wo
+    pts = transform_points(T_co, p) + rng.normal(0, 0.001, p.shape)
+    K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    return {
+        "points": pts.astype(np.float32), "part_labels": labels, "T_cam_part": T_co @ T_obj_part,
+        "part_extents": ext.astype(np.float32), "joint_type": np.array(["revolute"], dtype="<U9"),
+        "joint_axis": (T_co[:3, :3] @ axis)[None], "joint_origin": transform_points(T_co, q[None]),
+        "joint_state": np.array([state]), "category": "laptop", "instance_id": int(rng.integers(1 << 30)),
+        "handle_visible": True, "intrinsics": K, "T_world_cam": T_wc, "T_cam_obj": T_co,
+        "extents": np.array([depth, width, H], np.float32), "num_visible": num_points,
+    }
+
+
+def make_laptop_samples(n: int, seed: int = 0, num_points: int = 512) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(seed)
+    return [make_laptop_sample(rng, num_points) for _ in range(n)]

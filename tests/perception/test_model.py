@@ -142,7 +142,7 @@ def test_regression_checkpoint_round_trip(samples, tmp_path):
     assert p.top_bins is None and p.R.shape == (1, 1, 3, 3)
 
 
-def test_articulated_configs_are_refused_for_now():
+def test_configs_that_disagree_with_the_category_tree_are_refused():
     from perception.bins import PoseBins
-    with pytest.raises(ValueError, match="num_joints"):
+    with pytest.raises(ValueError, match="'mug' has 1 parts and 0 joints"):
         Flow6D(tiny_flow6d(num_parts=2, num_joints=1), PoseBins.create(60, [-1] * 3, [1] * 3))

@@ -1,0 +1,62 @@
+"""`flow6d benchmark`: success rates of seeded episodes per category, as JSON and a JSON-lines log."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from tqdm import tqdm
+
+from grasping.estimators import ESTIMATORS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "benchmark",
+        help="success rates of many seeded grasp episodes",
+        description=(
+            "Run N seeded headless episodes per category with one estimator and write success rates with "
+            "Wilson 95%% intervals and failure reasons. The same --seed gives the same results."
+        ),
+    )
+    p.add_argument("--categories", default="all", help="'all' or a comma-separated list (default: all)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per category (default: 50)")
+    p.add_argument("--seed", type=int, default=0, help="benchmark seed (default: 0)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="oracle", help="pose estimator (default: oracle)")
+    p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
+                   help="folder of <category>.pt checkpoints (default: assets/checkpoints)")
+    p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
+    p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
+                   help="one JSON line per trial (default: OUT with .jsonl)")
+    p.add_argument("--workers", type=int, default=1, help="episode processes (default: 1)")
+    p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from grasping.benchmark import benchmark, parse_categories
+
+    categories = parse_categories(args.categories)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1. Got {args.episodes}.")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
+    log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=len(categories) * args.episodes, unit="episode", desc=f"benchmark {args.estimator}") as bar:
+        def progress(line: dict) -> None:
+            bar.update(1)
+            bar.set_postfix_str(f"{line['category']} {'ok' if line['success'] else line['reason']}")
+
+        summary = benchmark(categories, args.episodes, args.seed, args.estimator, workers=args.workers,
+                            disturb=args.disturb, log_path=log, progress=progress,
+                            checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
+    args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    for c, row in summary["per_category"].items():
+        fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
+        print(f"{c:11s} {row['successes']:3d}/{row['episodes']:<3d} {row['success_rate']:5.1f}%  "
+              f"[{row['ci95'][0]:5.1f}, {row['ci95'][1]:5.1f}]  failures: {fails}")
+    o = summary["overall"]
+    print(f"{'overall':11s} {o['successes']:3d}/{o['episodes']:<3d} {o['success_rate']:5.1f}%")
+    print(f"wrote {args.json} and {log}")
+    return 0

@@ -1,0 +1,70 @@
+"""`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from grasping.estimators import ESTIMATORS
+from sim.categories import CATEGORIES
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "episode",
+        help="run one closed-loop grasp episode",
+        description=(
+            "Run one headless episode: the Franka Panda picks the object (rigid, scissors, eyeglasses) or opens "
+            "it (laptop lid, a drawer, dishwasher door), re-estimating its pose while it acts. Prints the outcome."
+        ),
+    )
+    p.add_argument("--category", required=True, help=f"one of: {', '.join(CATEGORIES)}")
+    p.add_argument("--seed", type=int, default=0, help="episode seed: instance, placement, camera, noise (default: 0)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default="oracle",
+                   help="pose estimator (default: oracle, the simulator's ground truth)")
+    p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
+                   help="folder of <category>.pt checkpoints (default: assets/checkpoints)")
+    p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
+    p.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    p.set_defaults(func=run)
+
+
+def _observer(path: Path):
+    """The recording package's episode observer, if it has one (None otherwise)."""
+    try:
+        import recording
+    except ImportError:
+        return None
+    make = getattr(recording, "episode_observer", None)
+    return None if make is None else make(save=path)
+
+
+def run(args: argparse.Namespace) -> int:
+    from grasping.episode import run_episode
+
+    observer = None
+    if args.record is not None:
+        observer = _observer(args.record)
+        if observer is None:
+            raise ValueError("recording not yet supported for episodes (the recording package has no episode_observer)")
+    try:
+        result = run_episode(args.category, args.seed, args.estimator, disturb=args.disturb, observer=observer,
+                             checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
+    finally:
+        close = getattr(observer, "close", None)
+        if close is not None:
+            close()
+    if result.reason.value == "bad_input" and not args.json:
+        raise ValueError(result.detail)
+    if args.json:
+        print(json.dumps({"category": args.category, "estimator": args.estimator, **result.to_dict()}))
+    else:
+        status = "success" if result.success else f"failure ({result.reason.value})"
+        print(f"{args.category} seed {args.seed} [{args.estimator}]: {status}: {result.detail}")
+        print(f"  sim {result.info.get('sim_time', 0.0):.1f} s, wall {result.timings.get('total', 0.0):.1f} s")
+        if args.record is not None:
+            print(f"recording: {args.record}")
+    if result.reason.value == "bad_input":
+        return 2
+    return 0 if result.success else 1

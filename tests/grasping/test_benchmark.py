@@ -1,0 +1,66 @@
+"""Benchmark statistics and output: Wilson intervals on hand-made cases, JSON shape, determinism."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from grasping.benchmark import benchmark, episode_seed, parse_categories, summarize, wilson_interval
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(27.75, abs=0.01)
+    lo, hi = wilson_interval(10, 10)
+    assert lo == pytest.approx(72.25, abs=0.01) and hi == pytest.approx(100.0)
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(23.66, abs=0.01) and hi == pytest.approx(76.34, abs=0.01)
+    lo, hi = wilson_interval(45, 50)
+    assert lo == pytest.approx(78.64, abs=0.01) and hi == pytest.approx(95.65, abs=0.01)
+    assert wilson_interval(0, 0) == (0.0, 100.0)
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def test_summary_structure_and_rates():
+    lines = [
+        {"category": "can", "index": 0, "success": True, "reason": "success"},
+        {"category": "can", "index": 1, "success": False, "reason": "slip"},
+        {"category": "can", "index": 2, "success": False, "reason": "slip"},
+        {"category": "can", "index": 3, "success": True, "reason": "success"},
+        {"category": "drawer", "index": 0, "success": False, "reason": "ik_failure"},
+    ]
+    s = summarize(lines, ["can", "drawer"], "oracle")
+    assert s["estimator"] == "oracle"
+    can = s["per_category"]["can"]
+    assert (can["episodes"], can["successes"], can["success_rate"]) == (4, 2, 50.0)
+    assert can["failures"] == {"slip": 2}
+    assert can["ci95"] == list(wilson_interval(2, 4))
+    assert s["per_category"]["drawer"]["failures"] == {"ik_failure": 1}
+    assert s["overall"]["episodes"] == 5 and s["overall"]["successes"] == 2
+    assert s["overall"]["pick_mean_success_rate"] == 50.0 and s["overall"]["open_mean_success_rate"] == 0.0
+
+
+def test_categories_and_seeds():
+    assert len(parse_categories("all")) == 10
+    assert parse_categories("can, box") == ["can", "box"]
+    with pytest.raises(ValueError, match="unknown category"):
+        parse_categories("can,teapot")
+    assert episode_seed(0, "can", 1) == episode_seed(0, "can", 1) != episode_seed(0, "can", 2)
+
+
+def test_benchmark_writes_json_lines_and_repeats(tmp_path):
+    log = tmp_path / "trials.jsonl"
+    a = benchmark(["box"], 2, seed=5, log_path=log)
+    rows = [json.loads(l) for l in log.read_text().splitlines()]
+    assert [r["index"] for r in rows] == [0, 1]
+    assert {"category", "index", "seed", "success", "reason", "detail", "info", "timings", "estimator"} <= set(rows[0])
+    assert a["per_category"]["box"]["episodes"] == 2
+    json.dumps(a)  # JSON-ready
+    b = benchmark(["box"], 2, seed=5)
+    assert a["per_category"] == b["per_category"]
+
+
+def test_missing_checkpoint_is_counted_not_raised(tmp_path):
+    s = benchmark(["mug"], 1, seed=0, estimator="flow6d", checkpoint_dir=str(tmp_path))
+    assert s["per_category"]["mug"]["failures"] == {"bad_input": 1}

@@ -1,0 +1,151 @@
+"""Closed-loop episodes with the oracle: a pick and an opening succeed, checks reject failures, determinism."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasping.episode import EpisodeObserver, run_episode
+from grasping.estimators import EstimatorError, OracleEstimator, make_estimator, to_world
+from grasping.observation import observe
+from grasping.scene import build_scene
+from grasping.types import Reason
+
+
+class Recorder(EpisodeObserver):
+    """Counts the hook calls, as the rerun recorder will receive them."""
+
+    def __init__(self):
+        self.calls: dict[str, int] = {}
+
+    def _count(self, name):
+        self.calls[name] = self.calls.get(name, 0) + 1
+
+    def on_observation(self, observation):
+        self._count("observation")
+
+    def on_estimate(self, estimate, world_estimate):
+        self._count("estimate")
+
+    def on_plan(self, plan):
+        self._count("plan")
+
+    def on_phase(self, name, result):
+        self._count("phase")
+
+    def on_outcome(self, result):
+        self._count("outcome")
+
+
+def _comparable(result):
+    d = result.to_dict()
+    d.pop("timings")
+    return d
+
+
+def test_oracle_picks_a_can_and_reports_every_stage():
+    observer = Recorder()
+    result = run_episode("can", 0, "oracle", observer=observer)
+    assert result.success, result.detail
+    assert result.reason is Reason.SUCCESS
+    assert result.info["hold_min_height"] >= 0.10
+    # Re-observed after the pre-grasp and the lift, not just once.
+    assert observer.calls["observation"] >= 3 and observer.calls["estimate"] == observer.calls["observation"]
+    assert observer.calls["plan"] >= 1 and observer.calls["outcome"] == 1 and observer.calls["phase"] >= 6
+    assert {"observe", "estimate", "plan", "total"} <= set(result.timings)
+
+
+def test_oracle_opens_a_drawer_by_ten_centimetres():
+    result = run_episode("drawer", 0, "oracle")
+    assert result.success, result.detail
+    assert result.info["joint_final"] - result.info["joint_initial"] >= 0.10
+    assert result.info["tilt_deg"] < 5.0
+
+
+def test_same_seed_same_episode():
+    a, b = run_episode("box", 3, "oracle"), run_episode("box", 3, "oracle")
+    assert _comparable(a) == _comparable(b)
+
+
+class DropAfterLift(EpisodeObserver):
+    """Opens the fingers once the lift is done: the object falls and the pick must fail."""
+
+    def __init__(self):
+        self.scene = None
+
+    def on_start(self, scene):
+        self.scene = scene
+
+    def on_phase(self, name, result):
+        if name == "lift":
+            self.scene.robot.open_gripper()
+
+
+def test_success_check_rejects_a_dropped_object():
+    result = run_episode("can", 0, "oracle", observer=DropAfterLift())
+    assert not result.success
+    assert result.reason is Reason.SLIP
+
+
+def test_bad_input_ends_with_a_reason_not_an_exception(tmp_path):
+    r = run_episode("teapot", 0, "oracle")
+    assert r.reason is Reason.BAD_INPUT and "unknown category" in r.detail
+    r = run_episode("mug", 0, "flow6d", checkpoint_dir=str(tmp_path))
+    assert r.reason is Reason.BAD_INPUT and f"no checkpoint at {tmp_path / 'mug.pt'}" in r.detail
+    r = run_episode("mug", 0, "nonsense")
+    assert r.reason is Reason.BAD_INPUT and "unknown estimator" in r.detail
+
+
+class Broken:
+    name = "broken"
+
+    def estimate(self, observation):
+        raise EstimatorError("no points")
+
+
+def test_estimator_failure_is_a_reason():
+    r = run_episode("can", 1, Broken())
+    assert r.reason is Reason.ESTIMATOR_ERROR and "no points" in r.detail
+
+
+def test_unreachable_object_is_no_grasp():
+    from grasping import scene as scene_mod
+
+    far = scene_mod.SceneConfig(pick_x_range=(0.62, 0.65))  # 1.1 m from the robot base
+    from grasping.episode import EpisodeConfig
+
+    r = run_episode("can", 0, "oracle", config=EpisodeConfig(scene=far))
+    assert not r.success and r.reason in (Reason.NO_GRASP, Reason.IK_FAILURE), r.detail
+
+
+def test_oracle_estimate_round_trips_ground_truth():
+    with build_scene("drawer", 2) as scene:
+        obs = observe(scene, np.random.default_rng(0))
+        # The object's pixels only: the arm is in view of none of them.
+        assert obs.num_points > 1000 and np.all(obs.part_labels >= 0)
+        est = OracleEstimator().estimate(obs)
+        west = to_world(est, obs.T_world_cam)
+        np.testing.assert_allclose(west.T_world_part, scene.world.part_poses(), atol=1e-9)
+        axes, origins, states = scene.world.joint_params()
+        np.testing.assert_allclose(west.joint_axis, axes, atol=1e-9)
+        np.testing.assert_allclose(west.joint_origin, origins, atol=1e-9)
+        np.testing.assert_allclose(west.joint_state, states)
+        assert scene.target_joint is not None
+
+
+def test_make_estimator_names_the_missing_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="no checkpoint at .*laptop-regression.pt"):
+        make_estimator("regression", "laptop", tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("category", ["bottle", "bowl", "mug", "scissors", "eyeglasses", "dishwasher"])
+def test_oracle_succeeds_on_more_categories(category):
+    result = run_episode(category, 0, "oracle")
+    assert result.success, result.detail
+
+
+@pytest.mark.slow
+def test_disturbed_pick_recovers():
+    result = run_episode("box", 1, "oracle", disturb=True)
+    assert result.success, result.detail
+    assert result.info["plans"] >= 2  # it noticed the move and planned again
