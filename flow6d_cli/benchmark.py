@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="success rates of many seeded grasp episodes",
         description=(
             "Run N seeded headless episodes per category with one estimator and write success rates with "
-            "Wilson 95%% intervals and failure reasons. The same --seed gives the same results."
+            "Wilson 95% intervals and failure reasons. The same --seed gives the same results."
         ),
     )
     p.add_argument("--categories", default="all", help="'all' or a comma-separated list (default: all)")

@@ -25,36 +25,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                    help="folder of <category>.pt checkpoints (default: assets/checkpoints)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
-    p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
+                   help="write a rerun recording: robot, object, camera, estimates, grasps, plan, phases")
+    p.add_argument("--spawn", action="store_true", help="stream the recording to a rerun viewer (needs a display)")
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     p.set_defaults(func=run)
-
-
-def _observer(path: Path):
-    """The recording package's episode observer, if it has one (None otherwise)."""
-    try:
-        import recording
-    except ImportError:
-        return None
-    make = getattr(recording, "episode_observer", None)
-    return None if make is None else make(save=path)
 
 
 def run(args: argparse.Namespace) -> int:
     from grasping.episode import run_episode
 
     observer = None
-    if args.record is not None:
-        observer = _observer(args.record)
-        if observer is None:
-            raise ValueError("recording not yet supported for episodes (the recording package has no episode_observer)")
+    if args.record is not None or args.spawn:
+        from recording import episode_observer
+
+        # Opened before the episode, so a bad path or a missing display fails in one line at once.
+        name = f"{args.category} seed {args.seed} [{args.estimator}]" + (" disturbed" if args.disturb else "")
+        try:
+            observer = episode_observer(save=args.record, spawn=args.spawn, name=name)
+        except OSError as exc:  # e.g. the folder is a file: one line, not a traceback
+            raise ValueError(str(exc)) from None
     try:
         result = run_episode(args.category, args.seed, args.estimator, disturb=args.disturb, observer=observer,
                              checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     finally:
-        close = getattr(observer, "close", None)
-        if close is not None:
-            close()
+        if observer is not None:
+            observer.close()
     if result.reason.value == "bad_input" and not args.json:
         raise ValueError(result.detail)
     if args.json:

@@ -177,7 +177,7 @@ class CFMConfig(_Serializable):
     # The ODE state is the residual divided by one rotation bin width and by this many mean
     # translation bin widths (translation bins are sub-millimetre, so stage-1 translation errors
     # are many bins; a larger unit keeps the squared CFM loss from being all translation).
-    trans_scale_bins: float = 1.0
+    trans_scale_bins: float = 10.0
     # Share the stage-1 encoder weights for the canonical cloud (False: a second encoder).
     share_encoder: bool = False
 
@@ -316,7 +316,10 @@ class TrainConfig(_Serializable):
     lr: float = 5e-4
     lr_min_factor: float = 0.01
     weight_decay: float = 0.0
-    grad_clip: float = 1.0
+    # Global gradient-norm clip. At 1.0 the early CFM loss (grad norms ~50-100) scaled every
+    # gradient, the DFM's included, down by ~100x; 5.0 with trans_scale_bins = 10 is the recipe
+    # measured in NOTES.md.
+    grad_clip: float = 5.0
     seed: int = 0
     device: str = "cpu"
     num_threads: int = 0  # 0: leave torch's default

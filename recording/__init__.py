@@ -27,6 +27,7 @@ from recording.geometry3d import (
 from recording.readback import RecordingSummary, read_component, read_entities, read_recording
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
 from recording.estimates import log_estimate, root_errors
+from recording.episodes import EpisodeRecorder, episode_observer
 from recording.samples import log_sample
 
 __all__ = [
@@ -38,6 +39,8 @@ __all__ = [
     "open_recorder",
     "log_sample",
     "log_estimate",
+    "EpisodeRecorder",
+    "episode_observer",
     "root_errors",
     "log_axes",
     "log_bar_chart",

@@ -41,7 +41,10 @@ def default_blueprint(timeline: str = paths.SAMPLE) -> rrb.Blueprint:
         rrb.TextDocumentView(name="Estimate", origin=paths.ESTIMATOR_SUMMARY),
         rrb.TimeSeriesView(name="Timings", origin=paths.TIMINGS),
         rrb.TimeSeriesView(name="Benchmark", origin=paths.BENCHMARK),
+        # Phase, plan and outcome lines; the state plots say when the grip closed and the object rose.
         rrb.TextLogView(name="Episode", origin=paths.EPISODE_ROOT),
+        rrb.TimeSeriesView(name="Episode state", origin=paths.EPISODE_STATE),
+        rrb.TextDocumentView(name="Episode info", origin=paths.EPISODE_INFO),
         rrb.TextDocumentView(name="Sample", origin=paths.SAMPLE_INFO),
         name="Plots",
     )

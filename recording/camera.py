@@ -46,11 +46,18 @@ def log_pinhole(
     )
 
 
-def log_depth(rec: RecorderLike, path: str, depth: np.ndarray) -> None:
+# uint16 millimetres reach 65.535 m, far beyond any of our cameras' far planes.
+_MAX_MM = np.iinfo(np.uint16).max
+
+
+def log_depth(rec: RecorderLike, path: str, depth: np.ndarray, *, millimetres: bool = False) -> None:
     """A metric depth image; non-finite or non-positive pixels show as missing.
 
     Args:
         depth: (H, W) z-depth in metres.
+        millimetres: store uint16 millimetres instead of float32 metres. Noisy float depth barely
+            compresses (1.2 MB a 640x480 frame), millimetres do (about 0.25 MB), which matters when
+            an episode logs every re-observation; the viewer shows metres either way.
     """
     if not rec.enabled:
         return
@@ -59,7 +66,11 @@ def log_depth(rec: RecorderLike, path: str, depth: np.ndarray) -> None:
         raise ValueError(f"depth must be (H, W). Got {depth.shape}.")
     # rerun reads 0 as "no measurement"; NaN/inf from dropout would poison the colormap range.
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
-    rec.log(path, rr.DepthImage(depth, meter=1.0))
+    if millimetres:
+        mm = np.clip(np.rint(depth * 1000.0), 0, _MAX_MM).astype(np.uint16)
+        rec.log(path, rr.DepthImage(mm, meter=1000.0))
+    else:
+        rec.log(path, rr.DepthImage(depth, meter=1.0))
 
 
 def log_segmentation(rec: RecorderLike, path: str, labels: np.ndarray) -> None:

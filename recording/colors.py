@@ -11,6 +11,7 @@ EST_JOINT: Rgb = (230, 40, 200)
 GRASP_CANDIDATE: Rgb = (160, 160, 160)
 GRASP_CHOSEN: Rgb = (255, 215, 0)
 PLAN: Rgb = (255, 255, 255)
+TABLE: Rgb = (150, 120, 90)
 BACKGROUND: Rgb = (0, 0, 0)
 
 # Frame triads: x red, y green, z blue, the convention of every 3D tool.

@@ -28,7 +28,7 @@ _NUM_ROT = 3
 def log_estimate(
     rec: RecorderLike,
     estimate: PoseEstimate,
-    index: int,
+    index: int | None,
     sample: Mapping[str, Any] | None = None,
     T_world_cam: np.ndarray | None = None,
     part_names: Sequence[str] | None = None,
@@ -36,6 +36,9 @@ def log_estimate(
     item: int = 0,
 ) -> None:
     """Log cloud `item` of `estimate` at `index` on the `sample` timeline, in the world frame.
+
+    With `index=None` nothing is set on the `sample` timeline: the estimate goes at the caller's
+    current time (an episode logs it at the control step it was made).
 
     Writes the estimated part boxes (`world/est_boxes`, orange against the green ground truth),
     the estimated joint axes (`world/est_joints`) when the estimate has joints, one bar chart per
@@ -49,8 +52,8 @@ def log_estimate(
     Args:
         rec: the recorder; nothing happens when it is disabled.
         estimate: a `perception.estimator.PoseEstimate` of B clouds, camera frame.
-        index: the sample's index in its dataset.
-        sample: the dataset item the estimate is of; when given, its ground truth is logged too
+        index: the sample's index in its dataset, or None (see above).
+        sample: the dataset item the estimate is of (needs an `index`); when given, its ground truth is logged too
             (`log_sample`) and the root part's errors go to `estimator/error/{rot_deg,trans_cm}`.
         T_world_cam: (4, 4) camera pose; default the sample's `T_world_cam`, else identity.
         part_names: P part names (the category's `part_names`); "part p" when None.
@@ -65,10 +68,13 @@ def log_estimate(
         T_world_cam = np.eye(4) if sample is None else sample.get("T_world_cam", np.eye(4))
     T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
     if sample is not None:
+        if index is None:
+            raise ValueError("log_estimate with a sample needs the sample's index. Got None.")
         # The ground truth in the same frame as the estimate: the sample's own camera is replaced.
         sample = dict(sample, T_world_cam=T_world_cam)
         log_sample(rec, sample, index=index, part_names=part_names)
-    rec.set_time(paths.SAMPLE, sequence=index)
+    if index is not None:
+        rec.set_time(paths.SAMPLE, sequence=index)
 
     T_cam_part = np.asarray(estimate.T_cam_part[item], dtype=np.float64)
     num_parts = len(T_cam_part)
@@ -143,11 +149,12 @@ def _display_units(bin_centers: np.ndarray) -> np.ndarray:
 def _describe(
     estimate: PoseEstimate,
     item: int,
-    index: int,
+    index: int | None,
     values: np.ndarray | None,
     errors: tuple[float, float] | None,
 ) -> str:
-    lines = [f"**estimate of sample {index}** (working frame: {estimate.frame})"]
+    of = "" if index is None else f" of sample {index}"
+    lines = [f"**estimate{of}** (working frame: {estimate.frame})"]
     if errors is not None:
         lines.append(f"- root error: {errors[0]:.1f} deg, {errors[1]:.2f} cm")
     ext = np.asarray(estimate.extents[item]) * 100.0

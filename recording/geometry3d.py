@@ -65,9 +65,10 @@ def log_boxes(
     labels: Sequence[str] | None = None,
     class_ids: np.ndarray | None = None,
     radius: float = 0.002,
+    solid: bool = False,
     static: bool = False,
 ) -> None:
-    """Oriented 3D boxes drawn as wireframes.
+    """Oriented 3D boxes drawn as wireframes (or filled, with `solid`).
 
     Args:
         T_frame_box: (B, 4, 4) box poses; the box centre is the frame origin, its edges run
@@ -77,6 +78,7 @@ def log_boxes(
         labels: B strings shown next to the boxes.
         class_ids: (B,) annotation-context ids.
         radius: wire radius in metres.
+        solid: draw filled boxes (e.g. the table) instead of wireframes.
     """
     if not rec.enabled:
         return
@@ -93,6 +95,7 @@ def log_boxes(
             labels=as_labels(labels, len(T)),
             class_ids=None if class_ids is None else np.asarray(class_ids, dtype=np.uint16),
             radii=radius,
+            fill_mode=rr.components.FillMode.Solid if solid else None,
         ),
         static=static,
     )
@@ -256,6 +259,8 @@ def log_mesh(
     faces: np.ndarray,
     *,
     color: ColorLike | None = None,
+    normals: np.ndarray | None = None,
+    vertex_colors: np.ndarray | None = None,
     static: bool = False,
 ) -> None:
     """A triangle mesh in `path`'s own frame (place it with `log_transform`).
@@ -263,13 +268,27 @@ def log_mesh(
     Args:
         vertices: (V, 3) positions, metres.
         faces: (F, 3) vertex indices, counter-clockwise seen from outside.
-        color: one RGB for the whole mesh.
+        color: one RGB for the whole mesh (multiplies `vertex_colors` when both are given).
+        normals: (V, 3) vertex normals; without them the viewer draws the mesh unlit (flat colour).
+        vertex_colors: (V, 3) RGB per vertex.
     """
     if not rec.enabled:
         return
-    vertices = as_array(vertices, (-1, 3), "vertices")
+    # float32 on the wire: meshes are logged once, but a robot's are 100k vertices.
+    vertices = as_array(vertices, (-1, 3), "vertices").astype(np.float32)
     faces = np.asarray(faces, dtype=np.uint32)
     if faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"faces must be (F, 3). Got {faces.shape}.")
+    if normals is not None:
+        normals = as_array(normals, (len(vertices), 3), "normals").astype(np.float32)
+    if vertex_colors is not None:
+        vertex_colors = np.asarray(vertex_colors, dtype=np.uint8)
+        if vertex_colors.shape != (len(vertices), 3):
+            raise ValueError(f"vertex_colors must be ({len(vertices)}, 3). Got {vertex_colors.shape}.")
     albedo = None if color is None else np.asarray(color, dtype=np.uint8).reshape(3)
-    rec.log(path, rr.Mesh3D(vertex_positions=vertices, triangle_indices=faces, albedo_factor=albedo), static=static)
+    rec.log(
+        path,
+        rr.Mesh3D(vertex_positions=vertices, triangle_indices=faces, vertex_normals=normals,
+                  vertex_colors=vertex_colors, albedo_factor=albedo),
+        static=static,
+    )

@@ -57,8 +57,15 @@ POSE_DIMS: tuple[str, ...] = ("rx", "ry", "rz", "tx", "ty", "tz")
 TIMINGS = "timings"  # one scalar series per stage, see `timing`
 SAMPLE_INFO = "sample/info"  # text document: category, instance, joint states
 EPISODE_ROOT = "episode"
-EPISODE_PHASE = "episode/phase"
-EPISODE_OUTCOME = "episode/outcome"
+EPISODE_PHASE = "episode/phase"  # text log: one line per executed phase, with how it ended
+EPISODE_OUTCOME = "episode/outcome"  # text log: success or the failure reason, once per episode
+EPISODE_PLAN = "episode/plan"  # text log: one line per plan (chosen grasp, phases)
+EPISODE_INFO = "episode/info"  # text document: scene, then the outcome with timings
+EPISODE_STATE = "episode/state"  # scalar series sampled with the robot, see below
+EPISODE_GRIPPER_WIDTH = "episode/state/gripper_width_cm"
+EPISODE_OBJECT_HEIGHT = "episode/state/object_height_cm"  # lowest point of the object above the table
+EPISODE_JOINT_STATE = "episode/state/joint_state"  # object joint states (rad or m), one series per joint
+EPISODE_SUCCESS = "episode/state/success"  # 1 or 0, logged with the outcome
 BENCHMARK = "benchmark"  # one success-rate series per category, see `benchmark_success_rate`
 
 

@@ -135,10 +135,11 @@ def read_entities(path: str | Path) -> dict[str, int]:
     return {p: len(e.rows) + len(e.static_rows) for p, e in summary.entities.items()}
 
 
-def read_component(path: str | Path, entity: str, component: str) -> list[Any]:
+def read_component(path: str | Path, entity: str, component: str, *, static: bool = False) -> list[Any]:
     """The values of one component per temporal row, in logging order, e.g. Points3D:positions.
 
     Numeric values come back as numpy arrays ((N, 3) for positions), others as Python objects.
+    With `static=True` the static rows are read instead (meshes, the table).
 
     Raises:
         KeyError: the entity or the component is not in the recording.
@@ -146,7 +147,7 @@ def read_component(path: str | Path, entity: str, component: str) -> list[Any]:
     reader = RrdReader(Path(path))
     found: list[tuple[bytes, Any]] = []
     for chunk in reader.stream().to_chunks():
-        if _entity(chunk) != entity or chunk.is_static:
+        if _entity(chunk) != entity or chunk.is_static != static:
             continue
         batch = chunk.to_record_batch()
         if component not in batch.schema.names:
@@ -156,7 +157,7 @@ def read_component(path: str | Path, entity: str, component: str) -> list[Any]:
             if value is not None:
                 found.append((row_id, _to_numpy(value)))
     if not found:
-        raise KeyError(f"no {component!r} logged at {entity!r} in {path}")
+        raise KeyError(f"no {'static ' if static else ''}{component!r} logged at {entity!r} in {path}")
     return [value for _, value in sorted(found, key=lambda x: x[0])]
 
 
