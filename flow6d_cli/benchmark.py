@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="benchmark seed (default: 0)")
     p.add_argument("--estimator", choices=ESTIMATORS, default="oracle", help="pose estimator (default: oracle)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
-                   help="folder of <category>.pt checkpoints (default: assets/checkpoints)")
+                   help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial (default: OUT with .jsonl)")

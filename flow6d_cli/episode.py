@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", choices=ESTIMATORS, default="oracle",
                    help="pose estimator (default: oracle, the simulator's ground truth)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
-                   help="folder of <category>.pt checkpoints (default: assets/checkpoints)")
+                   help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: robot, object, camera, estimates, grasps, plan, phases")

@@ -33,7 +33,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return 100 * max(0.0, centre - half), 100 * min(1.0, centre + half)
+    # Rounded: at p = 0 or 1 the exact bound is 0 or 100, which float arithmetic misses by 1e-14.
+    return round(100 * max(0.0, centre - half), 6), round(100 * min(1.0, centre + half), 6)
 
 
 def episode_seed(seed: int, category: str, index: int) -> int:

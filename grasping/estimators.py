@@ -14,13 +14,15 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from assets import CHECKPOINT_DIR
 from grasping.observation import Observation
 from perception.estimator import PoseEstimate
 from sim.categories import get_category
 from sim.geometry import axis_angle_to_matrix, invert_transform, transform_points
 
 ESTIMATORS: tuple[str, ...] = ("oracle", "flow6d", "regression")
-DEFAULT_CHECKPOINT_DIR = Path("assets") / "checkpoints"
+# The shipped checkpoints, wherever the package is installed (not relative to the working directory).
+DEFAULT_CHECKPOINT_DIR = CHECKPOINT_DIR
 
 
 class EstimatorError(RuntimeError):
