@@ -53,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--object-scale", type=float, default=1.0, help="scale applied to the user object (default: 1)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="also write a rerun recording of the generated samples")
+    p.add_argument("--spawn", action="store_true", help="stream the recording to a rerun viewer (needs a display)")
     p.set_defaults(func=run)
 
 
@@ -78,10 +79,10 @@ def run(args: argparse.Namespace) -> int:
     cache_dir = prepare_output(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     recorder = None
     on_sample = None
-    if args.record is not None:
+    if args.record is not None or args.spawn:
         from recording import log_sample, open_recorder
 
-        recorder = open_recorder(save=args.record, name=f"generate {config.category}/{config.split}")
+        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"generate {config.category}/{config.split}")
         part_names = list(get_category(config.category).part_names)
 
         def on_sample(index: int, rendered) -> None:

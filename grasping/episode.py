@@ -140,7 +140,9 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
 
     try:
         get_category(category)
-        est = make_estimator(estimator, category, checkpoint_dir) if isinstance(estimator, str) else estimator
+        # A recording observer asks for the estimator's internals (`wants_trace`).
+        trace = bool(getattr(observer, "wants_trace", False))
+        est = make_estimator(estimator, category, checkpoint_dir, trace=trace) if isinstance(estimator, str) else estimator
     except (ValueError, FileNotFoundError) as exc:
         return bad(str(exc).splitlines()[0])
     try:

@@ -106,18 +106,22 @@ class CheckpointEstimator:
         model: a `perception.estimator.Flow6DEstimator`.
         name: "flow6d" or "regression", for logs.
         min_points: observations with fewer object points are refused (EstimatorError).
+        trace: also return the model's internals (DFM bin distributions per step, CFM residual
+            trajectory) for visual debugging; costs a little time, so off unless recording.
     """
 
-    def __init__(self, model, name: str, min_points: int = 64):
+    def __init__(self, model, name: str, min_points: int = 64, trace: bool = False):
         self.model = model
         self.name = name
         self.min_points = int(min_points)
+        self.trace = bool(trace)
 
     def estimate(self, observation: Observation) -> PoseEstimate:
         if observation.num_points < self.min_points:
             raise EstimatorError(f"only {observation.num_points} object points visible (need {self.min_points})")
         try:
-            return self.model.estimate(observation.points, T_world_cam=observation.T_world_cam)
+            return self.model.estimate(observation.points, T_world_cam=observation.T_world_cam,
+                                       return_trace=self.trace)
         except ValueError as exc:
             raise EstimatorError(f"{self.name}: {exc}") from None
 
@@ -129,7 +133,7 @@ def checkpoint_path(category: str, estimator: str, checkpoint_dir: str | Path | 
 
 
 def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None = None,
-                   device: str = "cpu", seed: int = 0) -> Estimator:
+                   device: str = "cpu", seed: int = 0, trace: bool = False) -> Estimator:
     """The estimator called `name` for `category`.
 
     Raises:
@@ -146,7 +150,8 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
         raise ValueError(f"no checkpoint at {path}")
     from perception.estimator import Flow6DEstimator
 
-    return CheckpointEstimator(Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed), name)
+    model = Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed)
+    return CheckpointEstimator(model, name, trace=trace)
 
 
 # The planner's view ---------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from recording.readback import RecordingSummary, read_component, read_entities, 
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
 from recording.estimates import log_estimate, root_errors
 from recording.episodes import EpisodeRecorder, episode_observer
+from recording.benchmarks import log_benchmark_trials
 from recording.samples import log_sample
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "RecorderLike",
     "open_recorder",
     "log_sample",
+    "log_benchmark_trials",
     "log_estimate",
     "EpisodeRecorder",
     "episode_observer",

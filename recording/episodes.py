@@ -82,6 +82,8 @@ class EpisodeRecorder:
             raise ValueError(f"robot_meshes must be one of {ROBOT_MESHES}. Got {robot_meshes!r}.")
         self.rec = rec
         self.enabled = bool(rec.enabled)
+        # Read by `grasping.episode.run_episode`: a live recording wants the estimator's internals.
+        self.wants_trace = self.enabled
         self.pose_every = int(pose_every)
         self.max_points = int(max_points)
         self.robot_meshes = robot_meshes

@@ -219,3 +219,22 @@ def test_preview_is_drawn_from_the_recording(episode, tmp_path):
     assert 30_000 < png.stat().st_size < 300_000  # the README image budget
     with contextlib.redirect_stderr(io.StringIO()):
         assert main([str(tmp_path / "missing.rrd"), "--out", str(png)]) == 2
+
+
+@pytest.mark.slow
+def test_flow6d_episode_records_estimator_internals(tmp_path):
+    """With the shipped can checkpoint, a recorded episode carries the DFM and CFM traces."""
+    from assets import CHECKPOINT_DIR
+    from grasping.episode import run_episode
+    from recording import episode_observer, read_recording
+
+    if not (CHECKPOINT_DIR / "can.pt").is_file():
+        pytest.skip("no shipped can checkpoint")
+    path = tmp_path / "can.rrd"
+    with episode_observer(save=path) as observer:
+        result = run_episode("can", 0, "flow6d", observer=observer)
+    assert result.success, result.detail
+    entities = read_recording(path).entities
+    for dim in ("rx", "ry", "rz", "tx", "ty", "tz"):
+        assert entities[f"estimator/dfm/{dim}"].num_rows > 0
+    assert entities["estimator/cfm/residual"].num_rows > 0
