@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Callable
 
 from tqdm import tqdm
 
 from sim.categories import CATEGORIES, get_category
-from sim.generate import GenerationConfig, UserObject, generate, prepare_output
+from sim.generate import GenerationConfig, RenderedSample, UserObject, generate, prepare_output
 from sim.noise import DepthNoiseConfig
 
 
@@ -78,16 +79,18 @@ def run(args: argparse.Namespace) -> int:
     )
     cache_dir = prepare_output(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     recorder = None
-    on_sample = None
+    on_sample: Callable[[int, RenderedSample], None] | None = None
     if args.record is not None or args.spawn:
         from recording import log_sample, open_recorder
 
         recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"generate {config.category}/{config.split}")
         part_names = list(get_category(config.category).part_names)
 
-        def on_sample(index: int, rendered) -> None:
+        def log_rendered(index: int, rendered: RenderedSample) -> None:
             log_sample(recorder, rendered.sample, depth=rendered.depth_noisy, seg=rendered.part_seg,
                        index=index, part_names=part_names)
+
+        on_sample = log_rendered
     with tqdm(total=config.num, unit="sample", desc=f"generate {config.category}/{config.split}") as bar:
         try:
             manifest = generate(config, args.out, workers=args.workers, cache_dir=cache_dir,

@@ -2,35 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
-from typing import Any
 
-from perception.config import TrainConfig
+from perception.config import TrainConfig, apply_overrides
 from sim.categories import CATEGORIES, get_category
 from sim.dataset import read_manifest
-
-
-def apply_overrides(d: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply `a.b.c=value` overrides (value parsed as JSON when it parses) to a config dict."""
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise ValueError(f"--set needs KEY=VALUE. Got {item!r}.")
-        try:
-            value: Any = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        node = d
-        *parents, leaf = key.split(".")
-        for p in parents:
-            if not isinstance(node.get(p), dict):
-                raise ValueError(f"unknown config key {key!r}")
-            node = node[p]
-        if leaf not in node:
-            raise ValueError(f"unknown config key {key!r}")
-        node[leaf] = value
-    return d
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -194,7 +194,7 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
     world = World(WorldConfig())
     try:
         world.client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations)
-        body = world.load_object(instance)
+        world.load_object(instance)
         factor = dict(cfg.joint_friction).get(category, 0.0)
         if factor > 0:
             _add_hinge_friction(world, factor)

@@ -6,8 +6,9 @@ and from plain JSON-able dicts (`to_dict` / `from_dict`), which is what a checkp
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from typing import Any, TypeVar
 
 from perception.frames import FRAMES
 
@@ -348,3 +349,25 @@ class TrainConfig(_Serializable):
     @property
     def model_config(self) -> Flow6DConfig | RegressionConfig:
         return self.flow6d if self.model == "flow6d" else self.regression
+
+
+def apply_overrides(d: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply `a.b.c=value` overrides (value parsed as JSON when it parses) to a config dict."""
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set needs KEY=VALUE. Got {item!r}.")
+        try:
+            value: Any = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = d
+        *parents, leaf = key.split(".")
+        for p in parents:
+            if not isinstance(node.get(p), dict):
+                raise ValueError(f"unknown config key {key!r}")
+            node = node[p]
+        if leaf not in node:
+            raise ValueError(f"unknown config key {key!r}")
+        node[leaf] = value
+    return d

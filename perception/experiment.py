@@ -11,34 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from perception.config import TrainConfig
+from perception.config import TrainConfig, apply_overrides
 from perception.estimator import Flow6DEstimator
 from perception.evaluate import evaluate, format_table, write_json
-
-
-def apply_overrides(d: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """`a.b.c=value` (value parsed as JSON when it parses, else kept as a string)."""
-    for item in overrides:
-        key, _, raw = item.partition("=")
-        try:
-            value: Any = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        node = d
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node[p]
-        if parts[-1] not in node:
-            raise ValueError(f"unknown config key {key!r}")
-        node[parts[-1]] = value
-    return d
 
 
 def frame_stats(data_dir: str, num_bins: int = 60, limit: int = 500) -> dict[str, dict[str, float]]:
