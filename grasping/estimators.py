@@ -8,7 +8,6 @@ one). `OracleEstimator` reads the simulator's ground truth carried by the observ
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -16,6 +15,7 @@ import numpy as np
 
 from assets import CHECKPOINT_DIR
 from grasping.observation import Observation
+from grasping.scene import ObjectEstimate
 from perception.estimator import PoseEstimate
 from sim.categories import get_category
 from sim.geometry import axis_angle_to_matrix, invert_transform, transform_points
@@ -155,32 +155,6 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
 
 
 # The planner's view ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ObjectEstimate:
-    """One object's estimate in the world frame (batch element `index` of a `PoseEstimate`).
-
-    Attributes:
-        T_world_part: (P, 4, 4) part box frames. extents: (P, 3) box sizes.
-        joint_type: (J,). joint_axis: (J, 3) unit, world. joint_origin: (J, 3) world. joint_state: (J,).
-    """
-
-    T_world_part: np.ndarray
-    extents: np.ndarray
-    joint_type: tuple[str, ...]
-    joint_axis: np.ndarray
-    joint_origin: np.ndarray
-    joint_state: np.ndarray
-
-    @property
-    def num_parts(self) -> int:
-        return int(self.T_world_part.shape[0])
-
-    def part_corners(self, p: int) -> np.ndarray:
-        """(8, 3) world corners of part p's box."""
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-        return transform_points(self.T_world_part[p], signs * self.extents[p] / 2)
 
 
 def to_world(estimate: PoseEstimate, T_world_cam: np.ndarray, index: int = 0) -> ObjectEstimate:

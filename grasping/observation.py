@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grasping.scene import EpisodeScene, TruthSnapshot
+from grasping.scene import EpisodeScene, ObjectEstimate
 from sim.camera import backproject
 from sim.generate import part_segmentation
 from sim.geometry import transform_points
@@ -39,7 +39,7 @@ class Observation:
     mask: np.ndarray
     part_labels: np.ndarray | None = None
     time: float = 0.0
-    truth: TruthSnapshot | None = None
+    truth: ObjectEstimate | None = None
 
     @property
     def num_points(self) -> int:

@@ -87,12 +87,13 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
-class TruthSnapshot:
-    """Simulator ground truth at one instant, world frame (what the oracle reads).
+class ObjectEstimate:
+    """One object's part poses and joints in the world frame: an estimate moved there by
+    `grasping.estimators.to_world`, or the simulator's ground truth (`EpisodeScene.truth`).
 
     Attributes:
-        T_world_part: (P, 4, 4) part box frames. extents: (P, 3) part box sizes.
-        joint_type: (J,) names. joint_axis, joint_origin: (J, 3) world. joint_state: (J,).
+        T_world_part: (P, 4, 4) part box frames. extents: (P, 3) box sizes.
+        joint_type: (J,). joint_axis: (J, 3) unit, world. joint_origin: (J, 3) world. joint_state: (J,).
     """
 
     T_world_part: np.ndarray
@@ -101,6 +102,15 @@ class TruthSnapshot:
     joint_axis: np.ndarray
     joint_origin: np.ndarray
     joint_state: np.ndarray
+
+    @property
+    def num_parts(self) -> int:
+        return int(self.T_world_part.shape[0])
+
+    def part_corners(self, p: int) -> np.ndarray:
+        """(8, 3) world corners of part p's box."""
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        return transform_points(self.T_world_part[p], signs * self.extents[p] / 2)
 
 
 class EpisodeScene:
@@ -142,9 +152,9 @@ class EpisodeScene:
     def render(self) -> RenderResult:
         return self.camera.render(self.client, self.T_world_cam)
 
-    def truth(self) -> TruthSnapshot:
+    def truth(self) -> ObjectEstimate:
         axes, origins, states = self.world.joint_params()
-        return TruthSnapshot(
+        return ObjectEstimate(
             T_world_part=self.world.part_poses(),
             extents=np.asarray(self.instance.part_extents, dtype=np.float64),
             joint_type=tuple(self.instance.joint_types),
@@ -292,4 +302,4 @@ def _viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.n
     return look_at(eye, target)
 
 
-__all__ = ["SceneConfig", "EpisodeScene", "TruthSnapshot", "build_scene", "default_cache_dir"]
+__all__ = ["SceneConfig", "EpisodeScene", "ObjectEstimate", "build_scene", "default_cache_dir"]
