@@ -1,4 +1,4 @@
-"""Speed of the pieces on this machine: `python -m perception.bench [--threads 2] [--encoder default|textbook|small]`.
+"""Speed of the pieces on this machine: `python -m perception.bench [--threads 2] [--encoder default|sa1-norm|textbook|small]`.
 
 Prints grouping ms per cloud, encoder ms at batch 1, Flow6D and regression s/step at batch 128,
 and end-to-end estimator ms at batch 1 (median of repeats), on synthetic clouds.
@@ -19,6 +19,8 @@ from perception.train import build_model
 
 ENCODERS = {
     "default": EncoderConfig(),
+    # The default with BatchNorm back in SA1 (what checkpoints before `sa1_norm` used).
+    "sa1-norm": EncoderConfig(sa1_norm=True),
     # The classic PointNet++ SSG sizes (512 / 128 centroids, radius groups of 32 / 64 points).
     "textbook": EncoderConfig(sa1_centroids=512, sa1_neighbors=32, sa1_mlp=(64, 64, 128), sa2_centroids=128,
                               sa2_neighbors=64, sa2_mlp=(128, 128, 256), global_mlp=(256, 512, 1024)),

@@ -68,6 +68,19 @@ def save(path: str | os.PathLike, model: nn.Module, train_stats: dict[str, Any] 
     atomic_torch_save(checkpoint_dict(model, train_stats), path)
 
 
+# Config fields added after format version 1 shipped, with the value that older checkpoints
+# implicitly used; `upgrade_config` fills them in so those checkpoints keep loading unchanged.
+LEGACY_ENCODER_DEFAULTS: dict[str, Any] = {"sa1_norm": True}
+
+
+def upgrade_config(config: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's config dict with fields it predates set to what it was trained with."""
+    config = dict(config)
+    if "encoder" in config:
+        config["encoder"] = {**LEGACY_ENCODER_DEFAULTS, **config["encoder"]}
+    return config
+
+
 def build_from_dict(ckpt: dict[str, Any], source: str = "checkpoint", category: str | None = None,
                     device: str | torch.device = "cpu") -> LoadedModel:
     """Rebuild a model from a checkpoint dict, checking its format, version and category."""
@@ -82,11 +95,11 @@ def build_from_dict(ckpt: dict[str, Any], source: str = "checkpoint", category: 
         raise ValueError(f"{source} is a checkpoint for category '{ckpt['category']}', not '{category}'.")
     model_type = ckpt["model_type"]
     if model_type == "flow6d":
-        config: Flow6DConfig | RegressionConfig = Flow6DConfig.from_dict(ckpt["config"])
+        config: Flow6DConfig | RegressionConfig = Flow6DConfig.from_dict(upgrade_config(ckpt["config"]))
         bins = PoseBins.from_dict(ckpt["bins"])
         model: nn.Module = Flow6D(config, bins)  # type: ignore[arg-type]
     elif model_type == "regression":
-        config = RegressionConfig.from_dict(ckpt["config"])
+        config = RegressionConfig.from_dict(upgrade_config(ckpt["config"]))
         bins = None
         model = RegressionModel(config)  # type: ignore[arg-type]
     else:

@@ -64,6 +64,10 @@ class EncoderConfig(_Serializable):
     sa1_centroids: int = 128
     sa1_neighbors: int = 16
     sa1_mlp: tuple[int, ...] = (32, 64)
+    # BatchNorm in the SA1 MLP. Off by default: SA1 sees B x S1 x k1 rows (262 k at batch 128),
+    # where BatchNorm cost as much as the matmuls (NOTES.md); its inputs are already metric offsets
+    # scaled to ~1. Checkpoints written before this field existed had it on (see checkpoint.py).
+    sa1_norm: bool = False
     # Set abstraction 2: FPS over the SA1 centroids.
     sa2_centroids: int = 32
     sa2_neighbors: int = 16

@@ -21,13 +21,17 @@ def gather(x: Tensor, idx: Tensor) -> Tensor:
 
 
 class PointMLP(nn.Module):
-    """Shared per-point MLP on channel-last input (..., C): Linear -> BatchNorm -> ReLU per layer."""
+    """Shared per-point MLP on channel-last input (..., C): Linear -> BatchNorm -> ReLU per layer
+    (Linear with bias -> ReLU when `norm` is False)."""
 
-    def __init__(self, in_dim: int, widths: tuple[int, ...]):
+    def __init__(self, in_dim: int, widths: tuple[int, ...], norm: bool = True):
         super().__init__()
         layers: list[nn.Module] = []
         for w in widths:
-            layers += [nn.Linear(in_dim, w, bias=False), nn.BatchNorm1d(w), nn.ReLU(inplace=True)]
+            if norm:
+                layers += [nn.Linear(in_dim, w, bias=False), nn.BatchNorm1d(w), nn.ReLU(inplace=True)]
+            else:
+                layers += [nn.Linear(in_dim, w), nn.ReLU(inplace=True)]
             in_dim = w
         self.layers = nn.ModuleList(layers)
         self.out_dim = in_dim
@@ -46,7 +50,7 @@ class PointNet2Encoder(nn.Module):
     def __init__(self, cfg: EncoderConfig):
         super().__init__()
         self.cfg = cfg
-        self.sa1 = PointMLP(3, cfg.sa1_mlp)
+        self.sa1 = PointMLP(3, cfg.sa1_mlp, norm=cfg.sa1_norm)
         self.sa2 = PointMLP(3 + self.sa1.out_dim, cfg.sa2_mlp)
         self.glob = PointMLP(3 + self.sa2.out_dim, cfg.global_mlp)
         self.out_dim = self.glob.out_dim
@@ -63,11 +67,13 @@ class PointNet2Encoder(nn.Module):
         p = points * self.cfg.point_scale
         c1 = gather(p, idx1)  # (B, S1, 3)
         local1 = gather(p, nbr1) - c1.unsqueeze(2)  # (B, S1, k1, 3)
-        f1 = self.sa1(local1).amax(dim=2)  # (B, S1, C1)
+        # max(dim).values, not amax: same value, but its backward scatters to one index instead of
+        # building an equality mask over the whole (B, S, k, C) tensor (NOTES.md: training speed).
+        f1 = self.sa1(local1).max(dim=2).values  # (B, S1, C1)
         c2 = gather(c1, idx2)  # (B, S2, 3)
         local2 = gather(c1, nbr2) - c2.unsqueeze(2)  # (B, S2, k2, 3)
-        f2 = self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)).amax(dim=2)  # (B, S2, C2)
-        return self.glob(torch.cat([c2, f2], dim=-1)).amax(dim=1)  # (B, Cg)
+        f2 = self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)).max(dim=2).values  # (B, S2, C2)
+        return self.glob(torch.cat([c2, f2], dim=-1)).max(dim=1).values  # (B, Cg)
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequential:

@@ -125,7 +125,11 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
         # Round trip the stored config so fields added to the code since (with defaults) compare equal.
-        if _run_identity(TrainConfig.from_dict(state["train_config"]).to_dict()) != _run_identity(config.to_dict()):
+        stored = dict(state["train_config"])
+        for key in ("flow6d", "regression"):
+            if key in stored:
+                stored[key] = ckpt_io.upgrade_config(stored[key])
+        if _run_identity(TrainConfig.from_dict(stored).to_dict()) != _run_identity(config.to_dict()):
             raise ValueError(f"{state_path} belongs to a run with another configuration; remove it or pick another --out.")
         loaded = ckpt_io.build_from_dict(state["model"], str(state_path), device=device)
         model = loaded.model.to(device)

@@ -7,9 +7,9 @@ from perception.config import CFMConfig, DFMConfig, EncoderConfig, Flow6DConfig,
 from tests.perception.synthetic import make_samples
 
 
-def tiny_encoder() -> EncoderConfig:
+def tiny_encoder(**kw) -> EncoderConfig:
     return EncoderConfig(num_points=256, sa1_centroids=32, sa1_neighbors=16, sa1_mlp=(16, 32), sa2_centroids=8,
-                         sa2_neighbors=8, sa2_mlp=(32,), global_mlp=(64,))
+                         sa2_neighbors=8, sa2_mlp=(32,), global_mlp=(64,), **kw)
 
 
 def tiny_flow6d(**kw) -> Flow6DConfig:

@@ -15,3 +15,11 @@ def test_encoder_shapes_and_batch_independence(samples):
     assert out.shape == (3, cfg.feature_dim)
     one = enc(batch["points"][:1], *[batch[k][:1] for k in keys])
     torch.testing.assert_close(one, out[:1], rtol=1e-5, atol=1e-5)
+
+
+def test_sa1_norm_switches_batchnorm_in_the_first_level_only():
+    with_norm = PointNet2Encoder(tiny_encoder(sa1_norm=True))
+    without = PointNet2Encoder(tiny_encoder(sa1_norm=False))
+    bn = lambda m: sum(isinstance(x, torch.nn.BatchNorm1d) for x in m.modules())  # noqa: E731
+    assert bn(with_norm.sa1) == len(with_norm.cfg.sa1_mlp) and bn(without.sa1) == 0
+    assert bn(with_norm.sa2) == bn(without.sa2) == len(without.cfg.sa2_mlp)

@@ -146,3 +146,18 @@ def test_configs_that_disagree_with_the_category_tree_are_refused():
     from perception.bins import PoseBins
     with pytest.raises(ValueError, match="'mug' has 1 parts and 0 joints"):
         Flow6D(tiny_flow6d(num_parts=2, num_joints=1), PoseBins.create(60, [-1] * 3, [1] * 3))
+
+
+def test_checkpoint_written_before_sa1_norm_loads_with_batchnorm(trained_ckpt, tmp_path):
+    # A version-1 checkpoint from before `encoder.sa1_norm` existed was trained with BatchNorm in
+    # SA1; loading must rebuild that architecture, not today's default.
+    current = ckpt_io.load(trained_ckpt)
+    raw = torch.load(trained_ckpt, weights_only=True)
+    legacy_config = type(current.config).from_dict({**raw["config"], "encoder": {**raw["config"]["encoder"], "sa1_norm": True}})
+    raw["state_dict"] = {k: v.detach() for k, v in Flow6D(legacy_config, current.bins).state_dict().items()}
+    del raw["config"]["encoder"]["sa1_norm"]
+    torch.save(raw, tmp_path / "legacy.pt")
+    loaded = ckpt_io.load(tmp_path / "legacy.pt")
+    has_bn = lambda m: any(isinstance(x, torch.nn.BatchNorm1d) for x in m.encoder.sa1.modules())  # noqa: E731
+    assert loaded.config.encoder.sa1_norm is True and has_bn(loaded.model)
+    assert not has_bn(current.model)
