@@ -122,6 +122,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     step, elapsed = 0, 0.0
+    prev_s_per_step = None
     if state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
         # Round trip the stored config so fields added to the code since (with defaults) compare equal.
@@ -136,6 +137,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         opt.load_state_dict(state["optimizer"])
         step, elapsed = int(state["step"]), float(state["elapsed_s"])
+        prev_s_per_step = state["model"].get("train_stats", {}).get("s_per_step")
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["numpy_rng"]
     model.train()
@@ -162,7 +164,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
 
     def save_all() -> None:
         stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "seed": config.seed,
-                 "data_dir": str(config.data_dir), "s_per_step": float(np.median(step_times)) if step_times else None,
+                 "data_dir": str(config.data_dir), "s_per_step": float(np.median(step_times)) if step_times else prev_s_per_step,
                  "batch_size": B, "prep_s": prep_s, "last": info}
         ckpt_io.save(ckpt_path, model, stats)
         ckpt_io.atomic_torch_save({
@@ -213,4 +215,4 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         if bar is not None:
             bar.close()
     model.eval()
-    return TrainResult(ckpt_path, step, elapsed, float(np.median(step_times)) if step_times else float("nan"), info)
+    return TrainResult(ckpt_path, step, elapsed, float(np.median(step_times)) if step_times else float(prev_s_per_step or "nan"), info)
