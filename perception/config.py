@@ -15,6 +15,7 @@ from perception.frames import FRAMES
 DFM_LOSSES: tuple[str, ...] = ("gkl", "ce", "gkl+ce")
 ANCHOR_SOURCES: tuple[str, ...] = ("model", "noise")
 TOPN_SOURCES: tuple[str, ...] = ("final", "first", "mean")
+SYMMETRIC_TARGETS: tuple[str, ...] = ("hypothesis", "anchor")
 MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
 
 C = TypeVar("C")
@@ -185,9 +186,16 @@ class CFMConfig(_Serializable):
     trans_scale_bins: float = 10.0
     # Share the stage-1 encoder weights for the canonical cloud (False: a second encoder).
     share_encoder: bool = False
+    # Symmetric objects: which member of the true rotation's symmetry family the flow aims at.
+    # "hypothesis": the member nearest the flow's own starting pose z0, so no rotation about the
+    # symmetry axis has to be transported (it is invisible in the cloud and the top-N yaw bins of
+    # a symmetric object are arbitrary, up to 180 deg from the anchor); "anchor": the member
+    # nearest the anchor pose (the first implementation).
+    symmetric_target: str = "hypothesis"
 
     def __post_init__(self) -> None:
         _choice("cfm.anchor_source", self.anchor_source, ANCHOR_SOURCES)
+        _choice("cfm.symmetric_target", self.symmetric_target, SYMMETRIC_TARGETS)
         for name in ("hidden", "num_layers", "time_embedding", "top_n", "sigma_bins", "anchor_steps", "noise_bins", "trans_scale_bins"):
             _positive(f"cfm.{name}", getattr(self, name))
         if self.max_residual_bins < 0:

@@ -155,6 +155,18 @@ class Flow6D(nn.Module):
         out = self.size_head(feat) / self.config.encoder.point_scale
         return out.view(feat.shape[0], self.config.num_parts, 3)
 
+    def symmetric_target(self, R_gt: Tensor, R_a: Tensor, T_a: Tensor, z0: Tensor, order: Tensor) -> Tensor:
+        """The member of each true rotation's symmetry family the flow should reach: (B, 3, 3).
+
+        The canonical cloud cannot show a rotation about the symmetry axis, so the target is the
+        member nearest the flow's start z0 (`cfm.symmetric_target = "hypothesis"`: nothing about
+        the axis to transport) or nearest the anchor ("anchor"). Order 1 returns R_gt.
+        """
+        R_ref = R_a
+        if self.config.cfm.symmetric_target == "hypothesis":
+            R_ref, _ = residual_to_pose(R_a, T_a, z0, self.scale)
+        return canonical_symmetric_rotation(R_gt, R_ref[:, :, 0], order)
+
     # -- training -------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """Joint loss of both stages and the size head.
@@ -212,10 +224,7 @@ class Flow6D(nn.Module):
                 top_idx, top_p = top_n(probs, c.cfm.top_n)
                 R_a, T_a = self.anchor_pose(top_idx[..., 0])
                 z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, None)
-                order = batch["symmetry"]
-                # Symmetric: aim at the family member nearest the anchor, since the canonical cloud
-                # cannot show a rotation about the symmetry axis.
-                R_tgt = canonical_symmetric_rotation(R_gt, R_a[:, :, 0], order)
+                R_tgt = self.symmetric_target(R_gt, R_a, T_a, z0, batch["symmetry"])
                 z1 = pose_to_residual(R_a, T_a, R_tgt, T_gt, self.scale)
                 info["anchor_in_topn"] = (top_idx == x1.unsqueeze(-1)).any(-1).all(-1).float().mean().item()
                 info["z1_abs"] = z1.abs().mean().item()

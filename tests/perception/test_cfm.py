@@ -79,3 +79,24 @@ def test_noise_probs_peak_near_truth():
     off = (p.argmax(-1) - x1).abs()
     off[:, [0, 2]] = torch.minimum(off[:, [0, 2]], 60 - off[:, [0, 2]])  # periodic
     assert off.float().mean() < 1.5 and torch.allclose(p.sum(-1), torch.ones(500, 6))
+
+
+@pytest.mark.parametrize("mode", ["hypothesis", "anchor"])
+def test_symmetric_target_is_the_family_member_nearest_the_flow_start(samples, mode):
+    from perception.model import Flow6D
+    from perception.processor import prepare_dataset
+    from perception.train import build_model
+    from tests.perception.conftest import tiny_train
+
+    cfg = tiny_train("-", max_steps=1)
+    cfg.flow6d.cfm.symmetric_target = mode
+    model = build_model(cfg, prepare_dataset(samples[:8], "gravity", cfg.flow6d.encoder))
+    assert isinstance(model, Flow6D)
+    yaw = lambda a: euler_to_matrix(torch.tensor([[0.0, 0.0, a]], dtype=torch.float64))  # noqa: E731
+    R_a, T_a, R_gt = yaw(0.3), torch.zeros(1, 3, dtype=torch.float64), yaw(2.5)
+    z0 = torch.tensor([[0.0, 0.0, 0.4 / model.scale.rot, 0.0, 0.0, 0.0]])  # start 0.4 rad past the anchor
+    hypothesis = yaw(0.7)
+    upright = model.symmetric_target(R_gt, R_a, T_a, z0, torch.tensor([0]))
+    torch.testing.assert_close(upright, hypothesis if mode == "hypothesis" else R_a)
+    # Not symmetric: the truth itself, whatever the start.
+    torch.testing.assert_close(model.symmetric_target(R_gt, R_a, T_a, z0, torch.tensor([1])), R_gt)
