@@ -23,6 +23,10 @@ CI_SAMPLES = 48
 # Accuracies that must not drop below the floor (percent) and errors that must not rise above it.
 ACCURACIES = ("acc_10deg5cm", "acc_5deg2cm")
 ERRORS = ("rot_err_deg_median", "trans_err_cm_mean")
+# Articulated checkpoints also keep every child part and joint in check: the absolute slack added
+# to `margin` percent of each error, in that error's unit.
+PART_ERRORS = {"rot_err_deg_mean": 0.5, "trans_err_norm_mean": 0.005}
+JOINT_ERRORS = {"state_err_mean": {"rad": 0.02, "m": 0.003}}
 
 
 def ci_dataset(category: str, out_dir: Path) -> Path:
@@ -46,11 +50,45 @@ def measure(checkpoint: Path, data_dir: Path) -> dict[str, Any]:
     return evaluate(estimator, load(data_dir), kind=kind, latency_samples=1, seed=0).report
 
 
-def floors_from(report: dict[str, Any], margin: float) -> dict[str, float]:
+def tracked(report: dict[str, Any]) -> dict[str, tuple[float, str, float]]:
+    """Every figure CI holds a checkpoint to: name -> (value, "acc" | "err", absolute slack).
+
+    Names are the metric keys, plus `parts.<name>.<key>` and `joints.<name>.<key>` for the child
+    parts and joints of articulated categories (the root part is the top-level metrics).
+    """
     m = report["metrics"]
-    floors = {k: max(0.0, round(m[k] - margin, 2)) for k in ACCURACIES}
-    floors.update({k: round(m[k] * (1 + margin / 100) + margin / 10, 2) for k in ERRORS})
+    out = {k: (float(m[k]), "acc", 0.0) for k in ACCURACIES}
+    out.update({k: (float(m[k]), "err", 0.5) for k in ERRORS})
+    for part in report.get("parts", [])[1:]:
+        out.update({f"parts.{part['name']}.{k}": (float(part[k]), "err", slack) for k, slack in PART_ERRORS.items()})
+    for joint in report.get("joints", []):
+        out.update({f"joints.{joint['name']}.{k}": (float(joint[k]), "err", slack[joint["state_unit"]])
+                    for k, slack in JOINT_ERRORS.items()})
+    return out
+
+
+def floors_from(report: dict[str, Any], margin: float) -> dict[str, float]:
+    """`margin` points under each accuracy; `margin` percent plus the slack over each error."""
+    floors = {}
+    for key, (value, kind, slack) in tracked(report).items():
+        floors[key] = max(0.0, round(value - margin, 2)) if kind == "acc" else round(value * (1 + margin / 100) + slack, 4)
     return floors
+
+
+def violations(report: dict[str, Any], floors: dict[str, float]) -> list[str]:
+    """Human-readable list of the figures in `report` that miss their floor (missing ones included)."""
+    out = []
+    figures = tracked(report)
+    for key, floor in floors.items():
+        if key not in figures:
+            out.append(f"{key}: not in the report")
+            continue
+        value, kind, _ = figures[key]
+        if kind == "acc" and value < floor:
+            out.append(f"{key} {value:.2f} < floor {floor}")
+        elif kind == "err" and value > floor:
+            out.append(f"{key} {value:.4f} > floor {floor}")
+    return out
 
 
 def shipped_checkpoints() -> list[Path]:
@@ -77,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
             if wanted and category not in wanted:
                 continue
             report = measure(ckpt, ci_dataset(category, Path(tmp)))
-            floors[ckpt.name] = {"measured": {k: report["metrics"][k] for k in ACCURACIES + ERRORS},
+            floors[ckpt.name] = {"measured": {k: v for k, (v, _, _) in tracked(report).items()},
                                  "floor": floors_from(report, args.margin),
                                  "ci_seed": CI_SEED, "ci_samples": CI_SAMPLES}
             print(ckpt.name, json.dumps(floors[ckpt.name]))

@@ -1,9 +1,10 @@
 """Every shipped checkpoint still meets its accuracy floor on the freshly generated CI test set."""
+import copy
 import json
 
 import pytest
 
-from perception.shipped import ACCURACIES, ERRORS, FLOORS_FILE, category_of, ci_dataset, measure, shipped_checkpoints
+from perception.shipped import FLOORS_FILE, category_of, ci_dataset, floors_from, measure, shipped_checkpoints, violations
 
 CHECKPOINTS = shipped_checkpoints()
 
@@ -24,8 +25,21 @@ def ci_root(tmp_path_factory):
 def test_shipped_checkpoint_meets_its_floor(checkpoint, ci_root):
     floor = json.loads(FLOORS_FILE.read_text())[checkpoint.name]["floor"]
     data = ci_dataset(category_of(checkpoint), ci_root)
-    metrics = measure(checkpoint, data)["metrics"]
-    for key in ACCURACIES:
-        assert metrics[key] >= floor[key], f"{checkpoint.name}: {key} {metrics[key]:.1f} < floor {floor[key]}"
-    for key in ERRORS:
-        assert metrics[key] <= floor[key], f"{checkpoint.name}: {key} {metrics[key]:.2f} > floor {floor[key]}"
+    missed = violations(measure(checkpoint, data), floor)
+    assert not missed, f"{checkpoint.name}: " + "; ".join(missed)
+
+
+def test_floors_track_child_parts_and_joints_and_catch_a_regression():
+    report = {"metrics": {"acc_10deg5cm": 90.0, "acc_5deg2cm": 60.0, "rot_err_deg_median": 3.0, "trans_err_cm_mean": 1.0},
+              "parts": [{"name": "base", "rot_err_deg_mean": 4.0, "trans_err_norm_mean": 0.05},
+                        {"name": "lid", "rot_err_deg_mean": 5.0, "trans_err_norm_mean": 0.06}],
+              "joints": [{"name": "lid_hinge", "state_err_mean": 0.1, "state_unit": "rad"}]}
+    floors = floors_from(report, margin=5)
+    assert floors["acc_5deg2cm"] == 55.0 and floors["parts.lid.rot_err_deg_mean"] == 5.75
+    assert "parts.base.rot_err_deg_mean" not in floors  # the root is the top-level metrics
+    assert floors["joints.lid_hinge.state_err_mean"] == pytest.approx(0.125)
+    assert violations(report, floors) == []
+    worse = copy.deepcopy(report)
+    worse["metrics"]["acc_5deg2cm"] = 50.0
+    worse["joints"][0]["state_err_mean"] = 0.2
+    assert [v.split()[0] for v in violations(worse, floors)] == ["acc_5deg2cm", "joints.lid_hinge.state_err_mean"]
