@@ -32,6 +32,7 @@ class EstimateTrace:
         cfm_states: (B, S' + 1, 6) residual trajectory in scaled units (rotation / translation
             divided by one bin width), anchor frame.
         bin_centers: (6, K) value of every bin (radians, metres relative to the centroid, working frame).
+        bins: the bin grid itself, to place a known pose in it (e.g. `perception.evaluate.true_bins`).
     """
 
     dfm_times: np.ndarray
@@ -39,6 +40,7 @@ class EstimateTrace:
     dfm_probs: np.ndarray
     cfm_states: np.ndarray | None
     bin_centers: np.ndarray
+    bins: PoseBins | None = None
 
 
 @dataclass
@@ -179,6 +181,7 @@ class Flow6DEstimator:
                 dfm_probs=tr.probs.transpose(0, 1).cpu().numpy(),
                 cfm_states=None if pred.cfm_trace is None else pred.cfm_trace.transpose(0, 1).cpu().numpy(),
                 bin_centers=self.bins.all_centers().numpy(),
+                bins=self.bins,
             )
         J = self.config.num_joints
         joint_type: tuple[str, ...] = ()

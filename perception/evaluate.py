@@ -14,6 +14,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
+from perception.bins import PoseBins
 from perception.estimator import STAGES, Flow6DEstimator, PoseEstimate
 from perception.frames import symmetry_reference
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
@@ -40,18 +41,36 @@ class EvaluationResult:
     joint_state_pred: np.ndarray | None = None  # (M, J)
 
 
-def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
-    """True bins of the root in the estimate's own working frame (same centroid), symmetry-canonical.
+def true_bins(bins: PoseBins, frame: str, R_work_cam: np.ndarray, centroid: np.ndarray, T_cam_root: np.ndarray,
+              sym: np.ndarray) -> np.ndarray:
+    """True bins of the root in an estimate's own working frame (same centroid), symmetry-canonical.
 
-    `sym` (M,) holds symmetry orders (see `processor.symmetry_order`)."""
-    T = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64)[0] for s in samples])
-    R_w = pose.R_work_cam @ T[:, :3, :3]
-    t_w = np.einsum("bij,bj->bi", pose.R_work_cam, T[:, :3, 3] - pose.centroid)
+    The bins the DFM was trained to reach for this pose, so they can be compared with its top-N.
+
+    Args:
+        bins: the model's bin grid.
+        frame: the working frame ("camera" | "gravity"), `PoseEstimate.frame`.
+        R_work_cam: (B, 3, 3) and centroid: (B, 3), as in the `PoseEstimate`.
+        T_cam_root: (B, 4, 4) true root-part poses, camera frame.
+        sym: (B,) symmetry orders (see `processor.symmetry_order`).
+
+    Returns:
+        (B, 6) long bin indices (roll, pitch, yaw, tx, ty, tz).
+    """
+    T = np.asarray(T_cam_root, dtype=np.float64)
+    R_work_cam = np.asarray(R_work_cam, dtype=np.float64)
+    R_w = R_work_cam @ T[:, :3, :3]
+    t_w = np.einsum("bij,bj->bi", R_work_cam, T[:, :3, 3] - np.asarray(centroid, dtype=np.float64))
     R_t = torch.from_numpy(R_w)
-    ref = torch.from_numpy(symmetry_reference(est.frame))
-    R_t = canonical_symmetric_rotation(R_t, ref, torch.from_numpy(sym))
+    ref = torch.from_numpy(symmetry_reference(frame))
+    R_t = canonical_symmetric_rotation(R_t, ref, torch.from_numpy(np.asarray(sym)))
+    return bins.encode(matrix_to_euler(R_t), torch.from_numpy(t_w)).numpy()
+
+
+def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
     assert est.bins is not None
-    return est.bins.encode(matrix_to_euler(R_t), torch.from_numpy(t_w)).numpy()
+    T = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64)[0] for s in samples])
+    return true_bins(est.bins, est.frame, pose.R_work_cam, pose.centroid, T, sym)
 
 
 def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], kind: str = "flow6d",

@@ -26,7 +26,7 @@ from recording.geometry3d import (
 )
 from recording.readback import RecordingSummary, read_component, read_entities, read_recording
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
-from recording.estimates import log_estimate, root_errors
+from recording.estimates import log_estimate, root_errors, true_bins
 from recording.episodes import EpisodeRecorder, episode_observer
 from recording.benchmarks import log_benchmark_trials
 from recording.samples import log_sample
@@ -44,6 +44,7 @@ __all__ = [
     "EpisodeRecorder",
     "episode_observer",
     "root_errors",
+    "true_bins",
     "log_axes",
     "log_bar_chart",
     "log_bin_distributions",

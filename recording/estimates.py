@@ -1,8 +1,10 @@
 """Log one pose estimate: estimated boxes and joints in the world, and the estimator's internals.
 
 The internals are what the two flows did on the way: every DFM step's bin distribution per pose
-dimension (on the `dfm_step` timeline), the top-N bins that seed the CFM, the CFM residual
-trajectory (on `cfm_step`) and the per-stage timings. Everything else is on the `sample` timeline.
+dimension (on the `dfm_step` timeline), with the true bin marked when the truth is known, the
+top-N bins that seed the CFM, the CFM residual trajectory (on `cfm_step`) and the per-stage
+timings. Every estimate of a recording has its own stretch of both step timelines and its number
+on the `estimate` timeline (see `paths.DFM_STEP`); everything else is on the `sample` timeline.
 """
 from __future__ import annotations
 
@@ -34,6 +36,8 @@ def log_estimate(
     part_names: Sequence[str] | None = None,
     *,
     item: int = 0,
+    truth: Mapping[str, Any] | None = None,
+    number: int | None = None,
 ) -> None:
     """Log cloud `item` of `estimate` at `index` on the `sample` timeline, in the world frame.
 
@@ -43,21 +47,32 @@ def log_estimate(
     Writes the estimated part boxes (`world/est_boxes`, orange against the green ground truth),
     the estimated joint axes (`world/est_joints`) when the estimate has joints, one bar chart per
     pose dimension and DFM step (`estimator/dfm/<dim>` on `dfm_step`, bars at the bin centres in
-    degrees / cm), the top-N bin probabilities (`estimator/topn`, 6 x N bars, dimension-major),
-    the CFM residual trajectory (`estimator/cfm/residual` on `cfm_step`, 6 series), a summary
-    document (`estimator/summary`) and one scalar per stage (`timings/<stage>`, ms). The trace
-    parts need `estimate(..., return_trace=True)`; without a trace (or for the regression
-    baseline, which has no bins) they are skipped.
+    degrees / cm) with, when the truth is known, a marker bar at the true bin
+    (`estimator/dfm/<dim>/truth`, green), the top-N bin probabilities (`estimator/topn`, 6 x N
+    bars, dimension-major), the CFM residual trajectory (`estimator/cfm/residual` on `cfm_step`,
+    6 series), a summary document (`estimator/summary`: top-N bins, true bins, errors) and one
+    scalar per stage (`timings/<stage>`, ms). The trace parts need
+    `estimate(..., return_trace=True)`; without a trace (or for the regression baseline, which
+    has no bins) they are skipped.
+
+    Estimate `number` n of a recording takes steps n * S .. n * S + S - 1 on `dfm_step` (S DFM
+    steps; likewise on `cfm_step`), so no two estimates overwrite each other's flow there, and
+    everything this call logs carries n on the `estimate` timeline.
 
     Args:
         rec: the recorder; nothing happens when it is disabled.
         estimate: a `perception.estimator.PoseEstimate` of B clouds, camera frame.
         index: the sample's index in its dataset, or None (see above).
         sample: the dataset item the estimate is of (needs an `index`); when given, its ground truth is logged too
-            (`log_sample`) and the root part's errors go to `estimator/error/{rot_deg,trans_cm}`.
+            (`log_sample`) and serves as `truth`.
         T_world_cam: (4, 4) camera pose; default the sample's `T_world_cam`, else identity.
         part_names: P part names (the category's `part_names`); "part p" when None.
         item: which cloud of the batch to log.
+        truth: the true pose in the dataset format (`T_cam_part` (P, 4, 4) in this estimate's
+            camera frame, `category`, `handle_visible`) when it is known but not to be drawn (an
+            episode draws its own); then the root part's errors go to
+            `estimator/error/{rot_deg,trans_cm}` and the true bins are marked. Default: `sample`.
+        number: this estimate's number in the recording; default `index`, else 0.
     """
     if not rec.enabled:
         return
@@ -75,6 +90,12 @@ def log_estimate(
         log_sample(rec, sample, index=index, part_names=part_names)
     if index is not None:
         rec.set_time(paths.SAMPLE, sequence=index)
+    if truth is None:
+        truth = sample
+    number = int(number if number is not None else index if index is not None else 0)
+    if number < 0:
+        raise ValueError(f"number must be >= 0. Got {number}.")
+    rec.set_time(paths.ESTIMATE, sequence=number)
 
     T_cam_part = np.asarray(estimate.T_cam_part[item], dtype=np.float64)
     num_parts = len(T_cam_part)
@@ -86,21 +107,31 @@ def log_estimate(
 
     trace = estimate.trace
     values = None if trace is None else _display_units(np.asarray(trace.bin_centers, dtype=np.float64))
+    truth_bins = None if truth is None else true_bins(estimate, truth, item)
+    steps: dict[str, tuple[int, int]] = {}
     if trace is not None:
-        log_bin_distributions(rec, paths.ESTIMATOR_DFM, trace.dfm_probs[item], abscissa=values)
+        S = trace.dfm_probs.shape[1]
+        log_bin_distributions(rec, paths.ESTIMATOR_DFM, trace.dfm_probs[item], abscissa=values, start=number * S,
+                              marks=truth_bins)
+        steps[paths.DFM_STEP] = (number * S, number * S + S - 1)
         if trace.cfm_states is not None:
+            S = trace.cfm_states.shape[1]
             log_scalar_trajectory(rec, paths.ESTIMATOR_CFM_RESIDUAL, trace.cfm_states[item], timeline=paths.CFM_STEP,
-                                  names=paths.POSE_DIMS)
+                                  names=paths.POSE_DIMS, start=number * S)
+            steps[paths.CFM_STEP] = (number * S, number * S + S - 1)
     if estimate.top_probs is not None:
         log_bar_chart(rec, paths.ESTIMATOR_TOPN, np.asarray(estimate.top_probs[item]).reshape(-1))
 
-    errors = None if sample is None else root_errors(estimate, sample, item)
+    errors = None if truth is None else root_errors(estimate, truth, item)
     if errors is not None:
         log_scalar(rec, paths.ESTIMATOR_ERROR_ROT, errors[0])
         log_scalar(rec, paths.ESTIMATOR_ERROR_TRANS, errors[1])
     for stage, ms in estimate.timings_ms.items():
         log_scalar(rec, paths.timing(stage), float(ms))
-    log_document(rec, paths.ESTIMATOR_SUMMARY, _describe(estimate, item, index, values, errors))
+    log_document(rec, paths.ESTIMATOR_SUMMARY,
+                 _describe(estimate, item, index, number, values, errors, truth_bins, steps))
+    # Later logs (the next sample's ground truth, an episode's robot) belong to no estimate.
+    rec.disable_timeline(paths.ESTIMATE)
 
 
 def root_errors(estimate: PoseEstimate, sample: Mapping[str, Any], item: int = 0) -> tuple[float, float]:
@@ -116,6 +147,24 @@ def root_errors(estimate: PoseEstimate, sample: Mapping[str, Any], item: int = 0
     rot = rotation_errors_deg(estimate.R[item, :1], T_gt[None, :3, :3], np.array([sym]))[0]
     trans = translation_errors_cm(estimate.t[item, :1], T_gt[None, :3, 3])[0]
     return float(rot), float(trans)
+
+
+def true_bins(estimate: PoseEstimate, truth: Mapping[str, Any], item: int = 0) -> np.ndarray | None:
+    """(6,) the root's true bin per pose dimension, as the DFM was trained to find it; None without bins.
+
+    Needs a trace that carries its bin grid (`EstimateTrace.bins`); the same placement as the
+    evaluation's GT-in-top-N figures (`perception.evaluate.true_bins`).
+    """
+    trace = estimate.trace
+    if trace is None or trace.bins is None:
+        return None
+    from perception.evaluate import true_bins as place
+    from sim.categories import get_category
+
+    T_gt = np.asarray(truth["T_cam_part"], dtype=np.float64).reshape(-1, 4, 4)[:1]
+    sym = get_category(str(truth["category"])).symmetry_order(bool(truth.get("handle_visible", True)))
+    sl = slice(item, item + 1)
+    return place(trace.bins, estimate.frame, estimate.R_work_cam[sl], estimate.centroid[sl], T_gt, np.array([sym]))[0]
 
 
 def _log_joints(rec: RecorderLike, estimate: PoseEstimate, item: int, T_world_cam: np.ndarray) -> None:
@@ -146,29 +195,46 @@ def _display_units(bin_centers: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bin_text(values: np.ndarray | None, dim: int, b: int) -> str:
+    """Bin `b` of dimension `dim` as "index (value unit)"."""
+    if values is None:
+        return str(b)
+    return f"{b} ({values[dim, b]:.1f} {'deg' if dim < _NUM_ROT else 'cm'})"
+
+
 def _describe(
     estimate: PoseEstimate,
     item: int,
     index: int | None,
+    number: int,
     values: np.ndarray | None,
     errors: tuple[float, float] | None,
+    truth_bins: np.ndarray | None,
+    steps: Mapping[str, tuple[int, int]],
 ) -> str:
     of = "" if index is None else f" of sample {index}"
-    lines = [f"**estimate{of}** (working frame: {estimate.frame})"]
+    lines = [f"**estimate {number}{of}** (working frame: {estimate.frame})"]
+    if steps:
+        lines.append("- flow steps: " + ", ".join(f"{t} {a}..{b}" for t, (a, b) in steps.items()))
     if errors is not None:
         lines.append(f"- root error: {errors[0]:.1f} deg, {errors[1]:.2f} cm")
     ext = np.asarray(estimate.extents[item]) * 100.0
     lines.append("- extents (cm): " + "; ".join(" x ".join(f"{v:.1f}" for v in e) for e in ext))
     if estimate.top_bins is not None and estimate.top_probs is not None:
         top_bins, top_probs = np.asarray(estimate.top_bins[item]), np.asarray(estimate.top_probs[item])
-        lines += ["", f"| dim | top-{top_bins.shape[-1]} bins: index (value) probability |", "|---|---|"]
+        header = f"| dim | top-{top_bins.shape[-1]} bins: index (value) probability |"
+        if truth_bins is not None:
+            header += " true bin (rank in top-N) |"
+        lines += ["", header, "|---|---|" + ("---|" if truth_bins is not None else "")]
         for d, dim in enumerate(paths.POSE_DIMS):
-            unit = "deg" if d < _NUM_ROT else "cm"
-            cells = []
-            for b, p in zip(top_bins[d], top_probs[d]):
-                value = "" if values is None else f" ({values[d, int(b)]:.1f} {unit})"
-                cells.append(f"{int(b)}{value} {float(p):.3f}")
-            lines.append(f"| {dim} | " + ", ".join(cells) + " |")
+            cells = [f"{_bin_text(values, d, int(b))} {float(p):.3f}" for b, p in zip(top_bins[d], top_probs[d])]
+            row = f"| {dim} | " + ", ".join(cells) + " |"
+            if truth_bins is not None:
+                t = int(truth_bins[d])
+                ranks = np.flatnonzero(top_bins[d] == t)
+                rank = f"#{int(ranks[0]) + 1}" if len(ranks) else "not in top-N"
+                row += f" {_bin_text(values, d, t)} ({rank}) |"
+            lines.append(row)
         lines.append("")
     lines.append("- timings (ms): " + ", ".join(f"{k} {float(v):.1f}" for k, v in estimate.timings_ms.items()))
     return "\n".join(lines)

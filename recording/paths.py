@@ -12,11 +12,14 @@ from __future__ import annotations
 SAMPLE = "sample"  # sequence: dataset sample index (generate, evaluate)
 CONTROL_STEP = "control_step"  # sequence: controller step within an episode
 SIM_TIME = "sim_time"  # duration: simulated seconds within an episode
-DFM_STEP = "dfm_step"  # sequence: discrete-flow sampling step inside one estimate
-CFM_STEP = "cfm_step"  # sequence: continuous-flow integration step inside one estimate
+ESTIMATE = "estimate"  # sequence: which estimate of the recording (evaluate: the sample index)
+# The flow steps of all estimates run back to back, so one scrub shows one estimate's flow at a
+# time: estimate n's S steps are n * S .. n * S + S - 1 (one estimator, hence one S, a recording).
+DFM_STEP = "dfm_step"  # sequence: discrete-flow sampling step, see above
+CFM_STEP = "cfm_step"  # sequence: continuous-flow integration step, see above
 EPISODE = "episode"  # sequence: episode index within a benchmark run
 
-TIMELINES: tuple[str, ...] = (SAMPLE, CONTROL_STEP, SIM_TIME, DFM_STEP, CFM_STEP, EPISODE)
+TIMELINES: tuple[str, ...] = (SAMPLE, CONTROL_STEP, SIM_TIME, ESTIMATE, DFM_STEP, CFM_STEP, EPISODE)
 
 # --- The 3D world ----------------------------------------------------------------------------
 WORLD = "world"  # root of the 3D view; holds the part annotation context
@@ -32,6 +35,7 @@ EST_JOINTS = "world/est_joints"
 GRASPS = "world/grasps"
 GRASP_CANDIDATES = "world/grasps/candidates"
 GRASP_CHOSEN = "world/grasps/chosen"
+GRASP_REJECTED = "world/grasps/rejected"  # the candidates left when planning failed
 PLAN_PATH = "world/plan/path"
 
 # --- The camera (pinhole at T_world_cam, images in its image plane) --------------------------
@@ -42,6 +46,7 @@ CAMERA_SEGMENTATION = "world/camera/segmentation"
 # --- Estimator internals ---------------------------------------------------------------------
 ESTIMATOR = "estimator"
 ESTIMATOR_DFM = "estimator/dfm"  # one bar chart per pose dimension, see `dfm_dim`
+TRUTH_MARK = "truth"  # child of each `dfm_dim` chart: one bar at the true bin, see `dfm_truth`
 ESTIMATOR_TOPN = "estimator/topn"
 ESTIMATOR_CFM_RESIDUAL = "estimator/cfm/residual"  # 6 series (POSE_DIMS), bin-width units
 ESTIMATOR_SUMMARY = "estimator/summary"  # text document: anchor, top-N bins with values, errors
@@ -59,7 +64,7 @@ SAMPLE_INFO = "sample/info"  # text document: category, instance, joint states
 EPISODE_ROOT = "episode"
 EPISODE_PHASE = "episode/phase"  # text log: one line per executed phase, with how it ended
 EPISODE_OUTCOME = "episode/outcome"  # text log: success or the failure reason, once per episode
-EPISODE_PLAN = "episode/plan"  # text log: one line per plan (chosen grasp, phases)
+EPISODE_PLAN = "episode/plan"  # text log: one line per plan (chosen grasp, phases) or failed planning
 EPISODE_INFO = "episode/info"  # text document: scene, then the outcome with timings
 EPISODE_STATE = "episode/state"  # scalar series sampled with the robot, see below
 EPISODE_GRIPPER_WIDTH = "episode/state/gripper_width_cm"
@@ -82,6 +87,11 @@ def object_part(index: int) -> str:
 def dfm_dim(dim: str) -> str:
     """Entity path of one pose dimension's bin distribution, e.g. `estimator/dfm/rx`."""
     return f"{ESTIMATOR_DFM}/{_part(dim)}"
+
+
+def dfm_truth(dim: str) -> str:
+    """Entity path of one pose dimension's true-bin marker, e.g. `estimator/dfm/rx/truth`."""
+    return f"{dfm_dim(dim)}/{TRUTH_MARK}"
 
 
 def timing(stage: str) -> str:

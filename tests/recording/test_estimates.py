@@ -11,7 +11,8 @@ import torch
 from perception.bins import PoseBins
 from perception.estimator import STAGES, Flow6DEstimator
 from perception.model import Flow6D
-from recording import NullRecorder, Recorder, colors, log_estimate, paths, read_component, read_recording, root_errors
+from recording import (NullRecorder, Recorder, colors, log_estimate, paths, read_component, read_recording, root_errors,
+                       true_bins)
 from tests.perception.conftest import tiny_flow6d
 from tests.perception.synthetic import make_samples
 
@@ -63,17 +64,23 @@ def test_every_entity_with_its_row_count(recorded):
     for entity in per_sample:
         assert entity in s, f"{entity} missing from {sorted(s.entities)}"
         assert s[entity].times(paths.SAMPLE) == list(range(NUM_SAMPLES)), entity
-    # 6 dims x steps rows per sample, each stamped with both its step and its sample.
+    # steps rows per dimension and sample, each stamped with its step, its sample and its estimate;
+    # the samples' flows run back to back, so no sample overwrites another's step.
+    per_step = [i for i in range(NUM_SAMPLES) for _ in range(steps)]
     for dim in paths.POSE_DIMS:
-        entity = s[paths.dfm_dim(dim)]
-        assert entity.num_rows == NUM_SAMPLES * steps
-        assert entity.times(paths.DFM_STEP) == list(range(steps)) * NUM_SAMPLES
-        assert entity.times(paths.SAMPLE) == [i for i in range(NUM_SAMPLES) for _ in range(steps)]
+        for entity in (s[paths.dfm_dim(dim)], s[paths.dfm_truth(dim)]):
+            assert entity.num_rows == NUM_SAMPLES * steps
+            assert entity.times(paths.DFM_STEP) == list(range(NUM_SAMPLES * steps))
+            assert entity.times(paths.SAMPLE) == entity.times(paths.ESTIMATE) == per_step
     residual = s[paths.ESTIMATOR_CFM_RESIDUAL]
-    assert residual.times(paths.CFM_STEP) == list(range(cfm_len)) * NUM_SAMPLES
+    assert residual.times(paths.CFM_STEP) == list(range(NUM_SAMPLES * cfm_len))
+    assert residual.times(paths.ESTIMATE) == [i for i in range(NUM_SAMPLES) for _ in range(cfm_len)]
     # The step timelines are switched off after each trace: nothing else carries a stale step.
     for entity in per_sample:
         assert not s[entity].timelines & {paths.DFM_STEP, paths.CFM_STEP}, entity
+    # The estimate's own rows carry its number; the next sample's ground truth does not.
+    assert s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(NUM_SAMPLES))
+    assert paths.ESTIMATE not in s[paths.GT_BOXES].timelines | s[paths.SAMPLE_INFO].timelines
     assert paths.EST_JOINTS not in s  # a rigid category has no joints to draw
 
 
@@ -113,8 +120,33 @@ def test_logged_values_match_the_estimate(recorded, samples):
     assert est_rgba >> 8 == (colors.EST[0] << 16 | colors.EST[1] << 8 | colors.EST[2])
     assert colors.EST != colors.GT
 
-    summary = read_component(rrd, paths.ESTIMATOR_SUMMARY, "TextDocument:text")[0][0]
-    assert "top-5 bins" in summary and "root error" in summary
+    summary = read_component(rrd, paths.ESTIMATOR_SUMMARY, "TextDocument:text")[1][0]
+    assert "top-5 bins" in summary and "root error" in summary and "true bin" in summary
+    assert f"dfm_step {steps}..{2 * steps - 1}" in summary and summary.startswith("**estimate 1 of sample 1**")
+
+
+def test_true_bins_are_marked_at_every_step(recorded, samples):
+    rrd, pose, _ = recorded
+    bins = pose.trace.bins
+    steps = pose.trace.dfm_probs.shape[1]
+    for i, sample in enumerate(samples):
+        expected = true_bins(pose, sample, item=i)
+        # Translation bins checked from first principles: the true root position, in the working
+        # frame relative to the cloud centroid, lies inside its bin.
+        t_work = pose.R_work_cam[i] @ (sample["T_cam_part"][0, :3, 3] - pose.centroid[i])
+        centres = pose.trace.bin_centers[3:, expected[3:]].diagonal()
+        assert np.all(np.abs(centres - t_work) <= np.asarray(bins.width[3:]) / 2 + 1e-9)
+        for d, dim in enumerate(paths.POSE_DIMS):
+            x = read_component(rrd, paths.dfm_truth(dim), "BarChart:abscissa")[i * steps:(i + 1) * steps]
+            heights = read_component(rrd, paths.dfm_truth(dim), "BarChart:values")[i * steps:(i + 1) * steps]
+            scale = np.degrees(1.0) if d < 3 else 100.0
+            for k in range(steps):
+                np.testing.assert_allclose(np.asarray(x[k][0]["buffer"]), [scale * pose.trace.bin_centers[d, expected[d]]],
+                                           atol=1e-4)
+                # As tall as the step's highest bar: on the plot's scale at every step.
+                np.testing.assert_allclose(heights[k][0]["buffer"], [pose.trace.dfm_probs[i, k, d].max()], atol=1e-6)
+    packed = int(np.asarray(read_component(rrd, paths.dfm_truth("rx"), "BarChart:color")[0]).reshape(-1)[0])
+    assert packed >> 8 == (colors.GT[0] << 16 | colors.GT[1] << 8 | colors.GT[2])
 
 
 def test_blueprint_shows_the_estimator(recorded):
@@ -213,9 +245,13 @@ def test_evaluate_record_end_to_end(tmp_path, monkeypatch, capsys):
     for entity in (paths.POINTS, paths.GT_BOXES, paths.EST_BOXES, paths.ESTIMATOR_TOPN, paths.ESTIMATOR_ERROR_ROT,
                    paths.timing("dfm")):
         assert s[entity].times(paths.SAMPLE) == [0, 1, 2], entity
+    # Three samples' flows back to back on the step timelines, each marked with its true bins.
     steps = s[paths.dfm_dim("rx")].times(paths.DFM_STEP)
-    assert len(steps) == 3 * (max(steps) + 1)
-    assert s[paths.ESTIMATOR_CFM_RESIDUAL].num_rows % 3 == 0
+    assert steps == list(range(len(steps))) and len(steps) % 3 == 0
+    assert s[paths.dfm_truth("rx")].times(paths.DFM_STEP) == steps
+    assert sorted(set(s[paths.dfm_dim("rx")].times(paths.ESTIMATE))) == [0, 1, 2]
+    cfm = s[paths.ESTIMATOR_CFM_RESIDUAL].times(paths.CFM_STEP)
+    assert cfm == list(range(len(cfm))) and len(cfm) % 3 == 0
     assert s[paths.EST_BOXES].instances("Boxes3D:half_sizes") == [1, 1, 1]
 
     # Bad flags fail in one line before any evaluation: a negative count, a viewer with no display.

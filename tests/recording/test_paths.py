@@ -17,8 +17,8 @@ def _constants() -> dict[str, str]:
 
 
 def test_paths_are_unique_and_relative():
-    values = [v for k, v in _constants().items() if k not in {"SAMPLE", "CONTROL_STEP", "SIM_TIME", "DFM_STEP",
-                                                                "CFM_STEP", "EPISODE"}]
+    # Timeline names live in their own namespace: "episode" is both a timeline and a path.
+    values = [v for v in _constants().values() if v not in paths.TIMELINES]
     assert len(values) == len(set(values))
     for v in values:
         assert v and not v.startswith("/") and not v.endswith("/") and " " not in v, v
@@ -26,7 +26,7 @@ def test_paths_are_unique_and_relative():
 
 def test_spatial_entities_share_the_world_root():
     for name in ("TABLE", "ROBOT", "POINTS", "GT_BOXES", "EST_BOXES", "GT_JOINTS", "EST_JOINTS",
-                 "GRASP_CANDIDATES", "GRASP_CHOSEN", "PLAN_PATH", "CAMERA", "CAMERA_DEPTH"):
+                 "GRASP_CANDIDATES", "GRASP_CHOSEN", "GRASP_REJECTED", "PLAN_PATH", "CAMERA", "CAMERA_DEPTH"):
         assert getattr(paths, name).startswith(paths.WORLD + "/"), name
     assert paths.CAMERA_DEPTH.startswith(paths.CAMERA + "/")
     assert paths.CAMERA_SEGMENTATION.startswith(paths.CAMERA + "/")
@@ -36,6 +36,7 @@ def test_builders():
     assert paths.object_part(2) == "world/object/parts/2"
     assert paths.robot_link("panda_link3") == "world/robot/panda_link3"
     assert paths.dfm_dim("rz") == "estimator/dfm/rz"
+    assert paths.dfm_truth("rz") == "estimator/dfm/rz/truth"
     assert paths.timing("cfm") == "timings/cfm"
     assert paths.benchmark_success_rate("mug") == "benchmark/mug/success_rate"
     assert len(paths.POSE_DIMS) == 6
