@@ -17,6 +17,7 @@ from recording.charts import (
 from recording.geometry3d import (
     log_axes,
     log_boxes,
+    log_clear,
     log_grippers,
     log_line_strips,
     log_mesh,
@@ -49,6 +50,7 @@ __all__ = [
     "log_bar_chart",
     "log_bin_distributions",
     "log_boxes",
+    "log_clear",
     "log_depth",
     "log_document",
     "log_grippers",

@@ -10,6 +10,7 @@ GT_JOINT: Rgb = (0, 170, 255)
 EST_JOINT: Rgb = (230, 40, 200)
 GRASP_CANDIDATE: Rgb = (160, 160, 160)
 GRASP_CHOSEN: Rgb = (255, 215, 0)
+GRASP_REJECTED: Rgb = (220, 40, 40)  # candidates left when planning failed
 PLAN: Rgb = (255, 255, 255)
 TABLE: Rgb = (150, 120, 90)
 BACKGROUND: Rgb = (0, 0, 0)

@@ -7,9 +7,12 @@ What goes where (entity paths in `recording.paths`), on the `control_step` and `
   link and object part, the gripper width, the object's height above the table, its joint states;
 - per observation: depth under the pinhole, the part segmentation, the object points coloured by
   part, the ground-truth part boxes and joint axes;
-- per estimate: the estimated boxes and joint axes and, when the estimate carries a trace, the
-  estimator's internals (`log_estimate`);
+- per estimate: the estimated boxes and joint axes, the root's errors against the simulator's
+  truth and, when the estimate carries a trace, the estimator's internals with the true bins
+  marked (`log_estimate`; estimate n of the episode is n on the `estimate` timeline);
 - per plan: candidate grasps (grey) and the chosen one (gold, with its frame), the planned TCP path;
+- when planning fails: the reason as a plan line, the rejected candidates (red) in place of the
+  candidates, and no chosen grasp or path;
 - per phase: a text line; at the end: the outcome as text and as a 0/1 scalar, and a summary.
 
 The grasping package knows nothing of rerun: the episode loop calls these hooks by name.
@@ -27,18 +30,18 @@ from recording import colors, paths
 from recording.camera import log_depth, log_part_annotations, log_pinhole, log_segmentation, part_class_ids
 from recording.charts import log_document, log_scalar, log_text
 from recording.estimates import log_estimate
-from recording.geometry3d import log_axes, log_boxes, log_grippers, log_line_strips, log_mesh, log_points
+from recording.geometry3d import log_axes, log_boxes, log_clear, log_grippers, log_line_strips, log_mesh, log_points
 from recording.geometry3d import log_pose_frames, log_transform
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
 from recording.samples import JOINT_ARROW_LENGTH
 from recording.urdf_meshes import GEOMETRY_KINDS, load_link_meshes
-from sim.geometry import make_transform, matrix_to_quat, quat_to_matrix
+from sim.geometry import invert_transform, make_transform, matrix_to_quat, quat_to_matrix
 
 if TYPE_CHECKING:  # grasping pulls in torch and the IK chain; `import recording` must stay light
     from grasping.control import Controller, MotionResult
     from grasping.estimators import ObjectEstimate
     from grasping.observation import Observation
-    from grasping.planner import GraspPlan, PlannerConfig
+    from grasping.planner import GraspPlan, PlanFailure, PlannerConfig
     from grasping.scene import EpisodeScene
     from grasping.types import EpisodeResult
     from perception.estimator import PoseEstimate
@@ -102,6 +105,7 @@ class EpisodeRecorder:
         self._planner = None
         self._plans = 0
         self._phases = 0
+        self._estimates = 0
         self._robot_links: list[tuple[str, int]] = []
         self._scene_doc = ""
 
@@ -164,7 +168,8 @@ class EpisodeRecorder:
         self._estimate = world_estimate
         T_world_cam = self._T_world_cam if self._T_world_cam is not None else np.eye(4)
         log_estimate(self.rec, estimate, None, T_world_cam=T_world_cam,
-                     part_names=self._part_names(world_estimate.num_parts))
+                     part_names=self._part_names(world_estimate.num_parts), truth=self._truth(), number=self._estimates)
+        self._estimates += 1
 
     def on_plan(self, plan: GraspPlan) -> None:
         """Candidates, the chosen grasp and the planned TCP path."""
@@ -188,6 +193,25 @@ class EpisodeRecorder:
         count = "" if candidates is None else f" of {len(candidates)} candidates"
         log_text(rec, paths.EPISODE_PLAN, f"plan {self._plans}: grasp {c.label} (part {c.part}, score {c.score:.2f}, "
                                           f"width {c.width * 1000:.0f} mm){count}; {names}", level="INFO")
+
+    def on_plan_failure(self, failure: PlanFailure, excluded: tuple[str, ...]) -> None:
+        """Why planning failed, and the candidates it rejected, at the moment it gave up."""
+        if not self.enabled:
+            return
+        rec = self.rec
+        self._stamp()
+        # The last plan's grasp and path are no longer what the robot is doing.
+        for path in (paths.GRASP_CANDIDATES, paths.GRASP_CHOSEN, paths.PLAN_PATH):
+            log_clear(rec, path)
+        candidates = self._candidates()
+        if candidates:
+            log_grippers(rec, paths.GRASP_REJECTED, np.stack([k.T_world_tcp for k in candidates]),
+                         np.array([k.width for k in candidates]), color=colors.GRASP_REJECTED, radius=0.0015)
+        reason = getattr(failure.reason, "value", failure.reason)
+        count = "candidates unknown" if candidates is None else f"{len(candidates)} candidates rejected"
+        before = f"; excluded after failing before: {', '.join(excluded)}" if excluded else ""
+        log_text(rec, paths.EPISODE_PLAN, f"plan {self._plans + 1} failed ({reason}): {failure.detail}; {count}{before}",
+                 level="ERROR")
 
     def on_step(self, controller: Controller) -> None:
         """Every control step: keep the time; every `pose_every` steps log the poses."""
@@ -244,6 +268,20 @@ class EpisodeRecorder:
     def _part_names(self, count: int) -> list[str]:
         names = list(self._scene.spec.part_names) if self._scene is not None else []
         return names if len(names) == count else [f"part {p}" for p in range(count)]
+
+    def _truth(self) -> dict[str, Any] | None:
+        """The simulator's truth of the latest observation in its camera frame, as a dataset sample has it."""
+        scene, obs = self._scene, self._observation
+        if scene is None or obs is None or obs.truth is None or self._T_world_cam is None:
+            return None
+        from sim.generate import handle_visible
+
+        T_cam_world = invert_transform(self._T_world_cam)
+        # Nothing moved since the observation: the estimate follows it without a physics step.
+        T_cam_obj = T_cam_world @ scene.world.object_pose()
+        return {"T_cam_part": T_cam_world @ np.asarray(obs.truth.T_world_part, dtype=np.float64),
+                "category": scene.spec.name,
+                "handle_visible": handle_visible(scene.instance, T_cam_obj, np.asarray(obs.points))}
 
     def _log_robot_meshes(self, scene: EpisodeScene) -> None:
         robot = scene.robot

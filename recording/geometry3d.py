@@ -30,6 +30,13 @@ def log_transform(rec: RecorderLike, path: str, T: np.ndarray, *, static: bool =
     rec.log(path, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), static=static)
 
 
+def log_clear(rec: RecorderLike, path: str, *, recursive: bool = False) -> None:
+    """Clear entity `path` from now on (and its children with `recursive`), e.g. a plan given up."""
+    if not rec.enabled:
+        return
+    rec.log(path, rr.Clear(recursive=recursive))
+
+
 def log_points(
     rec: RecorderLike,
     path: str,

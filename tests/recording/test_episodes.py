@@ -16,7 +16,7 @@ from tests.recording.test_recorder import _count_calls
 
 # The fastest successful oracle pick (tests/grasping/test_episode.py runs it for determinism).
 CATEGORY, SEED = "box", 3
-HOOKS = ("on_start", "on_observation", "on_estimate", "on_plan", "on_phase", "on_outcome")
+HOOKS = ("on_start", "on_observation", "on_estimate", "on_plan", "on_plan_failure", "on_phase", "on_outcome")
 DT_NS = 1e9 / 240.0  # sim.world's physics step
 
 
@@ -57,6 +57,7 @@ def test_every_stage_is_in_the_recording(episode):
     assert s[paths.GRASP_CHOSEN].num_rows == 2 * calls["on_plan"]  # the gripper outline and its frame
     assert s[paths.EPISODE_PHASE].num_rows == calls["on_phase"] >= 6  # open ... lift, hold
     assert s[paths.EPISODE_OUTCOME].num_rows == calls["on_outcome"] == 1
+    assert calls["on_plan_failure"] == 0 and paths.GRASP_REJECTED not in s  # a successful pick
     assert s[paths.CAMERA].num_rows == 1 and s[paths.WORLD].num_rows == 1
     # A rigid object has no joints to draw.
     assert paths.GT_JOINTS not in s and paths.EST_JOINTS not in s and paths.EPISODE_JOINT_STATE not in s
@@ -106,6 +107,11 @@ def test_logged_values(episode):
     gt = read_component(rrd, paths.GT_BOXES, "Boxes3D:centers")
     est = read_component(rrd, paths.EST_BOXES, "Boxes3D:centers")
     np.testing.assert_allclose(np.concatenate(gt), np.concatenate(est), atol=1e-5)
+    # Every estimate is scored against the simulator's truth: the oracle's errors are zero.
+    for entity in (paths.ESTIMATOR_ERROR_ROT, paths.ESTIMATOR_ERROR_TRANS):
+        errors = np.concatenate(read_component(rrd, entity, "Scalars:scalars"))
+        assert len(errors) == len(est) and np.abs(errors).max() < 1e-3, entity
+    assert s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(len(est)))
     for entity, rgb in ((paths.GT_BOXES, colors.GT), (paths.EST_BOXES, colors.EST)):
         packed = int(np.asarray(read_component(rrd, entity, "Boxes3D:colors")[0]).reshape(-1)[0])
         assert packed >> 8 == (rgb[0] << 16 | rgb[1] << 8 | rgb[2]), entity
@@ -154,7 +160,7 @@ def test_recording_off_costs_nothing(tmp_path, monkeypatch):
     assert getattr(observer, "on_step", None) is None
     for hook in HOOKS:
         fn = getattr(observer, hook)
-        args = (None, None) if hook in ("on_estimate", "on_phase") else (None,)
+        args = (None, None) if hook in ("on_estimate", "on_phase", "on_plan_failure") else (None,)
         assert _count_calls(lambda: fn(*args)) == (0, 0), hook
     observer.close()
     assert list(tmp_path.iterdir()) == []
@@ -178,6 +184,31 @@ def test_outcome_without_a_scene(tmp_path):
     s = read_recording(rrd)
     assert s[paths.EPISODE_OUTCOME].num_rows == 1 and paths.robot_link("panda_link0") not in s
     assert read_component(rrd, paths.EPISODE_SUCCESS, "Scalars:scalars")[0][0] == 0.0
+
+
+def test_failed_planning_shows_why_and_the_rejected_candidates(tmp_path):
+    # A robot 2 m behind the object reaches none of its grasps: planning fails on the first try.
+    from grasping.episode import EpisodeConfig, run_episode
+    from grasping.scene import SceneConfig
+
+    config = EpisodeConfig(scene=SceneConfig(robot_base=(-2.0, 0.0, 0.0)))
+    rrd = tmp_path / "unreachable.rrd"
+    with episode_observer(rrd, robot_meshes="none") as observer:
+        result = run_episode(CATEGORY, SEED, "oracle", observer=observer, config=config)
+    assert result.reason.value == "no_reachable_grasp", result.detail
+    s = read_recording(rrd)
+    (line,) = read_component(rrd, paths.EPISODE_PLAN, "TextLog:text")
+    assert line[0].startswith("plan 1 failed (no_reachable_grasp): none of ") and "candidates rejected" in line[0]
+    assert read_component(rrd, paths.EPISODE_PLAN, "TextLog:level")[0][0] == "ERROR"
+    # The rejected candidates (two strips per gripper, in red) at the step planning failed, the
+    # failure line beside them; no chosen grasp was ever drawn.
+    rejected = s[paths.GRASP_REJECTED]
+    assert rejected.num_rows == 1 and rejected.instances("LineStrips3D:strips")[0] >= 2
+    assert rejected.times(paths.CONTROL_STEP) == s[paths.EPISODE_PLAN].times(paths.CONTROL_STEP)
+    packed = int(np.asarray(read_component(rrd, paths.GRASP_REJECTED, "LineStrips3D:colors")[0]).reshape(-1)[0])
+    assert packed >> 8 == (colors.GRASP_REJECTED[0] << 16 | colors.GRASP_REJECTED[1] << 8 | colors.GRASP_REJECTED[2])
+    assert "LineStrips3D:strips" not in s[paths.GRASP_CHOSEN].components
+    assert read_component(rrd, paths.EPISODE_OUTCOME, "TextLog:text")[0][0].startswith("failure (no_reachable_grasp)")
 
 
 def test_opening_a_drawer_records_its_joints(tmp_path):
