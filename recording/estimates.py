@@ -199,7 +199,7 @@ def _bin_text(values: np.ndarray | None, dim: int, b: int) -> str:
     """Bin `b` of dimension `dim` as "index (value unit)"."""
     if values is None:
         return str(b)
-    return f"{b} ({values[dim, b]:.1f} {'deg' if dim < _NUM_ROT else 'cm'})"
+    return f"{b} ({values[dim, b]:.1f} deg)" if dim < _NUM_ROT else f"{b} ({values[dim, b]:.2f} cm)"
 
 
 def _describe(

@@ -177,8 +177,10 @@ class _World:
         chain += [e for e in links if e.endswith("panda_hand")]
         self.chain = np.stack([_pose(r, e, step)[:3, 3] for e in chain]) if chain else np.zeros((0, 3))
         self.fingers = [_pose(r, e, step)[:3, 3] for e in links if "finger" in e]
-        self.strips = {e: ([np.asarray(s) for s in r.series(e, "LineStrips3D:strips")[1][0]] if r.has(e) else [])
-                       for e in (paths.GRASP_CANDIDATES, paths.GRASP_CHOSEN, paths.PLAN_PATH)}
+        # The first strips of each (a failed plan leaves only clears at the chosen grasp and path).
+        self.strips = {e: ([np.asarray(s) for s in r.series(e, "LineStrips3D:strips")[1][0]]
+                           if r.has(e) and "LineStrips3D:strips" in r.summary[e].components else [])
+                       for e in (paths.GRASP_CANDIDATES, paths.GRASP_CHOSEN, paths.GRASP_REJECTED, paths.PLAN_PATH)}
         # Joint axes of the first frame as segments from the origin along the logged arrow.
         self.joints = {}
         for entity in (paths.GT_JOINTS, paths.EST_JOINTS):
@@ -225,6 +227,9 @@ class _World:
         if self.strips[paths.GRASP_CANDIDATES]:
             ax.add_collection3d(Line3DCollection(self.strips[paths.GRASP_CANDIDATES], colors=[(0.55, 0.55, 0.55)],
                                                  linewidths=0.7, label="candidate grasps", **kw))
+        if self.strips[paths.GRASP_REJECTED]:
+            ax.add_collection3d(Line3DCollection(self.strips[paths.GRASP_REJECTED], colors=[_rgb(colors.GRASP_REJECTED)],
+                                                 linewidths=1.2, label="rejected grasps", **kw))
         if self.strips[paths.GRASP_CHOSEN]:
             ax.add_collection3d(Line3DCollection(self.strips[paths.GRASP_CHOSEN], colors=[_rgb(colors.GRASP_CHOSEN)],
                                                  linewidths=3, label="chosen grasp", **kw))

@@ -19,3 +19,21 @@ def test_running_success_rate_per_category(tmp_path):
     values = [float(v[0]) for v in read_component(path, paths.benchmark_success_rate("can"), "Scalars:scalars")]
     assert values == [100.0, 50.0, 200.0 / 3]
     assert summary.entities[paths.benchmark_success_rate("mug")].times(paths.EPISODE) == [0]
+
+
+def test_benchmark_record_end_to_end(tmp_path):
+    import contextlib
+    import io
+    import json
+
+    from flow6d_cli.main import main
+
+    out, rrd = tmp_path / "bench.json", tmp_path / "bench.rrd"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["benchmark", "--categories", "box", "--episodes", "1", "--seed", "0", "--json", str(out),
+                     "--record", str(rrd)]) == 0
+    rate = json.loads(out.read_text())["per_category"]["box"]["success_rate"]
+    s = read_recording(rrd)
+    assert s[paths.benchmark_success_rate("box")].times(paths.EPISODE) == [0]
+    assert [float(v[0]) for v in read_component(rrd, paths.benchmark_success_rate("box"), "Scalars:scalars")] == [rate]
+    assert ("TimeSeries", paths.BENCHMARK) in s.views

@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
+import subprocess
+import sys
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,6 +125,9 @@ def test_logged_values(episode):
     assert s[paths.GRASP_CHOSEN].instances("Arrows3D:vectors") == [3]
     path = read_component(rrd, paths.PLAN_PATH, "LineStrips3D:strips")[0][0]
     assert len(path) >= 4  # now, pre-grasp, grasp, lift
+    # The observed points are coloured by part through the annotation context: the box's one part is id 1.
+    ids = read_component(rrd, paths.POINTS, "Points3D:class_ids")
+    assert all(len(i) == n and set(np.unique(i)) == {1} for i, n in zip(ids, s[paths.POINTS].instances("Points3D:positions")))
     # The segmentation shows the object where the depth image has it.
     (buffer,) = read_component(rrd, paths.CAMERA_SEGMENTATION, "SegmentationImage:buffer")[0]
     ids = np.asarray(buffer, dtype=np.uint8).view(np.uint16)
@@ -164,6 +171,21 @@ def test_recording_off_costs_nothing(tmp_path, monkeypatch):
         assert _count_calls(lambda: fn(*args)) == (0, 0), hook
     observer.close()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unrecorded_episode_never_imports_rerun():
+    # A fresh interpreter (this session has rerun loaded already), in the working folder the
+    # other episodes use, so it finds the same object cache.
+    repo = Path(__file__).resolve().parents[2]
+    code = ("import sys; from flow6d_cli.main import main; "
+            f"code = main(['episode', '--category', '{CATEGORY}', '--seed', '{SEED}']); "
+            "print('rerun loaded:', 'rerun' in sys.modules, 'recording loaded:', 'recording' in sys.modules); "
+            "sys.exit(code)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "success" in done.stdout
+    assert "rerun loaded: False recording loaded: False" in done.stdout
 
 
 def test_bad_arguments():
@@ -226,6 +248,10 @@ def test_opening_a_drawer_records_its_joints(tmp_path):
     assert s[paths.EST_JOINTS].instances("Arrows3D:vectors") == [3] * observations
     assert s[paths.GT_JOINTS].instances("Arrows3D:vectors") == [3] * observations
     assert max(s[paths.POINTS].instances("Points3D:positions")) <= 10_000
+    for entity, rgb in ((paths.GT_JOINTS, colors.GT_JOINT), (paths.EST_JOINTS, colors.EST_JOINT)):
+        packed = np.asarray(read_component(rrd, entity, "Arrows3D:colors")[0]).reshape(-1)
+        assert {int(c) >> 8 for c in packed} == {rgb[0] << 16 | rgb[1] << 8 | rgb[2]}, entity
+    assert colors.GT_JOINT != colors.EST_JOINT
     states = np.stack(read_component(rrd, paths.EPISODE_JOINT_STATE, "Scalars:scalars"))
     assert states.shape[1] == 3 and (states[-1] - states[0]).max() >= 0.10
     # The planned path runs on along the drawer's slide after the grasp.
@@ -254,18 +280,36 @@ def test_preview_is_drawn_from_the_recording(episode, tmp_path):
 
 @pytest.mark.slow
 def test_flow6d_episode_records_estimator_internals(tmp_path):
-    """With the shipped can checkpoint, a recorded episode carries the DFM and CFM traces."""
+    """With the shipped can checkpoint, every re-estimate's DFM and CFM traces, apart and scored."""
     from assets import CHECKPOINT_DIR
-    from grasping.episode import run_episode
-    from recording import episode_observer, read_recording
+    from flow6d_cli.main import main
+    from perception.estimator import STAGES
 
     if not (CHECKPOINT_DIR / "can.pt").is_file():
         pytest.skip("no shipped can checkpoint")
-    path = tmp_path / "can.rrd"
-    with episode_observer(save=path) as observer:
-        result = run_episode("can", 0, "flow6d", observer=observer)
-    assert result.success, result.detail
-    entities = read_recording(path).entities
-    for dim in ("rx", "ry", "rz", "tx", "ty", "tz"):
-        assert entities[f"estimator/dfm/{dim}"].num_rows > 0
-    assert entities["estimator/cfm/residual"].num_rows > 0
+    rrd = tmp_path / "can.rrd"
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        code = main(["episode", "--category", "can", "--seed", "0", "--estimator", "flow6d", "--record", str(rrd)])
+    assert code == 0, out.getvalue()
+    s = read_recording(rrd)
+    estimates = s[paths.EST_BOXES].num_rows
+    assert estimates >= 3 and s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(estimates))
+    # Each estimate's flow on its own stretch of the step timelines, the true bin marked at every step.
+    for dim in paths.POSE_DIMS:
+        for entity in (s[paths.dfm_dim(dim)], s[paths.dfm_truth(dim)]):
+            steps = entity.times(paths.DFM_STEP)
+            assert steps == list(range(len(steps))) and len(steps) % estimates == 0, dim
+            per = len(steps) // estimates
+            assert entity.times(paths.ESTIMATE) == [n for n in range(estimates) for _ in range(per)]
+    cfm = s[paths.ESTIMATOR_CFM_RESIDUAL]
+    assert cfm.times(paths.CFM_STEP) == list(range(cfm.num_rows)) and cfm.num_rows % estimates == 0
+    for entity in [paths.ESTIMATOR_TOPN, paths.ESTIMATOR_SUMMARY, paths.ESTIMATOR_ERROR_ROT] + [
+            paths.timing(stage) for stage in STAGES]:
+        assert s[entity].times(paths.ESTIMATE) == list(range(estimates)), entity
+    # Scored against the simulator's truth: the shipped model finds the can on the table (later
+    # estimates see it partly hidden by the hand, and may be off by centimetres).
+    rot = np.concatenate(read_component(rrd, paths.ESTIMATOR_ERROR_ROT, "Scalars:scalars"))
+    trans = np.concatenate(read_component(rrd, paths.ESTIMATOR_ERROR_TRANS, "Scalars:scalars"))
+    assert len(rot) == len(trans) == estimates and rot[0] < 10.0 and trans[0] < 2.0, (rot, trans)
+    summary = read_component(rrd, paths.ESTIMATOR_SUMMARY, "TextDocument:text")[0][0]
+    assert "true bin (rank in top-N)" in summary and "dfm_step 0.." in summary
