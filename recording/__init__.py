@@ -17,6 +17,7 @@ from recording.charts import (
 from recording.geometry3d import (
     log_axes,
     log_boxes,
+    log_clear,
     log_grippers,
     log_line_strips,
     log_mesh,
@@ -26,7 +27,7 @@ from recording.geometry3d import (
 )
 from recording.readback import RecordingSummary, read_component, read_entities, read_recording
 from recording.recorder import NullRecorder, Recorder, RecorderLike, open_recorder
-from recording.estimates import log_estimate, root_errors
+from recording.estimates import log_estimate, root_errors, true_bins
 from recording.episodes import EpisodeRecorder, episode_observer
 from recording.benchmarks import log_benchmark_trials
 from recording.samples import log_sample
@@ -44,10 +45,12 @@ __all__ = [
     "EpisodeRecorder",
     "episode_observer",
     "root_errors",
+    "true_bins",
     "log_axes",
     "log_bar_chart",
     "log_bin_distributions",
     "log_boxes",
+    "log_clear",
     "log_depth",
     "log_document",
     "log_grippers",

@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
+import subprocess
+import sys
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +20,7 @@ from tests.recording.test_recorder import _count_calls
 
 # The fastest successful oracle pick (tests/grasping/test_episode.py runs it for determinism).
 CATEGORY, SEED = "box", 3
-HOOKS = ("on_start", "on_observation", "on_estimate", "on_plan", "on_phase", "on_outcome")
+HOOKS = ("on_start", "on_observation", "on_estimate", "on_plan", "on_plan_failure", "on_phase", "on_outcome")
 DT_NS = 1e9 / 240.0  # sim.world's physics step
 
 
@@ -57,6 +61,7 @@ def test_every_stage_is_in_the_recording(episode):
     assert s[paths.GRASP_CHOSEN].num_rows == 2 * calls["on_plan"]  # the gripper outline and its frame
     assert s[paths.EPISODE_PHASE].num_rows == calls["on_phase"] >= 6  # open ... lift, hold
     assert s[paths.EPISODE_OUTCOME].num_rows == calls["on_outcome"] == 1
+    assert calls["on_plan_failure"] == 0 and paths.GRASP_REJECTED not in s  # a successful pick
     assert s[paths.CAMERA].num_rows == 1 and s[paths.WORLD].num_rows == 1
     # A rigid object has no joints to draw.
     assert paths.GT_JOINTS not in s and paths.EST_JOINTS not in s and paths.EPISODE_JOINT_STATE not in s
@@ -106,6 +111,11 @@ def test_logged_values(episode):
     gt = read_component(rrd, paths.GT_BOXES, "Boxes3D:centers")
     est = read_component(rrd, paths.EST_BOXES, "Boxes3D:centers")
     np.testing.assert_allclose(np.concatenate(gt), np.concatenate(est), atol=1e-5)
+    # Every estimate is scored against the simulator's truth: the oracle's errors are zero.
+    for entity in (paths.ESTIMATOR_ERROR_ROT, paths.ESTIMATOR_ERROR_TRANS):
+        errors = np.concatenate(read_component(rrd, entity, "Scalars:scalars"))
+        assert len(errors) == len(est) and np.abs(errors).max() < 1e-3, entity
+    assert s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(len(est)))
     for entity, rgb in ((paths.GT_BOXES, colors.GT), (paths.EST_BOXES, colors.EST)):
         packed = int(np.asarray(read_component(rrd, entity, "Boxes3D:colors")[0]).reshape(-1)[0])
         assert packed >> 8 == (rgb[0] << 16 | rgb[1] << 8 | rgb[2]), entity
@@ -115,6 +125,9 @@ def test_logged_values(episode):
     assert s[paths.GRASP_CHOSEN].instances("Arrows3D:vectors") == [3]
     path = read_component(rrd, paths.PLAN_PATH, "LineStrips3D:strips")[0][0]
     assert len(path) >= 4  # now, pre-grasp, grasp, lift
+    # The observed points are coloured by part through the annotation context: the box's one part is id 1.
+    ids = read_component(rrd, paths.POINTS, "Points3D:class_ids")
+    assert all(len(i) == n and set(np.unique(i)) == {1} for i, n in zip(ids, s[paths.POINTS].instances("Points3D:positions")))
     # The segmentation shows the object where the depth image has it.
     (buffer,) = read_component(rrd, paths.CAMERA_SEGMENTATION, "SegmentationImage:buffer")[0]
     ids = np.asarray(buffer, dtype=np.uint8).view(np.uint16)
@@ -154,10 +167,25 @@ def test_recording_off_costs_nothing(tmp_path, monkeypatch):
     assert getattr(observer, "on_step", None) is None
     for hook in HOOKS:
         fn = getattr(observer, hook)
-        args = (None, None) if hook in ("on_estimate", "on_phase") else (None,)
+        args = (None, None) if hook in ("on_estimate", "on_phase", "on_plan_failure") else (None,)
         assert _count_calls(lambda: fn(*args)) == (0, 0), hook
     observer.close()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unrecorded_episode_never_imports_rerun():
+    # A fresh interpreter (this session has rerun loaded already), in the working folder the
+    # other episodes use, so it finds the same object cache.
+    repo = Path(__file__).resolve().parents[2]
+    code = ("import sys; from flow6d_cli.main import main; "
+            f"code = main(['episode', '--category', '{CATEGORY}', '--seed', '{SEED}']); "
+            "print('rerun loaded:', 'rerun' in sys.modules, 'recording loaded:', 'recording' in sys.modules); "
+            "sys.exit(code)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "success" in done.stdout
+    assert "rerun loaded: False recording loaded: False" in done.stdout
 
 
 def test_bad_arguments():
@@ -180,6 +208,31 @@ def test_outcome_without_a_scene(tmp_path):
     assert read_component(rrd, paths.EPISODE_SUCCESS, "Scalars:scalars")[0][0] == 0.0
 
 
+def test_failed_planning_shows_why_and_the_rejected_candidates(tmp_path):
+    # A robot 2 m behind the object reaches none of its grasps: planning fails on the first try.
+    from grasping.episode import EpisodeConfig, run_episode
+    from grasping.scene import SceneConfig
+
+    config = EpisodeConfig(scene=SceneConfig(robot_base=(-2.0, 0.0, 0.0)))
+    rrd = tmp_path / "unreachable.rrd"
+    with episode_observer(rrd, robot_meshes="none") as observer:
+        result = run_episode(CATEGORY, SEED, "oracle", observer=observer, config=config)
+    assert result.reason.value == "no_reachable_grasp", result.detail
+    s = read_recording(rrd)
+    (line,) = read_component(rrd, paths.EPISODE_PLAN, "TextLog:text")
+    assert line[0].startswith("plan 1 failed (no_reachable_grasp): none of ") and "candidates rejected" in line[0]
+    assert read_component(rrd, paths.EPISODE_PLAN, "TextLog:level")[0][0] == "ERROR"
+    # The rejected candidates (two strips per gripper, in red) at the step planning failed, the
+    # failure line beside them; no chosen grasp was ever drawn.
+    rejected = s[paths.GRASP_REJECTED]
+    assert rejected.num_rows == 1 and rejected.instances("LineStrips3D:strips")[0] >= 2
+    assert rejected.times(paths.CONTROL_STEP) == s[paths.EPISODE_PLAN].times(paths.CONTROL_STEP)
+    packed = int(np.asarray(read_component(rrd, paths.GRASP_REJECTED, "LineStrips3D:colors")[0]).reshape(-1)[0])
+    assert packed >> 8 == (colors.GRASP_REJECTED[0] << 16 | colors.GRASP_REJECTED[1] << 8 | colors.GRASP_REJECTED[2])
+    assert "LineStrips3D:strips" not in s[paths.GRASP_CHOSEN].components
+    assert read_component(rrd, paths.EPISODE_OUTCOME, "TextLog:text")[0][0].startswith("failure (no_reachable_grasp)")
+
+
 def test_opening_a_drawer_records_its_joints(tmp_path):
     from grasping.episode import run_episode
 
@@ -195,6 +248,10 @@ def test_opening_a_drawer_records_its_joints(tmp_path):
     assert s[paths.EST_JOINTS].instances("Arrows3D:vectors") == [3] * observations
     assert s[paths.GT_JOINTS].instances("Arrows3D:vectors") == [3] * observations
     assert max(s[paths.POINTS].instances("Points3D:positions")) <= 10_000
+    for entity, rgb in ((paths.GT_JOINTS, colors.GT_JOINT), (paths.EST_JOINTS, colors.EST_JOINT)):
+        packed = np.asarray(read_component(rrd, entity, "Arrows3D:colors")[0]).reshape(-1)
+        assert {int(c) >> 8 for c in packed} == {rgb[0] << 16 | rgb[1] << 8 | rgb[2]}, entity
+    assert colors.GT_JOINT != colors.EST_JOINT
     states = np.stack(read_component(rrd, paths.EPISODE_JOINT_STATE, "Scalars:scalars"))
     assert states.shape[1] == 3 and (states[-1] - states[0]).max() >= 0.10
     # The planned path runs on along the drawer's slide after the grasp.
@@ -223,18 +280,36 @@ def test_preview_is_drawn_from_the_recording(episode, tmp_path):
 
 @pytest.mark.slow
 def test_flow6d_episode_records_estimator_internals(tmp_path):
-    """With the shipped can checkpoint, a recorded episode carries the DFM and CFM traces."""
+    """With the shipped can checkpoint, every re-estimate's DFM and CFM traces, apart and scored."""
     from assets import CHECKPOINT_DIR
-    from grasping.episode import run_episode
-    from recording import episode_observer, read_recording
+    from flow6d_cli.main import main
+    from perception.estimator import STAGES
 
     if not (CHECKPOINT_DIR / "can.pt").is_file():
         pytest.skip("no shipped can checkpoint")
-    path = tmp_path / "can.rrd"
-    with episode_observer(save=path) as observer:
-        result = run_episode("can", 0, "flow6d", observer=observer)
-    assert result.success, result.detail
-    entities = read_recording(path).entities
-    for dim in ("rx", "ry", "rz", "tx", "ty", "tz"):
-        assert entities[f"estimator/dfm/{dim}"].num_rows > 0
-    assert entities["estimator/cfm/residual"].num_rows > 0
+    rrd = tmp_path / "can.rrd"
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        code = main(["episode", "--category", "can", "--seed", "0", "--estimator", "flow6d", "--record", str(rrd)])
+    assert code == 0, out.getvalue()
+    s = read_recording(rrd)
+    estimates = s[paths.EST_BOXES].num_rows
+    assert estimates >= 3 and s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(estimates))
+    # Each estimate's flow on its own stretch of the step timelines, the true bin marked at every step.
+    for dim in paths.POSE_DIMS:
+        for entity in (s[paths.dfm_dim(dim)], s[paths.dfm_truth(dim)]):
+            steps = entity.times(paths.DFM_STEP)
+            assert steps == list(range(len(steps))) and len(steps) % estimates == 0, dim
+            per = len(steps) // estimates
+            assert entity.times(paths.ESTIMATE) == [n for n in range(estimates) for _ in range(per)]
+    cfm = s[paths.ESTIMATOR_CFM_RESIDUAL]
+    assert cfm.times(paths.CFM_STEP) == list(range(cfm.num_rows)) and cfm.num_rows % estimates == 0
+    for entity in [paths.ESTIMATOR_TOPN, paths.ESTIMATOR_SUMMARY, paths.ESTIMATOR_ERROR_ROT] + [
+            paths.timing(stage) for stage in STAGES]:
+        assert s[entity].times(paths.ESTIMATE) == list(range(estimates)), entity
+    # Scored against the simulator's truth: the shipped model finds the can on the table (later
+    # estimates see it partly hidden by the hand, and may be off by centimetres).
+    rot = np.concatenate(read_component(rrd, paths.ESTIMATOR_ERROR_ROT, "Scalars:scalars"))
+    trans = np.concatenate(read_component(rrd, paths.ESTIMATOR_ERROR_TRANS, "Scalars:scalars"))
+    assert len(rot) == len(trans) == estimates and rot[0] < 10.0 and trans[0] < 2.0, (rot, trans)
+    summary = read_component(rrd, paths.ESTIMATOR_SUMMARY, "TextDocument:text")[0][0]
+    assert "true bin (rank in top-N)" in summary and "dfm_step 0.." in summary
