@@ -34,6 +34,16 @@ class OTPath:
         return z_t, z1 - (1 - self.sigma_min) * z0
 
 
+    def velocity_from_endpoint(self, z1_hat: Tensor, z_t: Tensor, t: Tensor) -> Tensor:
+        """The path's velocity at z_t if it ends at z1_hat: (z1_hat - (1 - sigma_min) z_t) / (1 - (1 - sigma_min) t).
+
+        (B, D), (B, D), (B,) -> (B, D). Follows from eliminating z0 from z_t and u_t; an Euler step
+        from the last grid time t = 1 - h lands on z1_hat up to sigma_min.
+        """
+        a = 1 - self.sigma_min
+        return (z1_hat - a * z_t) / (1 - a * t).unsqueeze(-1)
+
+
 def cfm_loss(v: Tensor, u: Tensor) -> Tensor:
     """(B, D) predicted and target velocities -> (B,) squared error summed over D."""
     return ((v - u) ** 2).sum(-1)

@@ -71,7 +71,7 @@ def save(path: str | os.PathLike, model: nn.Module, train_stats: dict[str, Any] 
 # Config fields added after format version 1 shipped, with the value that older checkpoints
 # implicitly used; `upgrade_config` fills them in so those checkpoints keep loading unchanged.
 LEGACY_ENCODER_DEFAULTS: dict[str, Any] = {"sa1_norm": True}
-LEGACY_CFM_DEFAULTS: dict[str, Any] = {"symmetric_target": "anchor"}
+LEGACY_CFM_DEFAULTS: dict[str, Any] = {"symmetric_target": "anchor", "predict": "velocity"}
 
 
 def upgrade_config(config: dict[str, Any]) -> dict[str, Any]:

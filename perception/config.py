@@ -16,6 +16,7 @@ DFM_LOSSES: tuple[str, ...] = ("gkl", "ce", "gkl+ce")
 ANCHOR_SOURCES: tuple[str, ...] = ("model", "noise")
 TOPN_SOURCES: tuple[str, ...] = ("final", "first", "mean")
 SYMMETRIC_TARGETS: tuple[str, ...] = ("hypothesis", "anchor")
+CFM_OUTPUTS: tuple[str, ...] = ("velocity", "endpoint")
 MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
 
 C = TypeVar("C")
@@ -192,10 +193,15 @@ class CFMConfig(_Serializable):
     # a symmetric object are arbitrary, up to 180 deg from the anchor); "anchor": the member
     # nearest the anchor pose (the first implementation).
     symmetric_target: str = "hypothesis"
+    # What the network outputs: "velocity" (the paper: regress u_t = z1 - (1 - sigma_min) z0) or
+    # "endpoint" (regress z1 from (z_t, t) and turn it into the same path's velocity; the loss is
+    # the endpoint's squared error). Same OT path, ODE and sampler either way; NOTES.md measures both.
+    predict: str = "velocity"
 
     def __post_init__(self) -> None:
         _choice("cfm.anchor_source", self.anchor_source, ANCHOR_SOURCES)
         _choice("cfm.symmetric_target", self.symmetric_target, SYMMETRIC_TARGETS)
+        _choice("cfm.predict", self.predict, CFM_OUTPUTS)
         for name in ("hidden", "num_layers", "time_embedding", "top_n", "sigma_bins", "anchor_steps", "noise_bins", "trans_scale_bins"):
             _positive(f"cfm.{name}", getattr(self, name))
         if self.max_residual_bins < 0:

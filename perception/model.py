@@ -155,6 +155,11 @@ class Flow6D(nn.Module):
         out = self.size_head(feat) / self.config.encoder.point_scale
         return out.view(feat.shape[0], self.config.num_parts, 3)
 
+    def _velocity(self, g: Tensor, z: Tensor, t: Tensor) -> Tensor:
+        """The CFM velocity field at (z, t) on canonical-cloud features g: (B, 6)."""
+        out = self.velocity(g, z, t)
+        return self.ot_path.velocity_from_endpoint(out, z, t) if self.config.cfm.predict == "endpoint" else out
+
     def symmetric_target(self, R_gt: Tensor, R_a: Tensor, T_a: Tensor, z0: Tensor, order: Tensor) -> Tensor:
         """The member of each true rotation's symmetry family the flow should reach: (B, 3, 3).
 
@@ -231,9 +236,10 @@ class Flow6D(nn.Module):
             g = self.cfm_encoder(canonicalize(points, R_a, T_a), *groups)
             if c.cfm.enabled:
                 tc = torch.rand(B, device=dev)
-                z_t, u = self.ot_path.sample(z0.float(), z1.float().clamp(-50, 50), tc)
-                v = self.velocity(g, z_t, tc)
-                l_cfm = cfm_loss(v, u).mean()
+                z1c = z1.float().clamp(-50, 50)
+                z_t, u = self.ot_path.sample(z0.float(), z1c, tc)
+                out = self.velocity(g, z_t, tc)
+                l_cfm = cfm_loss(out, z1c if c.cfm.predict == "endpoint" else u).mean()
                 loss = loss + c.cfm_weight * l_cfm
                 info["cfm"] = l_cfm.item()
             size = self._size(g)
@@ -279,7 +285,7 @@ class Flow6D(nn.Module):
             R, T = R_a, T_a
         else:
             z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, generator).float()
-            z, traj = self.ode.integrate(lambda z, t: self.velocity(g, z, t), z0, return_trace)
+            z, traj = self.ode.integrate(lambda z, t: self._velocity(g, z, t), z0, return_trace)
             R, T = residual_to_pose(R_a, T_a, z, self.scale)
         size = self._size(g)
         timings["cfm"] = timer.lap()

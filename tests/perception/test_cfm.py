@@ -100,3 +100,14 @@ def test_symmetric_target_is_the_family_member_nearest_the_flow_start(samples, m
     torch.testing.assert_close(upright, hypothesis if mode == "hypothesis" else R_a)
     # Not symmetric: the truth itself, whatever the start.
     torch.testing.assert_close(model.symmetric_target(R_gt, R_a, T_a, z0, torch.tensor([1])), R_gt)
+
+
+def test_endpoint_parameterization_gives_the_path_velocity_and_lands_on_the_endpoint():
+    torch.manual_seed(0)
+    path = OTPath(sigma_min=1e-4)
+    z0, z1, t = torch.randn(5, 6, dtype=torch.float64), torch.randn(5, 6, dtype=torch.float64), torch.rand(5, dtype=torch.float64) * 0.9
+    z_t, u = path.sample(z0, z1, t)
+    torch.testing.assert_close(path.velocity_from_endpoint(z1, z_t, t), u)
+    # An exact endpoint predictor integrates to z1 (up to sigma_min) with the coarse 0.1 step.
+    z, _ = EulerODESolver(0.1).integrate(lambda z, tt: path.velocity_from_endpoint(z1, z, tt), z0)
+    torch.testing.assert_close(z, z1, atol=1e-3, rtol=0)
