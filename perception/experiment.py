@@ -4,6 +4,7 @@
         --set flow6d.dfm.loss=ce --set flow6d.frame=camera [--model regression] [--threads 1]
     python -m perception.experiment --train DIR --frame-stats      # pitch / tilt per frame
     python -m perception.experiment --train DIR --test DIR --joints-given-true-root CKPT   # articulated
+    python -m perception.experiment --train DIR --test DIR --cfm-given-true-bins CKPT      # stage 2 alone
 
 Writes `<out>.eval.json` (flow6d and stage1 reports, or the regression report) and prints tables.
 """
@@ -88,6 +89,46 @@ def joints_given_true_root(checkpoint: str, data_dir: str, max_samples: int = 20
     return {"checkpoint": str(checkpoint), "num_samples": len(samples), "parts": parts, "joints": joints}
 
 
+def cfm_given_true_bins(checkpoint: str, data_dir: str, max_samples: int = 200, seed: int = 0) -> dict[str, Any]:
+    """Diagnostic for stage 2 alone: a perfect stage 1 (the true bins get probability 0.96 + 0.04 / K,
+    every other bin 0.04 / K) feeds the top-N mixture and the CFM. Returns the root's rotation error
+    (symmetry-aware) and translation error at the anchor (true bin centres), at the mixture draw z0
+    and after the CFM, so the CFM's own precision is separated from stage 1's."""
+    from perception.cfm import residual_to_pose, top_n
+    from perception.metrics import rotation_errors_deg
+    from perception.model import GROUP_KEYS, Flow6D, canonicalize
+    from perception.processor import prepare_dataset, to_torch
+    from sim.dataset import load
+
+    est = Flow6DEstimator.from_checkpoint(checkpoint)
+    model = est.model
+    if not isinstance(model, Flow6D):
+        raise ValueError(f"{checkpoint} is a regression checkpoint; the diagnostic needs a Flow6D one.")
+    ds = load(data_dir)
+    b = to_torch(prepare_dataset([ds[i] for i in range(min(max_samples, len(ds)))], model.config.frame,
+                                 model.config.encoder, seed=seed))
+    R_gt, T_gt, order = b["R"][:, 0], b["t"][:, 0], b["symmetry"]
+    K = model.config.num_bins
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        probs = torch.nn.functional.one_hot(model.target_bins(R_gt, T_gt), K).float() * 0.96 + 0.04 / K
+        top_idx, top_p = top_n(probs, model.config.cfm.top_n)
+        R_a, T_a = model.anchor_pose(top_idx[..., 0])
+        g = model.cfm_encoder(canonicalize(b["points"], R_a, T_a), *[b[k] for k in GROUP_KEYS])
+        z0 = model._hypothesis_residual(R_a, T_a, top_idx, top_p, gen).float()
+        z1, _ = model.ode.integrate(lambda z, t: model._velocity(g, z, t), z0)
+        stages = {"anchor": (R_a, T_a), "z0": residual_to_pose(R_a, T_a, z0, model.scale),
+                  "cfm": residual_to_pose(R_a, T_a, z1, model.scale)}
+    out: dict[str, Any] = {"checkpoint": str(checkpoint), "num_samples": int(len(R_gt))}
+    for name, (R, T) in stages.items():
+        rot = np.array([rotation_errors_deg(R[i:i + 1].numpy(), R_gt[i:i + 1].numpy(), int(order[i]))[0]
+                        for i in range(len(R))])
+        trans_cm = (T - T_gt).norm(dim=-1).numpy() * 100
+        out[name] = {"rot_err_deg_median": float(np.median(rot)), "rot_err_deg_mean": float(rot.mean()),
+                     "acc_5deg_pct": float(100 * (rot < 5).mean()), "trans_err_cm_mean": float(trans_cm.mean())}
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", required=True)
@@ -103,11 +144,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frame-stats", action="store_true")
     ap.add_argument("--joints-given-true-root", metavar="CKPT", default=None,
                     help="articulated diagnostic: evaluate CKPT's joint head on --test with the true root pose")
+    ap.add_argument("--cfm-given-true-bins", metavar="CKPT", default=None,
+                    help="stage-2 diagnostic: CKPT's CFM on --test with a perfect stage 1 (true bins)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.frame_stats:
         print(json.dumps(frame_stats(args.train), indent=2))
+        return
+    if args.cfm_given_true_bins:
+        print(json.dumps(cfm_given_true_bins(args.cfm_given_true_bins, args.test, args.eval_samples, args.seed), indent=2))
         return
     if args.joints_given_true_root:
         print(json.dumps(joints_given_true_root(args.joints_given_true_root, args.test, args.eval_samples, args.seed), indent=2))
