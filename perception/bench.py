@@ -1,6 +1,7 @@
 """Speed of the pieces on this machine: `python -m perception.bench [--threads 2] [--encoder default|sa1-norm|textbook|small]`.
 
-Prints grouping ms per cloud, encoder ms at batch 1, Flow6D and regression s/step at batch 128,
+Prints grouping ms per cloud, encoder ms at batch 1, Flow6D and regression s/step at batch 128
+(wall and CPU time: with `--threads 1` the CPU figure is what a step costs on a shared machine),
 and end-to-end estimator ms at batch 1 (median of repeats), on synthetic clouds.
 """
 from __future__ import annotations
@@ -29,13 +30,13 @@ ENCODERS = {
 }
 
 
-def _median_ms(fn, repeats: int) -> float:
+def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
     fn()
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        times.append((time.perf_counter() - t) * 1e3)
+        times.append((clock() - t) * 1e3)
     return float(np.median(times))
 
 
@@ -80,7 +81,10 @@ def main(argv: list[str] | None = None) -> None:
             opt.step()
 
         s = _median_ms(step, args.steps) / 1e3
-        print(f"{model_type} train step, batch {args.batch}: {s:.2f} s  (params {sum(p.numel() for p in model.parameters())})")
+        # CPU time of this process: what the step costs whatever else shares the machine.
+        cpu = _median_ms(step, args.steps, time.process_time) / 1e3
+        print(f"{model_type} train step, batch {args.batch}: {s:.2f} s wall, {cpu:.2f} CPU s  "
+              f"(params {sum(p.numel() for p in model.parameters())})")
         est = Flow6DEstimator(model.eval())
         timings = []
         for i in range(15):
