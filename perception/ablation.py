@@ -6,7 +6,8 @@
 One Flow6D model is trained per K (`OUT/K{K}.pt`, the same seed, data and time budget for each,
 resumable: rerun the command and finished runs are kept); every N is an inference-time choice on
 that model (the CFM is trained with the default top-5 mixture). Writes `OUT/ablation.json` and
-prints a markdown table of 5deg2cm, 10deg5cm and the GT-in-top-N rates per (K, N).
+prints a markdown table per (K, N) of the GT-in-top-N rates, the mean rotation and translation
+errors and 5deg2cm / 10deg5cm; N = "--" is stage 1 alone (the top bin's centre), as in the paper.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from perception.evaluate import evaluate, write_json
 
 DEFAULT_BINS: tuple[int, ...] = (24, 36, 60, 100)
 DEFAULT_TOP_N: tuple[int, ...] = (1, 3, 5, 10)
-COLUMNS: tuple[str, ...] = ("acc_5deg2cm", "acc_10deg5cm", "gt_in_topn_rot", "gt_in_topn_trans", "rot_err_deg_median")
+COLUMNS: tuple[str, ...] = ("gt_in_topn_rot", "gt_in_topn_trans", "rot_err_deg_mean", "trans_err_cm_mean", "acc_5deg2cm",
+                            "acc_10deg5cm")
 
 
 def train_config(train_dir: str, out: Path, num_bins: int, minutes: float, seed: int,
@@ -47,7 +49,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
     for r in rows:
         cells = [f"{r['metrics'][c]:.1f}" if r["metrics"].get(c) is not None else "-" for c in COLUMNS]
-        lines.append(f"| {r['num_bins']} | {r['top_n']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r['num_bins']} | {r['top_n'] or '--'} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -67,9 +69,14 @@ def run(train_dir: str, test_dir: str, out_dir: Path, minutes: float, bins: tupl
         res = train(train_config(train_dir, out_dir / f"K{K}.pt", K, minutes, seed, overrides, max_steps))
         runs[str(K)] = {"steps": res.steps, "elapsed_s": res.elapsed_s, "s_per_step": res.s_per_step}
         est = Flow6DEstimator.from_checkpoint(res.checkpoint)
-        for N in top_ns:
-            r = evaluate(est, test, kind="flow6d", top_n=N, max_samples=max_samples, latency_samples=0, seed=seed)
-            rows.append({"num_bins": K, "top_n": N, "metrics": {c: r.report["metrics"].get(c) for c in COLUMNS}})
+        # "--": stage 1 alone (the top bin's centre, no CFM), as in the paper's table.
+        for N in (None, *top_ns):
+            kind = "stage1" if N is None else "flow6d"
+            r = evaluate(est, test, kind=kind, top_n=N, max_samples=max_samples, latency_samples=0, seed=seed)
+            metrics = {c: r.report["metrics"].get(c) for c in COLUMNS}
+            if N is None:
+                metrics["gt_in_topn_rot"] = metrics["gt_in_topn_trans"] = None
+            rows.append({"num_bins": K, "top_n": N, "metrics": metrics})
             print(markdown_table(rows[-1:]).splitlines()[-1], flush=True)
     result = {"category": test.category, "minutes_per_model": minutes, "seed": seed, "train": runs, "rows": rows,
               "test_samples": min(max_samples, len(test)) if max_samples else len(test)}

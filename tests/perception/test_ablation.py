@@ -25,7 +25,7 @@ def test_ablation_trains_one_model_per_k_and_scores_every_n(box_data, tmp_path):
     out = tmp_path / "abl"
     res = run(str(box_data / "train"), str(box_data / "test"), out, minutes=0, bins=(24, 36), top_ns=(1, 3),
               max_samples=6, overrides=TINY, max_steps=1)
-    assert [(r["num_bins"], r["top_n"]) for r in res["rows"]] == [(24, 1), (24, 3), (36, 1), (36, 3)]
+    assert [(r["num_bins"], r["top_n"]) for r in res["rows"]] == [(24, None), (24, 1), (24, 3), (36, None), (36, 1), (36, 3)]
     assert (out / "K24.pt").is_file() and (out / "K36.pt").is_file()
     assert json.loads((out / "ablation.json").read_text())["category"] == "box"
     for K in (24, 36):
