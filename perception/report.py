@@ -1,0 +1,73 @@
+"""README tables from the shipped checkpoints and their evaluation JSONs (no hand copying).
+
+    python -m perception.report [--names can can-regression mug ...] [--runs runs]
+
+For each name, reads `assets/checkpoints/NAME.pt` (training steps and time from its stats) and
+`RUNS/NAME.eval.json` (written by `scripts/train_shipped.sh`, i.e. `flow6d evaluate` on the
+400-sample test set), and prints one markdown table for the rigid checkpoints and one for the
+articulated ones (per-part rotation / normalized translation errors, per-joint state errors).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from assets import CHECKPOINT_DIR
+
+RIGID_HEAD = ("| checkpoint | estimator | train steps (batch 128) | train minutes | rot median (deg) | trans mean (cm) "
+              "| 5deg2cm | 5deg5cm | 10deg2cm | 10deg5cm | size err (cm) | latency batch 1 (ms) |")
+ARTIC_HEAD = ("| checkpoint | estimator | train steps | train minutes | per-part rot mean (deg) "
+              "| per-part trans mean (normalized) | joint state error | latency batch 1 (ms) |")
+
+
+def train_stats(name: str) -> dict[str, Any]:
+    import torch
+
+    ckpt = torch.load(CHECKPOINT_DIR / f"{name}.pt", map_location="cpu", weights_only=True)
+    return dict(ckpt.get("train_stats", {}))
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def rows(names: list[str], runs: Path) -> tuple[list[str], list[str]]:
+    """(rigid rows, articulated rows) for the names that have both a checkpoint and an eval JSON."""
+    rigid, artic = [], []
+    for name in names:
+        path = runs / f"{name}.eval.json"
+        if not (CHECKPOINT_DIR / f"{name}.pt").is_file() or not path.is_file():
+            continue
+        rep, stats = json.loads(path.read_text()), train_stats(name)
+        m, lat = rep["metrics"], rep.get("latency_ms", {}).get("total")
+        steps, minutes = stats.get("steps"), (stats.get("elapsed_s") or 0) / 60
+        head = f"| {name}.pt | {rep['estimator']} | {steps} | {minutes:.0f} |"
+        if len(rep.get("parts", [])) > 1:
+            parts_rot = ", ".join(_fmt(p["rot_err_deg_mean"]) for p in rep["parts"])
+            parts_tr = ", ".join(_fmt(p["trans_err_norm_mean"], 3) for p in rep["parts"])
+            joints = ", ".join(f"{_fmt(j['state_err_mean'], 3)} {j['state_unit']}" for j in rep["joints"])
+            artic.append(f"{head} {parts_rot} | {parts_tr} | {joints} | {_fmt(lat)} |")
+        else:
+            accs = " | ".join(_fmt(m[k]) for k in ("acc_5deg2cm", "acc_5deg5cm", "acc_10deg2cm", "acc_10deg5cm"))
+            rigid.append(f"{head} {_fmt(m['rot_err_deg_median'])} | {_fmt(m['trans_err_cm_mean'], 2)} | {accs} "
+                         f"| {_fmt(m['size_err_cm_mean'], 2)} | {_fmt(lat)} |")
+    return rigid, artic
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
+    ap.add_argument("--runs", type=Path, default=Path("runs"), help="folder of NAME.eval.json files")
+    args = ap.parse_args(argv)
+    names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+    rigid, artic = rows(names, args.runs)
+    sep = lambda head: "|" + "---|" * (head.count("|") - 1)  # noqa: E731
+    for head, body in ((RIGID_HEAD, rigid), (ARTIC_HEAD, artic)):
+        if body:
+            print("\n".join([head, sep(head), *body]), end="\n\n")
+
+
+if __name__ == "__main__":
+    main()

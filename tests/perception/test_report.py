@@ -1,0 +1,19 @@
+"""README tables are built from checkpoints and eval JSONs, not typed by hand."""
+import json
+
+from perception.report import rows, train_stats
+
+
+def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
+    metrics = {"rot_err_deg_median": 1.25, "trans_err_cm_mean": 0.375, "acc_5deg2cm": 99.5, "acc_5deg5cm": 99.75,
+               "acc_10deg2cm": 100.0, "acc_10deg5cm": 100.0, "size_err_cm_mean": 1.0}
+    (tmp_path / "can.eval.json").write_text(json.dumps({"estimator": "flow6d", "metrics": metrics, "latency_ms": {"total": 9.5},
+                                                        "parts": [{"name": "body"}], "joints": []}))
+    laptop = {"estimator": "flow6d", "metrics": metrics, "latency_ms": {"total": 12.0},
+              "parts": [{"rot_err_deg_mean": 3.0, "trans_err_norm_mean": 0.04}, {"rot_err_deg_mean": 4.5, "trans_err_norm_mean": 0.05}],
+              "joints": [{"state_err_mean": 0.1, "state_unit": "rad"}]}
+    (tmp_path / "nonexistent-checkpoint.eval.json").write_text(json.dumps(laptop))
+    rigid, artic = rows(["can", "nonexistent-checkpoint", "missing"], tmp_path)
+    steps = train_stats("can")["steps"]
+    assert len(rigid) == 1 and not artic  # no checkpoint, no row
+    assert rigid[0].startswith(f"| can.pt | flow6d | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
