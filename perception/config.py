@@ -193,10 +193,11 @@ class CFMConfig(_Serializable):
     # a symmetric object are arbitrary, up to 180 deg from the anchor); "anchor": the member
     # nearest the anchor pose (the first implementation).
     symmetric_target: str = "hypothesis"
-    # What the network outputs: "velocity" (the paper: regress u_t = z1 - (1 - sigma_min) z0) or
-    # "endpoint" (regress z1 from (z_t, t) and turn it into the same path's velocity; the loss is
-    # the endpoint's squared error). Same OT path, ODE and sampler either way; NOTES.md measures both.
-    predict: str = "velocity"
+    # What the network outputs: "endpoint" (regress z1 from (z_t, t) and turn it into the OT
+    # path's velocity; the loss is the endpoint's squared error) or "velocity" (the paper: regress
+    # u_t = z1 - (1 - sigma_min) z0). Same path, ODE and sampler either way; on the mug at equal
+    # steps endpoint reached 5deg2cm 87.3 % against 58.7 % (NOTES.md).
+    predict: str = "endpoint"
 
     def __post_init__(self) -> None:
         _choice("cfm.anchor_source", self.anchor_source, ANCHOR_SOURCES)
