@@ -24,12 +24,12 @@ from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, ObjectEstimate, make_estimator, to_world
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
-from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, joint_motion, retreat
+from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, retreat
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
 from sim.bullet import pybullet
 from sim.categories import get_category
-from sim.geometry import rotation_angle_deg
+from sim.geometry import axis_angle_to_matrix, rotation_angle_deg
 from sim.noise import DepthNoiseConfig
 from sim.seeding import make_rng
 
@@ -349,16 +349,21 @@ class _Episode:
         typ = scene.spec.joints[j].type
         step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
         failure: tuple[Reason, str] | None = None
+        state0: float | None = None
         for k in range(cfg.max_actuation_segments):
             _, west = self.perceive()
             state = float(west.joint_state[j])
+            state0 = state if state0 is None else state0
             todo = target - state
             if todo <= 0.25 * step:
                 break
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
             if plan.push:  # nothing holds the part to the hand: follow the part as now estimated
                 T_now = west.T_world_part[plan.candidate.part] @ plan.T_part_tcp
-            T_next = joint_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo)) @ T_now
+                if typ == "revolute" and plan.follow != 1.0:  # the hand turns by `follow` of the part's turn
+                    axis = west.joint_axis[j] / np.linalg.norm(west.joint_axis[j])
+                    T_now[:3, :3] = axis_angle_to_matrix(axis, -(1.0 - plan.follow) * (state - state0)) @ T_now[:3, :3]
+            T_next = hand_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo), T_now, plan.follow)
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:

@@ -46,6 +46,8 @@ UP = np.array([0.0, 0.0, 1.0])
 FLAT_LABELS = ("blade",)
 PUSH_LABELS = ("lift",)  # the part is pushed by the closed fingers, not grasped
 STAGED = ("drawer", "dishwasher")  # tall fronts: reach the pre-grasp by a straight line from further back
+# Open tasks whose grasp may turn relative to the part about an axis parallel to the hinge.
+SLIDING_GRASP = ("dishwasher", "laptop")
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,18 @@ class PlannerConfig:
     min_open_prismatic: float = 0.10
     open_margin_revolute: float = 0.15
     open_margin_prismatic: float = 0.03
+    # An arc that leaves the arm's reach before the target is cut short where it still passes
+    # the success threshold by this much (the opening only has to be sufficient, not full).
+    min_margin_revolute: float = 0.06
+    min_margin_prismatic: float = 0.015
+    # Fractions of a hinge's rotation the hand follows along the arc, tried in order. Below 1 the
+    # grasped bar (dishwasher handle, parallel to the hinge) turns between the pads, or the pushing
+    # fingers (laptop) tilt under the lid: a bottom-hinged door turned rigidly with the hand would
+    # bring the wrist under the handle and into the table.
+    hand_follow: tuple[float, ...] = (1.0, 0.6, 0.35)
+    # Largest turn (rad) of the hand relative to the grasped part along the arc: the fingers
+    # must stay clear of the door face behind the bar.
+    max_relative_turn: float = 0.45
     arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
     line_step: float = 0.03
     retreat_distance: float = 0.08
@@ -118,6 +132,7 @@ class GraspPlan:
     q_first: np.ndarray | None = None  # (7,) joints of the free motion's goal, as checked
     table_contact: bool = False  # the fingertips may brush the table (flat objects)
     push: bool = False  # the fingers push the part (closed), rather than grasp it
+    follow: float = 1.0  # fraction of the hinge's rotation the hand follows (see PlannerConfig)
 
 
 def tcp_pose(position: np.ndarray, approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
@@ -652,17 +667,59 @@ class GraspPlanner:
                        Phase("hold", PhaseKind.HOLD, duration=cfg.hold_time)]
             return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, q_first=q_first,
                              table_contact=c.label.startswith(FLAT_LABELS))
+        target, follow = self._check_arc(c, q_at, estimate, joint)
+        if isinstance(target, PlanFailure):
+            return target
+        return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target, q_first=q_first, push=push,
+                         follow=follow)
+
+    def _check_arc(self, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int
+                   ) -> tuple[float | PlanFailure, float]:
+        """The joint state to drive to and the hand's follow fraction, from IK along the whole motion.
+
+        Each follow fraction (`hand_follow`) is tried in order; an arc that stops being followable
+        is accepted up to its last reachable waypoint when that still clears the success threshold
+        by `min_margin_*`, and the longest such arc wins.
+        """
+        cfg = self.config
+        ctl = self.controller
         target = self.target_state(estimate, joint)
-        waypoints = self.actuation_waypoints(c.T_world_tcp, estimate, joint, target)
-        q = q_at
-        for k, T in enumerate(waypoints):
-            path, failure = ctl.plan_linear(T, q_start=q)
-            if failure is not None:
-                return PlanFailure(failure.reason, f"{c.label} actuation segment {k}: {failure.detail}")
-            if not self._clear(path):
-                return PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
-            q = path[-1]
-        return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target, q_first=q_first, push=push)
+        enough = self.sufficient_state(estimate, joint)
+        revolute = estimate.joint_type[joint] == "revolute"
+        follows = cfg.hand_follow if revolute and self.category in SLIDING_GRASP else (1.0,)
+        state = float(estimate.joint_state[joint])
+        best: tuple[float, float] | None = None
+        first_failure: PlanFailure | None = None
+        for follow in follows:
+            if (1.0 - follow) * (target - state) > cfg.max_relative_turn + 1e-9:
+                reach = state + cfg.max_relative_turn / max(1.0 - follow, 1e-9)
+                if reach < enough:
+                    continue
+                goal = min(target, reach)
+            else:
+                goal = target
+            waypoints = self.actuation_waypoints(c.T_world_tcp, estimate, joint, goal, follow)
+            reached, q = state, q_at
+            failure: PlanFailure | None = None
+            for k, (T, s_k) in enumerate(waypoints):
+                path, fail = ctl.plan_linear(T, q_start=q)
+                if fail is not None:
+                    failure = PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
+                    break
+                if not self._clear(path):
+                    failure = PlanFailure(Reason.COLLISION,
+                                          f"{c.label} actuation segment {k}: the arm would touch the table")
+                    break
+                q, reached = path[-1], s_k
+            if failure is None:
+                return reached, follow
+            first_failure = first_failure or failure
+            if reached >= enough and (best is None or reached > best[0]):
+                best = (reached, follow)
+        if best is not None:
+            return best
+        assert first_failure is not None
+        return first_failure, 1.0
 
     # Actuation --------------------------------------------------------------------------------
 
@@ -677,21 +734,43 @@ class GraspPlanner:
         margin = cfg.open_margin_revolute if revolute else cfg.open_margin_prismatic
         return float(min(state + need + margin, j.upper - (0.03 if revolute else 0.008)))
 
-    def actuation_waypoints(self, T_world_tcp: np.ndarray, estimate: ObjectEstimate, joint: int, target: float
-                            ) -> list[np.ndarray]:
-        """TCP poses from `T_world_tcp` that move the grasped part along the estimated joint to `target`."""
+    def sufficient_state(self, estimate: ObjectEstimate, joint: int) -> float:
+        """The least joint state worth driving to: the success threshold plus `min_margin_*`."""
+        cfg = self.config
+        j = self.spec.joints[joint]
+        state = float(estimate.joint_state[joint])
+        revolute = j.type == "revolute"
+        need = max(cfg.open_fraction * max(j.upper - state, 0.0),
+                   cfg.min_open_revolute if revolute else cfg.min_open_prismatic)
+        return float(min(state + need + (cfg.min_margin_revolute if revolute else cfg.min_margin_prismatic),
+                         j.upper - (0.03 if revolute else 0.008)))
+
+    def actuation_waypoints(self, T_world_tcp: np.ndarray, estimate: ObjectEstimate, joint: int, target: float,
+                            follow: float = 1.0) -> list[tuple[np.ndarray, float]]:
+        """(TCP pose, joint state) pairs from `T_world_tcp` that move the grasped part along the
+        estimated joint to `target`, the hand turning by `follow` times the hinge's rotation."""
         cfg = self.config
         typ = estimate.joint_type[joint]
         axis, origin = estimate.joint_axis[joint], estimate.joint_origin[joint]
-        delta = target - float(estimate.joint_state[joint])
+        state = float(estimate.joint_state[joint])
+        delta = target - state
         if delta <= 0:
             return []
         step = cfg.arc_step if typ == "revolute" else cfg.line_step
         n = max(1, int(np.ceil(delta / step)))
-        out = []
-        for k in range(1, n + 1):
-            out.append(joint_motion(typ, axis, origin, delta * k / n) @ T_world_tcp)
-        return out
+        return [(hand_motion(typ, axis, origin, delta * k / n, T_world_tcp, follow), state + delta * k / n)
+                for k in range(1, n + 1)]
+
+
+def hand_motion(joint_type: str, axis: np.ndarray, origin: np.ndarray, amount: float, T_world_tcp: np.ndarray,
+                follow: float = 1.0) -> np.ndarray:
+    """(4, 4) the TCP pose after the part moves by `amount` about its joint, the TCP carried with
+    the part and turned back about the joint axis, through the TCP, by (1 - follow) * amount."""
+    T = joint_motion(joint_type, axis, origin, amount) @ T_world_tcp
+    if joint_type == "revolute" and follow != 1.0:
+        a = np.asarray(axis, dtype=np.float64)
+        T[:3, :3] = axis_angle_to_matrix(a / np.linalg.norm(a), -(1.0 - follow) * amount) @ T[:3, :3]
+    return T
 
 
 def joint_motion(joint_type: str, axis: np.ndarray, origin: np.ndarray, amount: float) -> np.ndarray:
@@ -703,5 +782,5 @@ def joint_motion(joint_type: str, axis: np.ndarray, origin: np.ndarray, amount: 
     return make_transform(np.eye(3), axis / np.linalg.norm(axis) * amount)
 
 
-__all__ = ["GraspPlanner", "PlannerConfig", "Candidate", "GraspPlan", "PlanFailure", "tcp_pose", "joint_motion",
+__all__ = ["GraspPlanner", "PlannerConfig", "Candidate", "GraspPlan", "PlanFailure", "tcp_pose", "joint_motion", "hand_motion",
            "finger_collisions", "lowest_finger_z", "part_points"]

@@ -321,11 +321,11 @@ class EpisodeRecorder:
         if plan.joint is not None and plan.target_state is not None and self._estimate is not None and planner:
             try:
                 waypoints = planner.actuation_waypoints(plan.candidate.T_world_tcp, self._estimate, plan.joint,
-                                                        plan.target_state)
+                                                        plan.target_state, plan.follow)
             except Exception as exc:  # as in _candidates
                 _logger.warning("cannot rebuild the actuation path for the recording: %s", exc)
                 waypoints = []
-            points += [T[:3, 3] for T in waypoints]
+            points += [T[:3, 3] for T, _ in waypoints]
         return np.asarray(points, dtype=np.float64)
 
 
