@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from grasping.robot import Panda, PandaConfig
-from sim.bullet import pybullet
 from sim.camera import Camera, CameraConfig, RenderResult
 from sim.categories import CategorySpec, Instance, build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
@@ -70,12 +69,6 @@ class SceneConfig:
     camera_azimuth_deg: float = 140.0  # from +x world about z: 180 would be straight from the robot
     camera_jitter_deg: float = 5.0
     solver_iterations: int = 150
-    # Hinge friction per category, as a multiple of the child part's largest gravity torque about
-    # the hinge, applied as a zero-velocity motor with that torque cap. The generated URDFs have
-    # none (pybullet ignores <dynamics friction>), so a laptop lid falls shut under its own
-    # weight; a real hinge holds it at any angle. The torque is also kept below what would tip
-    # the base over its back edge when the lid is lifted. Stand-in until sim.categories has it.
-    joint_friction: tuple[tuple[str, float], ...] = (("laptop", 1.1),)
     cache_dir: str | None = None  # None: default_cache_dir()
 
     def __post_init__(self) -> None:
@@ -205,9 +198,6 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
     try:
         world.client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations)
         world.load_object(instance)
-        factor = dict(cfg.joint_friction).get(category, 0.0)
-        if factor > 0:
-            _add_hinge_friction(world, factor)
         target_joint = _place(world, spec, instance, rng, cfg)
         # Open tasks grasp handles fixed to a heavy body: coupled fingers would stop as soon as one
         # touches an off-centre handle, so each finger closes on its own there.
@@ -220,32 +210,6 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
         world.close()
         raise
     return EpisodeScene(world, robot, camera, spec, instance, T_world_cam, target_joint, rng, cfg)
-
-
-def _add_hinge_friction(world: World, factor: float) -> None:
-    """Friction on every revolute joint: `factor` times the child's gravity torque at rest, capped.
-
-    Lifting the child against friction and gravity must not tip the root part over: that takes
-    the root's own gravity torque, so the friction stays below the mean of the two.
-    """
-    c, obj = world.client, world.object
-    world.set_joint_states(np.zeros(len(obj.joint_ids)))
-    world.set_object_pose(np.eye(4))
-    axes, origins, _ = world.joint_params()
-    root_mass = c.getDynamicsInfo(obj.body_id, -1)[0]
-    for j, (axis, origin) in enumerate(zip(axes, origins)):
-        if obj.instance.joint_types[j] != "revolute":
-            continue
-        link = obj.joint_ids[j]
-        mass = c.getDynamicsInfo(obj.body_id, link)[0]
-        com = np.asarray(c.getLinkState(obj.body_id, link, computeForwardKinematics=True)[0])
-        arm = com - origin
-        arm = arm - np.dot(arm, axis) * axis
-        lever = float(np.linalg.norm(arm[:2]))  # horizontal distance: gravity's lever at rest
-        torque = mass * 9.81 * lever
-        cap = 0.5 * (1.0 + root_mass / max(mass, 1e-9)) * torque
-        c.setJointMotorControl2(obj.body_id, link, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
-                                force=float(min(factor * torque, cap)))
 
 
 def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Generator, cfg: SceneConfig

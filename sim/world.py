@@ -11,6 +11,7 @@ import numpy as np
 
 from sim.bullet import new_client, pybullet
 from sim.categories import Instance, get_category
+from sim.friction import JOINT_FRICTION, JointFriction, friction_cap, gravity_torque
 from sim.geometry import make_transform, matrix_to_quat, quat_to_matrix, transform_points
 
 
@@ -28,6 +29,8 @@ class WorldConfig:
     yaw_range: tuple[float, float] = (-np.pi, np.pi)
     time_step: float = 1.0 / 240.0
     gravity: float = -9.81
+    # Joint friction per category (sim.friction); False leaves every joint free.
+    joint_friction: bool = True
 
     def __post_init__(self) -> None:
         for name in ("x_range", "y_range", "yaw_range"):
@@ -44,6 +47,7 @@ class ObjectBody:
     body_id: int
     part_links: tuple[int, ...]  # PyBullet link index per part; -1 is the base
     joint_ids: tuple[int, ...]  # PyBullet joint index per category joint
+    friction: np.ndarray | None = None  # (J,) friction caps in force (N m or N), None: free joints
 
 
 class World:
@@ -106,7 +110,52 @@ class World:
         for j in joint_ids:  # free joints: no default velocity motors holding them
             c.setJointMotorControl2(body, j, pybullet.VELOCITY_CONTROL, force=0.0)
         self.object = ObjectBody(instance, body, part_links, joint_ids)
+        rule = JOINT_FRICTION.get(instance.category)
+        if self.config.joint_friction and rule is not None and joint_ids:
+            self.set_joint_friction(self.joint_friction_caps(rule))
         return self.object
+
+    def joint_friction_caps(self, rule: JointFriction) -> np.ndarray:
+        """(J,) friction caps (N m or N) of the loaded object's joints by `rule` (sim.friction).
+
+        Gravity loads are measured upright at the origin with the other joints at rest; the object's
+        pose and joint states are restored afterwards.
+        """
+        obj = self._require_object()
+        c, inst = self.client, obj.instance
+        T0, q0 = self.object_pose(), self.joint_states()
+        self.set_object_pose(np.eye(4))
+        limits = inst.joint_limits.reshape(-1, 2)
+        root_mass = c.getDynamicsInfo(obj.body_id, -1)[0]
+        caps = []
+        for j, link in enumerate(obj.joint_ids):
+            mass = c.getDynamicsInfo(obj.body_id, link)[0]
+            torques = []
+            for s in np.linspace(limits[j, 0], limits[j, 1], rule.range_samples):
+                states = np.zeros(len(obj.joint_ids))
+                states[j] = s
+                self.set_joint_states(states)
+                axis, origin = self.joint_params()[0][j], self.joint_params()[1][j]
+                com = np.asarray(c.getLinkState(obj.body_id, link, computeForwardKinematics=True)[0])
+                torques.append(gravity_torque(mass, com, axis, origin))
+            self.set_joint_states(np.zeros(len(obj.joint_ids)))
+            axis, origin = self.joint_params()[0][j], self.joint_params()[1][j]
+            root_torque = gravity_torque(root_mass, np.zeros(3), axis, origin)
+            caps.append(friction_cap(rule, inst.joint_types[j], mass, np.asarray(torques), root_torque))
+        self.set_joint_states(q0)
+        self.set_object_pose(T0)
+        return np.asarray(caps, dtype=np.float64)
+
+    def set_joint_friction(self, caps: np.ndarray) -> None:
+        """Coulomb friction on every object joint: a zero-velocity motor capped at `caps` (J,) N m or N."""
+        obj = self._require_object()
+        caps = np.asarray(caps, dtype=np.float64).reshape(-1)
+        if caps.shape[0] != len(obj.joint_ids) or (caps < 0).any():
+            raise ValueError(f"expected {len(obj.joint_ids)} caps >= 0. Got {caps.tolist()}.")
+        for j, cap in zip(obj.joint_ids, caps):
+            self.client.setJointMotorControl2(obj.body_id, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
+                                              force=float(cap))
+        obj.friction = caps.copy()
 
     def _require_object(self) -> ObjectBody:
         if self.object is None:
