@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="one JSON line per trial (default: OUT with .jsonl)")
     p.add_argument("--workers", type=int, default=1, help="episode processes (default: 1)")
     p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR",
+                   help="write success-rate charts (PNG, Wilson 95%% intervals, failures by reason) to DIR")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="write each category's running success rate as a rerun scalar series")
     p.set_defaults(func=run)
@@ -61,6 +63,11 @@ def run(args: argparse.Namespace) -> int:
     o = summary["overall"]
     print(f"{'overall':11s} {o['successes']:3d}/{o['episodes']:<3d} {o['success_rate']:5.1f}%")
     print(f"wrote {args.json} and {log}")
+    if args.plots is not None:
+        from grasping.plots import plot_benchmark
+
+        for path in plot_benchmark(summary, args.plots):
+            print(f"plot: {path}")
     if args.record is not None:
         from recording import log_benchmark_trials, open_recorder
 
