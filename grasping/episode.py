@@ -48,6 +48,8 @@ class EpisodeConfig:
     replan_translation: float = 0.01
     replan_rotation_deg: float = 8.0
     max_actuation_segments: int = 40
+    # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
+    max_regrasps: int = 2
     # Success
     pick_height: float = 0.10
     hold_time: float = 2.0
@@ -178,6 +180,8 @@ class _Episode:
                               forbidden_bodies=[scene.world.table_id])
         self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
         self.observations = 0
+        self.start_state: float | None = None  # open tasks: the target joint's first estimated state
+        self.regrasps = 0
 
     # Perception -------------------------------------------------------------------------------
 
@@ -212,6 +216,10 @@ class _Episode:
             reason, detail = self._loop()
         except _Stop as stop:
             reason, detail = stop.reason, stop.detail
+        if self.regrasps and reason is not Reason.SUCCESS and self.scene.target_joint is not None:
+            # A regrasp that found no grasp leaves the part where the earlier ones put it, let go:
+            # that opening is judged like any other.
+            reason, detail = self._open_success(self.scene.target_joint, (reason, detail))
         self.timings["run"] = time.perf_counter() - t_run
         self.info.update(sim_time=self.ctl.time, observations=float(self.observations))
         if self.scene.task == "open" and self.scene.target_joint is not None:
@@ -223,11 +231,14 @@ class _Episode:
     def _loop(self) -> tuple[Reason, str]:
         exclude: list[str] = []
         last = (Reason.NO_GRASP, "no plan tried")
+        j = self.scene.target_joint
         for attempt in range(self.cfg.max_plans):
             self.info["plans"] = float(attempt + 1)
             obs, west = self.perceive()
+            if j is not None and self.start_state is None:
+                self.start_state = float(west.joint_state[j]) if len(west.joint_state) > j else None
             t = time.perf_counter()
-            plan = self.planner(obs, west, joint=self.scene.target_joint, exclude=tuple(exclude))
+            plan = self.planner(obs, west, joint=j, exclude=tuple(exclude), start_state=self.start_state)
             self.timings["plan"] += time.perf_counter() - t
             if isinstance(plan, PlanFailure):
                 return plan.reason, plan.detail if attempt == 0 else f"{plan.detail} (after: {last[1]})"
@@ -375,6 +386,16 @@ class _Episode:
         else:
             failure = (Reason.TIMEOUT, f"joint not at its target after {cfg.max_actuation_segments} segments")
         self.info["joint_held"] = float(scene.world.joint_states()[j])
+        if plan.partial or (failure is not None and failure[0] in (Reason.IK_FAILURE, Reason.UNREACHABLE)):
+            # The arm ran out of reach before the goal: let go and grasp the part where it now is.
+            _, west = self.perceive()
+            enough = self.planner.sufficient_state(west, j, self.start_state)
+            progress = float(west.joint_state[j]) - state0 if state0 is not None else 0.0
+            if float(west.joint_state[j]) < enough and progress > 0.25 * step and self.regrasps < cfg.max_regrasps:
+                self.regrasps += 1
+                self.info["regrasps"] = float(self.regrasps)
+                raise _Replan(f"regrasp {self.regrasps} at joint state {float(west.joint_state[j]):.2f}",
+                              reason=failure[0] if failure is not None else Reason.TIMEOUT)
         self._release(plan)
         return self._open_success(j, failure)
 

@@ -82,6 +82,12 @@ class PlannerConfig:
     # Largest turn (rad) of the hand relative to the grasped part along the arc: the fingers
     # must stay clear of the door face behind the bar.
     max_relative_turn: float = 0.45
+    # Regrasp: where no arc reaches the goal, one that opens at least this much is executed, then
+    # the hand lets go and a new grasp of the part, where it now is, continues the opening.
+    min_regrasp_progress_revolute: float = 0.2
+    min_regrasp_progress_prismatic: float = 0.04
+    # The wrist (forearm end to hand) stays this high along an opening motion.
+    actuation_wrist_clearance: float = 0.05
     arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
     line_step: float = 0.03
     retreat_distance: float = 0.08
@@ -133,6 +139,7 @@ class GraspPlan:
     table_contact: bool = False  # the fingertips may brush the table (flat objects)
     push: bool = False  # the fingers push the part (closed), rather than grasp it
     follow: float = 1.0  # fraction of the hinge's rotation the hand follows (see PlannerConfig)
+    partial: bool = False  # the motion stops short of the goal: a regrasp continues it
 
 
 def tcp_pose(position: np.ndarray, approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
@@ -239,7 +246,7 @@ class GraspPlanner:
     # Public ---------------------------------------------------------------------------------
 
     def __call__(self, observation: Observation, estimate: ObjectEstimate, joint: int | None = None,
-                 exclude: tuple[str, ...] = ()) -> GraspPlan | PlanFailure:
+                 exclude: tuple[str, ...] = (), start_state: float | None = None) -> GraspPlan | PlanFailure:
         """A checked plan for the object as estimated, or why there is none.
 
         Args:
@@ -247,6 +254,8 @@ class GraspPlanner:
             estimate: the object's estimate in the world frame.
             joint: open tasks: which joint to open (default: the first).
             exclude: labels of candidates that already failed in this episode.
+            start_state: open tasks: the joint's state when the episode began (a regrasp continues
+                an opening: the goal still counts from there).
         """
         points = observation.points_world()
         if self.spec.task == "open":
@@ -258,7 +267,7 @@ class GraspPlanner:
         candidates = [c for c in candidates if c.label not in exclude]
         if not candidates:
             return PlanFailure(Reason.NO_GRASP, f"no {self.category} grasp candidate passes the clearance checks")
-        return self._choose(candidates, estimate, joint)
+        return self._choose(candidates, estimate, joint, start_state)
 
     def candidates(self, estimate: ObjectEstimate, points: np.ndarray, joint: int | None = None) -> list[Candidate]:
         """Every rule's candidates for this estimate, filtered by table and finger clearance, best first."""
@@ -550,11 +559,13 @@ class GraspPlanner:
 
         return low(("panda_link3", "panda_link4", "panda_link5")), low(("panda_link5", "panda_link7", "panda_link8"))
 
-    def _clear(self, path: np.ndarray) -> bool:
+    def _clear(self, path: np.ndarray, wrist_floor: float | None = None) -> bool:
         """The path keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
-        above it; the wrist never lower than at the path's ends, where a low grasp brings it down."""
+        above it; the wrist never lower than at the path's ends, where a low grasp brings it down,
+        or than `wrist_floor` when given (an opening motion must not lower it below the grasp's)."""
         arm, wrist = self.arm_height(path)
-        limit = min(self.config.arm_clearance, wrist[0], wrist[-1]) - 0.005
+        limit = min(self.config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
+        limit -= 0.005
         return bool(arm.min() >= self.config.arm_clearance and wrist.min() >= limit)
 
     def posture_cost(self, q: np.ndarray) -> np.ndarray:
@@ -569,8 +580,8 @@ class GraspPlanner:
         home = self.controller.robot.home_q
         return np.sum(u**8, axis=-1) + 0.3 * np.sum((np.asarray(q) - home) ** 2, axis=-1)
 
-    def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None
-                ) -> GraspPlan | PlanFailure:
+    def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None,
+                start_state: float | None = None) -> GraspPlan | PlanFailure:
         cfg = self.config
         ctl = self.controller
         home = ctl.robot.home_q
@@ -601,23 +612,32 @@ class GraspPlanner:
                                                 f"(best {res.pos_err[best] * 1000:.0f} mm off)")
         options.sort(key=lambda o: -o[0])
         last: PlanFailure | None = None
+        partial: GraspPlan | None = None  # open tasks: the longest arc short of the goal, for a regrasp
         for _, i, twin, q_grasp in options[: cfg.max_checked]:
             c = candidates[i]
             T = c.T_world_tcp if twin == 0 else flipped(c.T_world_tcp)
             c = Candidate(T, c.width, c.score, c.label, c.part)
-            checked = self._check_paths(c, q_grasp, estimate, joint)
-            if isinstance(checked, GraspPlan):
+            checked = self._check_paths(c, q_grasp, estimate, joint, start_state)
+            if isinstance(checked, GraspPlan) and not checked.partial:
                 return checked
-            last = checked
+            if isinstance(checked, GraspPlan):
+                if partial is None or checked.target_state > partial.target_state:
+                    partial = checked
+            else:
+                last = checked
+        if partial is not None:
+            return partial
         assert last is not None
         return last
 
-    def _check_paths(self, c: Candidate, q_grasp: np.ndarray, estimate: ObjectEstimate, joint: int | None
-                     ) -> GraspPlan | PlanFailure:
+    def _check_paths(self, c: Candidate, q_grasp: np.ndarray, estimate: ObjectEstimate, joint: int | None,
+                     start_state: float | None = None) -> GraspPlan | PlanFailure:
         cfg = self.config
         ctl = self.controller
         T_pre = retreat(c.T_world_tcp, cfg.pregrasp_distance)
-        staged = self.category in STAGED
+        # Staging is for a level approach to a shut front; a door already turned down (a regrasp)
+        # would put the staging pose under the handle, towards the table.
+        staged = self.category in STAGED and abs(float(c.T_world_tcp[2, 2])) < np.sin(np.radians(15.0))
         T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
         res = ctl.solve_ik(T_first, q_seed=q_grasp, num_restarts=0)
         if not res.success[0]:
@@ -667,37 +687,37 @@ class GraspPlanner:
                        Phase("hold", PhaseKind.HOLD, duration=cfg.hold_time)]
             return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, q_first=q_first,
                              table_contact=c.label.startswith(FLAT_LABELS))
-        target, follow = self._check_arc(c, q_at, estimate, joint)
+        target, follow, partial = self._check_arc(c, q_at, estimate, joint, start_state)
         if isinstance(target, PlanFailure):
             return target
         return GraspPlan(Plan(tuple(phases), grasp), c, q_at, T_part_tcp, joint, target, q_first=q_first, push=push,
-                         follow=follow)
+                         follow=follow, partial=partial)
 
-    def _check_arc(self, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int
-                   ) -> tuple[float | PlanFailure, float]:
-        """The joint state to drive to and the hand's follow fraction, from IK along the whole motion.
+    def _check_arc(self, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int,
+                   start_state: float | None = None) -> tuple[float | PlanFailure, float, bool]:
+        """The joint state to drive to, the hand's follow fraction and whether the arc falls short
+        of the goal (a regrasp must finish it), from IK along the whole motion.
 
         Each follow fraction (`hand_follow`) is tried in order; an arc that stops being followable
         is accepted up to its last reachable waypoint when that still clears the success threshold
-        by `min_margin_*`, and the longest such arc wins.
+        by `min_margin_*`, and the longest such arc wins. Failing that, an arc that gets at least
+        `min_regrasp_progress` of the way is returned as partial.
         """
         cfg = self.config
         ctl = self.controller
-        target = self.target_state(estimate, joint)
-        enough = self.sufficient_state(estimate, joint)
+        target = self.target_state(estimate, joint, start_state)
+        enough = self.sufficient_state(estimate, joint, start_state)
         revolute = estimate.joint_type[joint] == "revolute"
         follows = cfg.hand_follow if revolute and self.category in SLIDING_GRASP else (1.0,)
         state = float(estimate.joint_state[joint])
         best: tuple[float, float] | None = None
+        longest: tuple[float, float] = (state, 1.0)
         first_failure: PlanFailure | None = None
+        wrist_floor = min(cfg.actuation_wrist_clearance, float(self.arm_height(q_at[None])[1][0]))
         for follow in follows:
+            goal = target
             if (1.0 - follow) * (target - state) > cfg.max_relative_turn + 1e-9:
-                reach = state + cfg.max_relative_turn / max(1.0 - follow, 1e-9)
-                if reach < enough:
-                    continue
-                goal = min(target, reach)
-            else:
-                goal = target
+                goal = state + cfg.max_relative_turn / (1.0 - follow)
             waypoints = self.actuation_waypoints(c.T_world_tcp, estimate, joint, goal, follow)
             reached, q = state, q_at
             failure: PlanFailure | None = None
@@ -706,44 +726,52 @@ class GraspPlanner:
                 if fail is not None:
                     failure = PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
                     break
-                if not self._clear(path):
+                if not self._clear(path, wrist_floor):
                     failure = PlanFailure(Reason.COLLISION,
                                           f"{c.label} actuation segment {k}: the arm would touch the table")
                     break
                 q, reached = path[-1], s_k
-            if failure is None:
-                return reached, follow
+            if failure is None and reached >= enough:
+                return reached, follow, False
             first_failure = first_failure or failure
             if reached >= enough and (best is None or reached > best[0]):
                 best = (reached, follow)
+            if reached > longest[0]:
+                longest = (reached, follow)
         if best is not None:
-            return best
-        assert first_failure is not None
-        return first_failure, 1.0
+            return best[0], best[1], False
+        if longest[0] - state >= (cfg.min_regrasp_progress_revolute if revolute else cfg.min_regrasp_progress_prismatic):
+            return longest[0], longest[1], True
+        if first_failure is None:
+            first_failure = PlanFailure(Reason.NO_GRASP, f"{c.label}: the joint cannot turn enough before its limit")
+        return first_failure, 1.0, False
 
     # Actuation --------------------------------------------------------------------------------
 
-    def target_state(self, estimate: ObjectEstimate, joint: int) -> float:
-        """The joint state to drive to: past the success threshold by a margin, inside the limit."""
+    def _open_goal(self, estimate: ObjectEstimate, joint: int, margin_revolute: float, margin_prismatic: float,
+                   start_state: float | None) -> float:
         cfg = self.config
         j = self.spec.joints[joint]
-        state = float(estimate.joint_state[joint])
-        remaining = max(j.upper - state, 0.0)
-        revolute = j.type == "revolute"
-        need = max(cfg.open_fraction * remaining, cfg.min_open_revolute if revolute else cfg.min_open_prismatic)
-        margin = cfg.open_margin_revolute if revolute else cfg.open_margin_prismatic
-        return float(min(state + need + margin, j.upper - (0.03 if revolute else 0.008)))
-
-    def sufficient_state(self, estimate: ObjectEstimate, joint: int) -> float:
-        """The least joint state worth driving to: the success threshold plus `min_margin_*`."""
-        cfg = self.config
-        j = self.spec.joints[joint]
-        state = float(estimate.joint_state[joint])
+        state = float(estimate.joint_state[joint]) if start_state is None else float(start_state)
         revolute = j.type == "revolute"
         need = max(cfg.open_fraction * max(j.upper - state, 0.0),
                    cfg.min_open_revolute if revolute else cfg.min_open_prismatic)
-        return float(min(state + need + (cfg.min_margin_revolute if revolute else cfg.min_margin_prismatic),
-                         j.upper - (0.03 if revolute else 0.008)))
+        margin = margin_revolute if revolute else margin_prismatic
+        return float(min(state + need + margin, j.upper - (0.03 if revolute else 0.008)))
+
+    def target_state(self, estimate: ObjectEstimate, joint: int, start_state: float | None = None) -> float:
+        """The joint state to drive to: past the success threshold by a margin, inside the limit.
+
+        The threshold counts from `start_state` (the state the episode found the joint in, as
+        first estimated) when given, else from the estimate's state.
+        """
+        cfg = self.config
+        return self._open_goal(estimate, joint, cfg.open_margin_revolute, cfg.open_margin_prismatic, start_state)
+
+    def sufficient_state(self, estimate: ObjectEstimate, joint: int, start_state: float | None = None) -> float:
+        """The least joint state worth stopping at: the success threshold plus `min_margin_*`."""
+        cfg = self.config
+        return self._open_goal(estimate, joint, cfg.min_margin_revolute, cfg.min_margin_prismatic, start_state)
 
     def actuation_waypoints(self, T_world_tcp: np.ndarray, estimate: ObjectEstimate, joint: int, target: float,
                             follow: float = 1.0) -> list[tuple[np.ndarray, float]]:

@@ -39,12 +39,12 @@ class JointFriction:
 
 
 # Every articulated category. Laptop: the lid holds at any angle, 10 % margin (a stiffer hinge
-# would tip the light base when the lid is pushed up). Dishwasher: a firm door that cannot fall
-# open by itself. Drawer: half the drawer's weight, a sliding drawer's friction coefficient.
+# would tip the light base when the lid is pushed up). Dishwasher: the door holds at any angle,
+# 10 % margin (a heavy door: a stiffer hinge pulls the handle out of a 20 N grip). Drawer: half the drawer's weight, a sliding drawer's friction coefficient.
 # Eyeglasses and scissors: hold their pose when the object is picked up and carried.
 JOINT_FRICTION: dict[str, JointFriction] = {
     "laptop": JointFriction(hold_factor=1.1, tip_guard=True),
-    "dishwasher": JointFriction(hold_factor=1.3, minimum=0.05, tip_guard=True),
+    "dishwasher": JointFriction(hold_factor=1.1, minimum=0.05, tip_guard=True),
     "drawer": JointFriction(hold_factor=0.5, minimum=0.2),
     "eyeglasses": JointFriction(hold_factor=1.5, minimum=0.002),
     "scissors": JointFriction(hold_factor=1.5, minimum=0.002),
