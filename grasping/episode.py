@@ -2,7 +2,9 @@
 
 The loop re-renders and re-estimates after the pre-grasp and the approach (re-planning from where
 the arm is when the target has moved), after the lift, and between the segments of an opening
-motion (each segment follows the latest estimate of the joint). Success is read from the
+motion (each segment follows the latest estimate of the joint). An opening the arm cannot finish
+in one grasp is continued by a regrasp: let go, plan again from where the part now is, with the
+goal still counted from the joint's first estimated state. Success is read from the
 simulator, never from the estimate:
 - pick: the object's lowest point stays at least `pick_height` (10 cm) above the table for the
   whole `hold_time` (2 s) after the lift, and both fingers still touch it at the end;

@@ -7,6 +7,8 @@ towards +x. Placement rules per task:
   pi with a small random offset), its front at a set distance from the robot base, its joints a
   little open at most.
 Everything random comes from `make_rng("episode", category, seed)`, so a seed fixes the scene.
+Joint friction (lids stay open, doors shut, drawers in) is the simulator's: `sim.friction`, applied
+by `World.load_object`.
 """
 from __future__ import annotations
 
