@@ -2,7 +2,9 @@
 
 The loop re-renders and re-estimates after the pre-grasp and the approach (re-planning from where
 the arm is when the target has moved), after the lift, and between the segments of an opening
-motion (each segment follows the latest estimate of the joint). Success is read from the
+motion (each segment follows the latest estimate of the joint). An opening the arm cannot finish
+in one grasp is continued by a regrasp: let go, plan again from where the part now is, with the
+goal still counted from the joint's first estimated state. Success is read from the
 simulator, never from the estimate:
 - pick: the object's lowest point stays at least `pick_height` (10 cm) above the table for the
   whole `hold_time` (2 s) after the lift, and both fingers still touch it at the end;
@@ -24,12 +26,12 @@ from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, ObjectEstimate, make_estimator, to_world
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
-from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, joint_motion, retreat
+from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, retreat
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
 from sim.bullet import pybullet
 from sim.categories import get_category
-from sim.geometry import rotation_angle_deg
+from sim.geometry import axis_angle_to_matrix, rotation_angle_deg
 from sim.noise import DepthNoiseConfig
 from sim.seeding import make_rng
 
@@ -48,6 +50,8 @@ class EpisodeConfig:
     replan_translation: float = 0.01
     replan_rotation_deg: float = 8.0
     max_actuation_segments: int = 40
+    # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
+    max_regrasps: int = 2
     # Success
     pick_height: float = 0.10
     hold_time: float = 2.0
@@ -180,6 +184,8 @@ class _Episode:
                               forbidden_bodies=[scene.world.table_id])
         self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
         self.observations = 0
+        self.start_state: float | None = None  # open tasks: the target joint's first estimated state
+        self.regrasps = 0
 
     # Perception -------------------------------------------------------------------------------
 
@@ -214,6 +220,10 @@ class _Episode:
             reason, detail = self._loop()
         except _Stop as stop:
             reason, detail = stop.reason, stop.detail
+        if self.regrasps and reason is not Reason.SUCCESS and self.scene.target_joint is not None:
+            # A regrasp that found no grasp leaves the part where the earlier ones put it, let go:
+            # that opening is judged like any other.
+            reason, detail = self._open_success(self.scene.target_joint, (reason, detail))
         self.timings["run"] = time.perf_counter() - t_run
         self.info.update(sim_time=self.ctl.time, observations=float(self.observations))
         if self.scene.task == "open" and self.scene.target_joint is not None:
@@ -225,11 +235,14 @@ class _Episode:
     def _loop(self) -> tuple[Reason, str]:
         exclude: list[str] = []
         last = (Reason.NO_GRASP, "no plan tried")
+        j = self.scene.target_joint
         for attempt in range(self.cfg.max_plans):
             self.info["plans"] = float(attempt + 1)
             obs, west = self.perceive()
+            if j is not None and self.start_state is None:
+                self.start_state = float(west.joint_state[j]) if len(west.joint_state) > j else None
             t = time.perf_counter()
-            plan = self.planner(obs, west, joint=self.scene.target_joint, exclude=tuple(exclude))
+            plan = self.planner(obs, west, joint=j, exclude=tuple(exclude), start_state=self.start_state)
             self.timings["plan"] += time.perf_counter() - t
             if isinstance(plan, PlanFailure):
                 _call(self.observer, "on_plan_failure", plan, tuple(exclude))
@@ -352,16 +365,21 @@ class _Episode:
         typ = scene.spec.joints[j].type
         step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
         failure: tuple[Reason, str] | None = None
+        state0: float | None = None
         for k in range(cfg.max_actuation_segments):
             _, west = self.perceive()
             state = float(west.joint_state[j])
+            state0 = state if state0 is None else state0
             todo = target - state
             if todo <= 0.25 * step:
                 break
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
             if plan.push:  # nothing holds the part to the hand: follow the part as now estimated
                 T_now = west.T_world_part[plan.candidate.part] @ plan.T_part_tcp
-            T_next = joint_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo)) @ T_now
+                if typ == "revolute" and plan.follow != 1.0:  # the hand turns by `follow` of the part's turn
+                    axis = west.joint_axis[j] / np.linalg.norm(west.joint_axis[j])
+                    T_now[:3, :3] = axis_angle_to_matrix(axis, -(1.0 - plan.follow) * (state - state0)) @ T_now[:3, :3]
+            T_next = hand_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo), T_now, plan.follow)
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:
@@ -373,6 +391,16 @@ class _Episode:
         else:
             failure = (Reason.TIMEOUT, f"joint not at its target after {cfg.max_actuation_segments} segments")
         self.info["joint_held"] = float(scene.world.joint_states()[j])
+        if plan.partial or (failure is not None and failure[0] in (Reason.IK_FAILURE, Reason.UNREACHABLE)):
+            # The arm ran out of reach before the goal: let go and grasp the part where it now is.
+            _, west = self.perceive()
+            enough = self.planner.sufficient_state(west, j, self.start_state)
+            progress = float(west.joint_state[j]) - state0 if state0 is not None else 0.0
+            if float(west.joint_state[j]) < enough and progress > 0.25 * step and self.regrasps < cfg.max_regrasps:
+                self.regrasps += 1
+                self.info["regrasps"] = float(self.regrasps)
+                raise _Replan(f"regrasp {self.regrasps} at joint state {float(west.joint_state[j]):.2f}",
+                              reason=failure[0] if failure is not None else Reason.TIMEOUT)
         self._release(plan)
         return self._open_success(j, failure)
 
