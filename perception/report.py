@@ -56,6 +56,20 @@ def rows(names: list[str], runs: Path) -> tuple[list[str], list[str]]:
     return rigid, artic
 
 
+def rigid_means(names: list[str], runs: Path) -> dict[str, dict[str, float]]:
+    """Per estimator, the mean over rigid categories of 10deg5cm and 5deg2cm (percent), and the count."""
+    acc: dict[str, list[tuple[float, float]]] = {}
+    for name in names:
+        path = runs / f"{name}.eval.json"
+        if not (CHECKPOINT_DIR / f"{name}.pt").is_file() or not path.is_file():
+            continue
+        rep = json.loads(path.read_text())
+        if len(rep.get("parts", [])) <= 1:
+            acc.setdefault(rep["estimator"], []).append((rep["metrics"]["acc_10deg5cm"], rep["metrics"]["acc_5deg2cm"]))
+    return {est: {"acc_10deg5cm": sum(a for a, _ in v) / len(v), "acc_5deg2cm": sum(b for _, b in v) / len(v),
+                  "categories": len(v)} for est, v in acc.items()}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
@@ -67,6 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     for head, body in ((RIGID_HEAD, rigid), (ARTIC_HEAD, artic)):
         if body:
             print("\n".join([head, sep(head), *body]), end="\n\n")
+    for est, m in rigid_means(names, args.runs).items():
+        print(f"{est}: mean over {m['categories']} rigid categories: 10deg5cm {m['acc_10deg5cm']:.1f} %, "
+              f"5deg2cm {m['acc_5deg2cm']:.1f} %")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """README tables are built from checkpoints and eval JSONs, not typed by hand."""
 import json
 
-from perception.report import rows, train_stats
+from perception.report import rigid_means, rows, train_stats
 
 
 def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
@@ -17,3 +17,5 @@ def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
     steps = train_stats("can")["steps"]
     assert len(rigid) == 1 and not artic  # no checkpoint, no row
     assert rigid[0].startswith(f"| can.pt | flow6d | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
+    means = rigid_means(["can", "nonexistent-checkpoint"], tmp_path)
+    assert means == {"flow6d": {"acc_10deg5cm": 100.0, "acc_5deg2cm": 99.5, "categories": 1}}
