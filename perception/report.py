@@ -33,15 +33,20 @@ def _fmt(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def rows(names: list[str], runs: Path) -> tuple[list[str], list[str]]:
-    """(rigid rows, articulated rows) for the names that have both a checkpoint and an eval JSON."""
+def rows(names: list[str], runs: Path, latency: Path | None = None) -> tuple[list[str], list[str]]:
+    """(rigid rows, articulated rows) for the names that have both a checkpoint and an eval JSON.
+
+    Latency comes from `latency/NAME.eval.json` where that exists (`scripts/measure_latency.sh`,
+    run on an idle machine), else from the accuracy evaluation's own report."""
     rigid, artic = [], []
     for name in names:
         path = runs / f"{name}.eval.json"
         if not (CHECKPOINT_DIR / f"{name}.pt").is_file() or not path.is_file():
             continue
         rep, stats = json.loads(path.read_text()), train_stats(name)
-        m, lat = rep["metrics"], rep.get("latency_ms", {}).get("total")
+        lat_path = latency / f"{name}.eval.json" if latency is not None else None
+        lat_rep = json.loads(lat_path.read_text()) if lat_path is not None and lat_path.is_file() else rep
+        m, lat = rep["metrics"], lat_rep.get("latency_ms", {}).get("total")
         steps, minutes = stats.get("steps"), (stats.get("elapsed_s") or 0) / 60
         head = f"| {name}.pt | {rep['estimator']} | {steps} | {minutes:.0f} |"
         if len(rep.get("parts", [])) > 1:
@@ -74,9 +79,10 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
     ap.add_argument("--runs", type=Path, default=Path("runs"), help="folder of NAME.eval.json files")
+    ap.add_argument("--latency", type=Path, default=None, help="folder of latency-only NAME.eval.json files (scripts/measure_latency.sh)")
     args = ap.parse_args(argv)
     names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
-    rigid, artic = rows(names, args.runs)
+    rigid, artic = rows(names, args.runs, args.latency)
     sep = lambda head: "|" + "---|" * (head.count("|") - 1)  # noqa: E731
     for head, body in ((RIGID_HEAD, rigid), (ARTIC_HEAD, artic)):
         if body:

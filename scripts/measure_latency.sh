@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Batch-1 latency of every shipped checkpoint on its own test data, for the README tables:
+# `flow6d evaluate` on the first 50 test samples (medians over those 50 clouds, batch 1), 2 threads.
+# Run it on an otherwise idle machine. Output: runs/latency/NAME.eval.json (perception.report --latency runs/latency).
+set -euo pipefail
+mkdir -p runs/latency
+for ckpt in assets/checkpoints/*.pt; do
+  name=$(basename "$ckpt" .pt)
+  category=${name%-regression}
+  flow6d evaluate --checkpoint "$ckpt" --data "data/$category-test" --max-samples 50 --threads 2 \
+      --json "runs/latency/$name.eval.json" > /dev/null
+  python -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], d['latency_ms'])" "runs/latency/$name.eval.json" "$name"
+done
