@@ -47,8 +47,12 @@ class EpisodeConfig:
     time_budget: float = 60.0  # simulated seconds for the whole episode
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.
-    replan_translation: float = 0.01
-    replan_rotation_deg: float = 8.0
+    # Re-plan at the pre-grasp only past these: with the hand in view the re-estimate moves by
+    # 1.5 to 2 cm on its own (occlusion), and re-planning that close to the object failed the
+    # clearance checks (laptop with flow6d: 11/50 at 1 cm, 4/4 at 3 cm on seeds 0-3); a
+    # `--disturb` push (pick 3 to 6 cm) still exceeds them.
+    replan_translation: float = 0.025
+    replan_rotation_deg: float = 15.0
     max_actuation_segments: int = 40
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
