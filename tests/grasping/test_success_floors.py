@@ -1,0 +1,21 @@
+"""Closed-loop success with the shipped checkpoints stays at its floor (grasping.floors)."""
+import json
+
+import pytest
+
+from grasping.floors import CI_CASES, FLOORS_FILE, case_name, run_case
+
+
+def test_every_ci_case_has_a_floor():
+    floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
+    missing = [case_name(*c) for c in CI_CASES if case_name(*c) not in floors]
+    assert not missing, f"run `python -m grasping.floors measure` for {missing}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("category, estimator", CI_CASES, ids=[case_name(*c) for c in CI_CASES])
+def test_closed_loop_success_meets_its_floor(category, estimator):
+    floor = json.loads(FLOORS_FILE.read_text())[case_name(category, estimator)]["floor"]
+    result = run_case(category, estimator)
+    assert result["successes"] >= floor, (f"{category} with {estimator}: {result['successes']}/{result['episodes']} "
+                                          f"successes < floor {floor}; failures {result['failures']}")
