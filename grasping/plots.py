@@ -56,6 +56,16 @@ def _draw(ax, rows: list[tuple[str, Mapping[str, Any]]], legend: bool) -> None:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write and close a figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def plot_benchmark(summary: Mapping[str, Any], out_dir: str | os.PathLike) -> list[Path]:
     """Write the benchmark's charts as PNG into `out_dir` (created); returns the paths written.
 
@@ -81,22 +91,14 @@ def plot_benchmark(summary: Mapping[str, Any], out_dir: str | os.PathLike) -> li
         o = summary.get("overall", {})
         title = f"{estimator}: {o.get('successes', '?')}/{o.get('episodes', '?')} episodes succeed"
         ax.set_title(title, fontsize=9)
-        fig.tight_layout()
-        path = out / f"benchmark-{estimator}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(fig, out / f"benchmark-{estimator}.png"))
     for c, row in rows:
         fig, ax = plt.subplots(figsize=(3.2, 3.2), dpi=120)
         _draw(ax, [(c, row)], legend=True)
         lo, hi = row["ci95"]
         ax.set_title(f"{c} ({row.get('task', '')}), {estimator}\n{row['success_rate']:.0f} % "
                      f"[{lo:.0f}, {hi:.0f}] of {row['episodes']}", fontsize=8)
-        fig.tight_layout()
-        path = out / f"{c}-{estimator}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(fig, out / f"{c}-{estimator}.png"))
     return paths
 
 

@@ -33,7 +33,6 @@ class OTPath:
         z_t = (1 - (1 - self.sigma_min) * tt) * z0 + tt * z1
         return z_t, z1 - (1 - self.sigma_min) * z0
 
-
     def velocity_from_endpoint(self, z1_hat: Tensor, z_t: Tensor, t: Tensor) -> Tensor:
         """The path's velocity at z_t if it ends at z1_hat: (z1_hat - (1 - sigma_min) z_t) / (1 - (1 - sigma_min) t).
 

@@ -84,6 +84,11 @@ def upgrade_config(config: dict[str, Any]) -> dict[str, Any]:
     return config
 
 
+def upgrade_train_config(train_config: dict[str, Any]) -> dict[str, Any]:
+    """A training state's TrainConfig dict with both model configs upgraded (see `upgrade_config`)."""
+    return {k: upgrade_config(v) if k in ("flow6d", "regression") else v for k, v in train_config.items()}
+
+
 def build_from_dict(ckpt: dict[str, Any], source: str = "checkpoint", category: str | None = None,
                     device: str | torch.device = "cpu") -> LoadedModel:
     """Rebuild a model from a checkpoint dict, checking its format, version and category."""

@@ -121,8 +121,7 @@ def cfm_given_true_bins(checkpoint: str, data_dir: str, max_samples: int = 200, 
                   "cfm": residual_to_pose(R_a, T_a, z1, model.scale)}
     out: dict[str, Any] = {"checkpoint": str(checkpoint), "num_samples": int(len(R_gt))}
     for name, (R, T) in stages.items():
-        rot = np.array([rotation_errors_deg(R[i:i + 1].numpy(), R_gt[i:i + 1].numpy(), int(order[i]))[0]
-                        for i in range(len(R))])
+        rot = rotation_errors_deg(R.numpy(), R_gt.numpy(), order.numpy())
         trans_cm = (T - T_gt).norm(dim=-1).numpy() * 100
         out[name] = {"rot_err_deg_median": float(np.median(rot)), "rot_err_deg_mean": float(rot.mean()),
                      "acc_5deg_pct": float(100 * (rot < 5).mean()), "trans_err_cm_mean": float(trans_cm.mean())}

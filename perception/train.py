@@ -126,10 +126,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
         # Round trip the stored config so fields added to the code since (with defaults) compare equal.
-        stored = dict(state["train_config"])
-        for key in ("flow6d", "regression"):
-            if key in stored:
-                stored[key] = ckpt_io.upgrade_config(stored[key])
+        stored = ckpt_io.upgrade_train_config(state["train_config"])
         if _run_identity(TrainConfig.from_dict(stored).to_dict()) != _run_identity(config.to_dict()):
             raise ValueError(f"{state_path} belongs to a run with another configuration; remove it or pick another --out.")
         loaded = ckpt_io.build_from_dict(state["model"], str(state_path), device=device)
@@ -162,9 +159,13 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     def progress_frac() -> float:
         return step / config.max_steps if config.max_steps else elapsed / budget_s
 
+    def s_per_step() -> float | None:
+        """Median step time of this call, or the resumed run's when this call took no step."""
+        return float(np.median(step_times)) if step_times else prev_s_per_step
+
     def save_all() -> None:
         stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "seed": config.seed,
-                 "data_dir": str(config.data_dir), "s_per_step": float(np.median(step_times)) if step_times else prev_s_per_step,
+                 "data_dir": str(config.data_dir), "s_per_step": s_per_step(),
                  "batch_size": B, "prep_s": prep_s, "last": info}
         ckpt_io.save(ckpt_path, model, stats)
         ckpt_io.atomic_torch_save({
@@ -215,4 +216,4 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         if bar is not None:
             bar.close()
     model.eval()
-    return TrainResult(ckpt_path, step, elapsed, float(np.median(step_times)) if step_times else float(prev_s_per_step or "nan"), info)
+    return TrainResult(ckpt_path, step, elapsed, float(s_per_step() or "nan"), info)
