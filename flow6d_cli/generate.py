@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"size of the split's instance pool (default: {GenerationConfig.num_instances})")
     p.add_argument("--shard-size", type=int, default=GenerationConfig.shard_size,
                    help=f"samples per shard (default: {GenerationConfig.shard_size})")
+    p.add_argument("--closed-fraction", type=float, default=0.0,
+                   help="articulated: fraction of samples with every joint in the lowest 10%% of its range, "
+                        "as open tasks start (default: 0, all uniform)")
     p.add_argument("--cache-dir", type=Path, default=None,
                    help="where instance URDFs and meshes are cached (default: OUT/objects)")
     p.add_argument("--object", type=Path, default=None,
@@ -74,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         points=args.points,
         shard_size=args.shard_size,
         num_instances=args.instances,
+        closed_fraction=args.closed_fraction,
         noise=DepthNoiseConfig(enabled=args.noise == "on"),
         user_object=user,
     )

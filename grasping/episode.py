@@ -370,11 +370,16 @@ class _Episode:
         step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
         failure: tuple[Reason, str] | None = None
         state0: float | None = None
+        seen: list[float] = []  # the joint's estimated states, one per segment
+        moved = 0.0  # joint motion commanded so far
         for k in range(cfg.max_actuation_segments):
             _, west = self.perceive()
-            state = float(west.joint_state[j])
+            seen.append(float(west.joint_state[j]))
+            # With the hand over the part a single estimate can be 0.3 rad off: use the median of
+            # the last three, and stop only when the commanded motion agrees the goal is reached.
+            state = float(np.median(seen[-3:]))
             state0 = state if state0 is None else state0
-            todo = target - state
+            todo = target - min(state, state0 + moved)
             if todo <= 0.25 * step:
                 break
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
@@ -384,6 +389,7 @@ class _Episode:
                     axis = west.joint_axis[j] / np.linalg.norm(west.joint_axis[j])
                     T_now[:3, :3] = axis_angle_to_matrix(axis, -(1.0 - plan.follow) * (state - state0)) @ T_now[:3, :3]
             T_next = hand_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo), T_now, plan.follow)
+            moved += min(step, todo)
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:

@@ -98,6 +98,8 @@ class PlannerConfig:
     # a free motion that would dip lower goes through a pose `via_height` above its goal.
     arm_clearance: float = 0.07
     via_height: float = 0.15
+    # Laptop: 2 mm steps the fingers may go lower than the observed lid says, to clear its points.
+    lid_drop_steps: int = 3
 
 
 @dataclass(frozen=True)
@@ -513,25 +515,56 @@ class GraspPlanner:
         e = estimate.extents[part]
         return self._front_handle_grasp(estimate, points, part, e[2] / 2 - 0.05, "handle")
 
+    def _lid_surface(self, estimate: ObjectEstimate, points: np.ndarray, part: int, y: float
+                     ) -> tuple[float, float] | None:
+        """The lid's observed front edge x and outer-surface z (lid frame) near `y`, or None.
+
+        The camera sees the lid's outer face (+z) and its front edge; the fingers' place comes from
+        them, so a lid estimated a few millimetres off does not put the fingers into the lid.
+        """
+        e = estimate.extents[part]
+        owner = part_points(estimate, points, margin=0.01)
+        own = points[owner == part]
+        if len(own) < 10:
+            return None
+        local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+        near = local[(np.abs(local[:, 1] - y) < 0.03) & (local[:, 0] > e[0] / 2 - 0.05)]
+        if len(near) < 10:
+            return None
+        x_front = float(np.percentile(near[:, 0], 98))
+        edge = near[near[:, 0] > x_front - 0.03]
+        return x_front, float(np.percentile(edge[:, 2], 75))
+
     def _rule_laptop(self, estimate: ObjectEstimate, points: np.ndarray, joint: int) -> list[Candidate]:
         """Lift the lid from below: closed fingers slid flat under its front edge, then the arc.
 
         A pinch of the edge would need the hand's 20 cm along the closing axis to stand across
         the lid, below the table for a lid a few centimetres up; the fingertips fit under it.
-        The TCP frame's x is the lid's normal, so the fingers' top faces sit just under the lid.
+        The TCP frame's x is the lid's normal, so the fingers' top faces sit just under the lid:
+        its observed outer face less the estimated thickness. Where the fingers would still touch
+        observed points, they slide in up to `lid_drop_steps` x 2 mm lower (the table permitting).
         """
         part = get_category("laptop").joints[joint].child
         R, c, e = self._root(estimate, part)
+        cfg = self.config
         out = []
         k = 0
         for y in (0.0, 0.06, -0.06):
-            local = np.array([[e[0] / 2 - 0.012, y, -e[2] / 2 - FINGER_HALF_X - 0.002]])
-            pos = transform_points(estimate.T_world_part[part], local)[0]
+            x, z = e[0] / 2 - 0.012, -e[2] / 2 - FINGER_HALF_X - 0.002
+            seen = self._lid_surface(estimate, points, part, y)
+            if seen is not None:
+                x, z = seen[0] - 0.012, seen[1] - e[2] - FINGER_HALF_X - 0.002
             # The fingers may slide in obliquely (turned about the lid's normal): the arm reaches
             # the lid's arc far better from the side than straight on.
             for deg in (0.0, 30.0, -30.0, 55.0, -55.0):
                 Ry = axis_angle_to_matrix(R[:, 2], np.radians(deg))
-                T = tcp_pose(pos, Ry @ -R[:, 0], Ry @ R[:, 1])
+                for drop in range(cfg.lid_drop_steps + 1):
+                    pos = transform_points(estimate.T_world_part[part], np.array([[x, y, z - 0.002 * drop]]))[0]
+                    T = tcp_pose(pos, Ry @ -R[:, 0], Ry @ R[:, 1])
+                    if lowest_finger_z(T, 0.0) < cfg.table_clearance:
+                        break
+                    if finger_collisions(T, 0.0, points, cfg.pregrasp_distance) <= 2:
+                        break
                 out.append(Candidate(T, 0.0, 1.0 - abs(y) - 0.002 * abs(deg), f"lift{k}", part))
                 k += 1
         return out

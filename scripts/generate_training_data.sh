@@ -7,7 +7,12 @@ category=$1
 train_num=${2:-4000}
 test_num=${3:-400}
 workers=${4:-1}
+# Open-task cabinets start closed in episodes; a closed cabinet's box hides which face is front
+# (uniform states alone put 90-degree yaw errors into 8 of 10 drawer episodes), so half their
+# samples have every joint in the lowest 10 % of its range.
+closed=0
+case "$category" in drawer|dishwasher) closed=0.5 ;; esac
 flow6d generate --category "$category" --split train --num "$train_num" --seed 1 \
-    --out "data/$category-train" --cache-dir data/objects --workers "$workers"
+    --out "data/$category-train" --cache-dir data/objects --workers "$workers" --closed-fraction "$closed"
 flow6d generate --category "$category" --split test --num "$test_num" --seed 2 \
-    --out "data/$category-test" --cache-dir data/objects --workers "$workers"
+    --out "data/$category-test" --cache-dir data/objects --workers "$workers" --closed-fraction "$closed"

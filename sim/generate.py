@@ -59,6 +59,11 @@ class GenerationConfig:
     # Views with fewer valid object pixels than this are redrawn.
     min_visible_pixels: int = 200
     max_view_attempts: int = 20
+    # Articulated: this fraction of samples has every joint within the lowest `closed_span` of its
+    # range (closed or nearly: how open tasks start); the rest are uniform over the whole range.
+    # Uniform states alone rarely show a closed cabinet, whose box shape hides which face is front.
+    closed_fraction: float = 0.0
+    closed_span: float = 0.1
     noise: DepthNoiseConfig = DepthNoiseConfig()
     camera: CameraConfig = CameraConfig()
     world: WorldConfig = WorldConfig()
@@ -77,6 +82,9 @@ class GenerationConfig:
                 "shard_size, views_per_instance and num_instances must be >= 1. "
                 f"Got {self.shard_size}, {self.views_per_instance}, {self.num_instances}."
             )
+        if not (0.0 <= self.closed_fraction <= 1.0 and 0.0 < self.closed_span <= 1.0):
+            raise ValueError(f"--closed-fraction must be in [0, 1] and closed_span in (0, 1]. "
+                             f"Got {self.closed_fraction}, {self.closed_span}.")
 
     @property
     def num_points(self) -> int:
@@ -123,7 +131,7 @@ class SceneSampler:
         """Random pose, joint states and viewpoint for the loaded instance; raises if never visible."""
         cfg = self.config
         for _ in range(cfg.max_view_attempts):
-            self.world.place_object_randomly(rng)
+            self.world.place_object_randomly(rng, self._joint_states(rng))
             lo, hi = self.world.object_aabb()
             radius = float(np.linalg.norm(hi - lo)) / 2
             T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng, radius)
@@ -162,6 +170,14 @@ class SceneSampler:
             depth[roi] = depth_roi
             return RenderedSample(sample, depth, part_segmentation(render, obj.body_id, obj.part_links))
         return RenderedSample(sample)
+
+    def _joint_states(self, rng: np.random.Generator) -> np.ndarray | None:
+        """Joint states for the next view: None (uniform, the world's rule) or near-closed ones."""
+        cfg = self.config
+        if self.spec.num_joints == 0 or cfg.closed_fraction == 0.0 or rng.uniform() >= cfg.closed_fraction:
+            return None
+        limits = self.world.object.instance.joint_limits.reshape(-1, 2)
+        return limits[:, 0] + (limits[:, 1] - limits[:, 0]) * rng.uniform(0.0, cfg.closed_span, len(limits))
 
     def _labels(self, T_world_cam: np.ndarray, points: np.ndarray, labels: np.ndarray, visible: int) -> dict[str, Any]:
         world = self.world
@@ -294,7 +310,9 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
     manifest_path = out_dir / dataset.MANIFEST
     if manifest_path.exists():
         old = dataset.read_manifest(out_dir)
-        if old["config"] != config.to_json():
+        # Fields added since a dataset was made compare at their defaults.
+        defaults = GenerationConfig(category=config.category).to_json()
+        if {**defaults, **old["config"]} != config.to_json():
             raise ValueError(
                 f"{out_dir} already holds a dataset made with a different configuration; "
                 "use another --out or delete it"

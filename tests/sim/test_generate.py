@@ -171,3 +171,33 @@ def test_config_mismatch_on_resume_is_refused(tmp_path, cache_dir):
 
 def test_every_category_is_declared_once():
     assert set(CATEGORIES) == set(ALL) and len(ALL) == 10
+
+
+@pytest.mark.parametrize("category", ["drawer", "laptop"])
+def test_closed_fraction_one_gives_near_closed_joints(category, tmp_path, cache_dir):
+    """closed_fraction = 1: every joint within the lowest closed_span of its range (per instance)."""
+    from sim.categories import build_instance
+
+    generate(small_config(category, num=4, points=256, closed_fraction=1.0), tmp_path, cache_dir=cache_dir)
+    for sample in dataset.load(tmp_path):
+        limits = build_instance(category, int(sample["instance_id"]), cache_dir).joint_limits.reshape(-1, 2)
+        frac = (sample["joint_state"] - limits[:, 0]) / (limits[:, 1] - limits[:, 0])
+        assert np.all(frac >= -1e-6) and np.all(frac <= 0.1 + 1e-6), frac
+
+
+def test_closed_fraction_zero_keeps_old_datasets_resumable(tmp_path, cache_dir):
+    """A manifest written before the field existed resumes with its default (0)."""
+    generate(small_config("drawer", num=4, points=256), tmp_path, cache_dir=cache_dir)
+    manifest = tmp_path / dataset.MANIFEST
+    data = json.loads(manifest.read_text())
+    for key in ("closed_fraction", "closed_span"):
+        del data["config"][key]
+    manifest.write_text(json.dumps(data))
+    generate(small_config("drawer", num=4, points=256), tmp_path, cache_dir=cache_dir)  # no error
+    with pytest.raises(ValueError, match="different configuration"):
+        generate(small_config("drawer", num=4, points=256, closed_fraction=0.5), tmp_path, cache_dir=cache_dir)
+
+
+def test_closed_fraction_out_of_range():
+    with pytest.raises(ValueError, match="closed-fraction"):
+        small_config("drawer", closed_fraction=1.5)
