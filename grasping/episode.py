@@ -23,7 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 from grasping.control import Controller, ControllerConfig, MotionResult
-from grasping.estimators import Estimator, EstimatorError, ObjectEstimate, make_estimator, to_world
+from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
 from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, retreat
@@ -188,6 +188,7 @@ class _Episode:
                               forbidden_bodies=[scene.world.table_id])
         self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
         self.observations = 0
+        self.last_estimate: ObjectEstimate | None = None
         self.start_state: float | None = None  # open tasks: the target joint's first estimated state
         self.regrasps = 0
 
@@ -203,6 +204,13 @@ class _Episode:
         try:
             raw = self.estimator.estimate(obs)
             west = to_world(raw, obs.T_world_cam)
+        except HiddenObjectError as exc:
+            if self.last_estimate is None:
+                raise _Stop(Reason.ESTIMATOR_ERROR, str(exc)) from None
+            # The arm hides the object (a side grasp's hand at the pre-grasp): nothing new to
+            # see, so the loop goes on with the latest estimate.
+            self.info["hidden_observations"] = self.info.get("hidden_observations", 0.0) + 1.0
+            return obs, self.last_estimate
         except EstimatorError as exc:
             raise _Stop(Reason.ESTIMATOR_ERROR, str(exc)) from None
         except Exception as exc:  # a broken estimator must not crash a benchmark
@@ -210,6 +218,7 @@ class _Episode:
         finally:
             self.timings["estimate"] += time.perf_counter() - t
         _call(self.observer, "on_estimate", raw, west)
+        self.last_estimate = west
         return obs, west
 
     # Main loop --------------------------------------------------------------------------------

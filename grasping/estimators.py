@@ -29,6 +29,10 @@ class EstimatorError(RuntimeError):
     """The estimator could not produce a usable estimate for this observation."""
 
 
+class HiddenObjectError(EstimatorError):
+    """Too few of the object's points are visible (e.g. the hand hides it from the camera)."""
+
+
 @runtime_checkable
 class Estimator(Protocol):
     """Turns an observation into per-part poses, sizes and joints in the camera frame."""
@@ -118,7 +122,7 @@ class CheckpointEstimator:
 
     def estimate(self, observation: Observation) -> PoseEstimate:
         if observation.num_points < self.min_points:
-            raise EstimatorError(f"only {observation.num_points} object points visible (need {self.min_points})")
+            raise HiddenObjectError(f"only {observation.num_points} object points visible (need {self.min_points})")
         try:
             return self.model.estimate(observation.points, T_world_cam=observation.T_world_cam,
                                        return_trace=self.trace)
@@ -183,6 +187,6 @@ def to_world(estimate: PoseEstimate, T_world_cam: np.ndarray, index: int = 0) ->
 
 
 __all__ = [
-    "ESTIMATORS", "Estimator", "EstimatorError", "OracleEstimator", "CheckpointEstimator", "ObjectEstimate",
+    "ESTIMATORS", "Estimator", "EstimatorError", "HiddenObjectError", "OracleEstimator", "CheckpointEstimator", "ObjectEstimate",
     "make_estimator", "checkpoint_path", "to_world",
 ]

@@ -326,6 +326,16 @@ class GraspPlanner:
                 k += 1
         return out
 
+    def _observed_top(self, estimate: ObjectEstimate, points: np.ndarray) -> float:
+        """World z of the object's top: the observed cloud's (its 99th percentile), which the
+        camera above sees directly, else the estimated box's. The estimated height of a tall box
+        can be 4 cm short, which would close the fingers inside it."""
+        R, c, e = self._root(estimate)
+        estimated = float(c[2] + np.abs(R[2]) @ e / 2)
+        if len(points) < 20:
+            return estimated
+        return float(np.percentile(points[:, 2], 99))
+
     def _upright(self, R: np.ndarray) -> bool:
         return R[2, 2] > np.cos(np.radians(35))
 
@@ -341,7 +351,7 @@ class GraspPlanner:
         if not self._upright(R):
             return self._lying_cylinder(estimate)
         bottom, dia, h, _ = self._cylinder(estimate)
-        top = bottom[2] + h
+        top = self._observed_top(estimate, points)
         width = min(self.config.max_width, dia + 0.02)
         out = self._top_down_ring(c, max(top - 0.016, 0.012), width, "top", 1.0)
         out += self._side(c, float(np.clip(bottom[2] + 0.5 * h, self.config.min_side_height, top - 0.015)),
@@ -356,7 +366,7 @@ class GraspPlanner:
         width = min(self.config.max_width, dia + 0.02)
         out = self._side(c, float(np.clip(bottom[2] + 0.3 * h, self.config.min_side_height, bottom[2] + 0.5 * h)),
                          width, "side", 1.0)
-        out += self._top_down_ring(c, bottom[2] + h - 0.011, 0.06, "cap", 0.7)
+        out += self._top_down_ring(c, self._observed_top(estimate, points) - 0.011, 0.06, "cap", 0.7)
         return out
 
     def _lying_cylinder(self, estimate: ObjectEstimate) -> list[Candidate]:
@@ -379,9 +389,16 @@ class GraspPlanner:
         up = int(np.argmax(np.abs(R[2])))
         others = [a for a in range(3) if a != up]
         narrow, long = sorted(others, key=lambda a: e[a])
-        top = c[2] + sum(abs(R[2, a]) * e[a] / 2 for a in range(3))
+        top = self._observed_top(estimate, points)
         z = max(top - 0.02, 0.013)
         width = min(self.config.max_width, e[narrow] + 0.025)
+        # The top face, seen from above, centres the fingers across the box and bounds their opening.
+        face = points[points[:, 2] > top - 0.015] if len(points) else points
+        if len(face) >= 20:
+            lo, hi = np.percentile((face - c) @ R[:, narrow], [2, 98])
+            if abs(lo + hi) / 2 < 0.02:
+                c = c + R[:, narrow] * (lo + hi) / 2
+                width = min(self.config.max_width, max(width, hi - lo + 0.02))
         out = []
         for k, s in enumerate((0.0, -0.25, 0.25)):
             pos = c + R[:, long] * s * e[long]

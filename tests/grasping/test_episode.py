@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from grasping.episode import EpisodeObserver, run_episode
-from grasping.estimators import EstimatorError, OracleEstimator, make_estimator, to_world
+from grasping.estimators import EstimatorError, HiddenObjectError, OracleEstimator, make_estimator, to_world
 from grasping.observation import observe
 from grasping.scene import build_scene
 from grasping.types import Reason
@@ -105,6 +105,32 @@ class Broken:
 def test_estimator_failure_is_a_reason():
     r = run_episode("can", 1, Broken())
     assert r.reason is Reason.ESTIMATOR_ERROR and "no points" in r.detail
+
+
+class HiddenAfterFirst:
+    """The oracle's first estimate, then the object is hidden from every later view."""
+
+    name = "hidden"
+
+    def __init__(self):
+        self.oracle, self.calls = OracleEstimator(), 0
+
+    def estimate(self, observation):
+        self.calls += 1
+        if self.calls > 1:
+            raise HiddenObjectError("only 0 object points visible (need 64)")
+        return self.oracle.estimate(observation)
+
+
+def test_hidden_object_keeps_the_latest_estimate():
+    """A later view with the object hidden goes on with the last estimate; a first one cannot."""
+    est = HiddenAfterFirst()
+    r = run_episode("can", 1, est)
+    assert r.success, r.detail
+    assert est.calls > 1 and r.info["hidden_observations"] == est.calls - 1
+    est.calls = 1  # hidden from the start
+    r = run_episode("can", 1, est)
+    assert r.reason is Reason.ESTIMATOR_ERROR and "0 object points" in r.detail
 
 
 def test_unreachable_object_is_no_grasp():
