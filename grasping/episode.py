@@ -53,6 +53,8 @@ class EpisodeConfig:
     # `--disturb` push (pick 3 to 6 cm) still exceeds them.
     replan_translation: float = 0.025
     replan_rotation_deg: float = 15.0
+    # ... and only while at least this fraction of the first view's object points is visible.
+    occluded_fraction: float = 0.5
     max_actuation_segments: int = 40
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
@@ -189,6 +191,7 @@ class _Episode:
         self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
         self.observations = 0
         self.last_estimate: ObjectEstimate | None = None
+        self.first_points: int | None = None  # object points in the first view, nothing in the way
         self.start_state: float | None = None  # open tasks: the target joint's first estimated state
         self.regrasps = 0
 
@@ -199,6 +202,8 @@ class _Episode:
         obs = observe(self.scene, self.noise_rng, self.cfg.noise, time=self.ctl.time)
         self.timings["observe"] += time.perf_counter() - t
         self.observations += 1
+        if self.first_points is None:
+            self.first_points = obs.num_points
         _call(self.observer, "on_observation", obs)
         t = time.perf_counter()
         try:
@@ -313,8 +318,13 @@ class _Episode:
             if name == "pregrasp":
                 if self.disturb and not self.disturbed:
                     self._displace()
-                _, west = self.perceive()
+                obs, west = self.perceive()
                 why = self._moved(west, plan)
+                if why is not None and obs.num_points < self.cfg.occluded_fraction * self.first_points:
+                    # The hand hides much of the object: the re-estimate jumps (4 to 10 cm on
+                    # scissors and laptop lids) though nothing moved, so the plan stands.
+                    self.info["occluded_pregrasp"] = self.info.get("occluded_pregrasp", 0.0) + 1.0
+                    why = None
                 if why is not None:
                     raise _Replan(f"re-planned at the pre-grasp: {why}")
         body = self.scene.body_id

@@ -443,27 +443,42 @@ class GraspPlanner:
 
     def _flat_part_grasps(self, estimate: ObjectEstimate, points: np.ndarray, fractions: tuple[float, ...],
                           label: str) -> list[Candidate]:
-        """Top-down grasps across a flat root part's y axis at fractions of its x length (scissors)."""
+        """Top-down pinches across a flat root part's y axis at fractions of its x length (scissors).
+
+        In a 1 cm slice across the part the observed points fall into runs along y (one per blade
+        where open scissors' blades part); each pinch closes on the run nearest the root's own
+        points, opening to its spread plus a margin (at most 3.2 cm), so that the fingers stay
+        off the other blade. The estimate places the slices; the observed points place the pinch.
+        """
         R, c, e = self._root(estimate)
-        owner = part_points(estimate, points, margin=0.004)
-        own = points[owner == 0]
-        local = transform_points(invert_transform(estimate.T_world_part[0]), own) if len(own) else np.zeros((0, 3))
+        if len(points) == 0:
+            return []
+        local = transform_points(invert_transform(estimate.T_world_part[0]), points)
+        owner = part_points(estimate, points, margin=0.006)
         out = []
         for k, f in enumerate(fractions):
             x = -e[0] / 2 + f * e[0]
-            sl = local[np.abs(local[:, 0] - x) < 0.005] if len(local) else local
-            if len(sl) < 3:
+            in_slice = (np.abs(local[:, 0] - x) < 0.005) & (np.abs(local[:, 2]) < 0.02)
+            if in_slice.sum() < 3:
                 continue
-            y = float(np.median(sl[:, 1]))
-            pos = transform_points(estimate.T_world_part[0], np.array([[x, y, 0.0]]))[0]
+            own = in_slice & (owner == 0)
+            ref = float(np.median(local[own, 1])) if own.sum() >= 3 else 0.0
+            ys = np.sort(local[in_slice, 1])
+            runs = np.split(ys, np.nonzero(np.diff(ys) > 0.004)[0] + 1)
+            run = min(runs, key=lambda r: max(r[0] - ref, ref - r[-1], 0.0))
+            if len(run) < 3:
+                continue
+            lo, hi = float(run[0]), float(run[-1])
+            width = float(np.clip(hi - lo + 0.012, 0.016, 0.032))
+            pos = transform_points(estimate.T_world_part[0], np.array([[x, (lo + hi) / 2, 0.0]]))[0]
             pos[2] = FINGER_TIP + self.config.flat_clearance
             T = tcp_pose(pos, -UP, R[:, 1])
-            out.append(Candidate(T, 0.032, 1.0 - abs(f - 0.72), f"{label}{k}"))
+            out.append(Candidate(T, width, 1.0 - abs(f - 0.72), f"{label}{k}"))
         return out
 
     def _rule_scissors(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
         # The blades run along the part's +x; the rings and shank fill its -x end.
-        return self._flat_part_grasps(estimate, points, (0.72, 0.65, 0.8, 0.58, 0.86), "blade")
+        return self._flat_part_grasps(estimate, points, (0.72, 0.65, 0.8, 0.58, 0.86, 0.5, 0.92, 0.44), "blade")
 
     def _rule_eyeglasses(self, estimate: ObjectEstimate, points: np.ndarray) -> list[Candidate]:
         R, c, e = self._root(estimate)
