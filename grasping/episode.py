@@ -389,14 +389,15 @@ class _Episode:
         step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
         failure: tuple[Reason, str] | None = None
         state0: float | None = None
-        seen: list[float] = []  # the joint's estimated states, one per segment
+        seen: list[tuple[float, float]] = []  # (estimated state, motion commanded until then)
         moved = 0.0  # joint motion commanded so far
         for k in range(cfg.max_actuation_segments):
             _, west = self.perceive()
-            seen.append(float(west.joint_state[j]))
-            # With the hand over the part a single estimate can be 0.3 rad off: use the median of
-            # the last three, and stop only when the commanded motion agrees the goal is reached.
-            state = float(np.median(seen[-3:]))
+            seen.append((float(west.joint_state[j]), moved))
+            # With the hand over the part a single estimate can be 0.3 rad off: the state is the
+            # median of the last three estimates, each carried forward by the motion commanded
+            # since, and the goal counts as reached only when the commanded motion agrees.
+            state = float(np.median([s + moved - m for s, m in seen[-3:]]))
             state0 = state if state0 is None else state0
             todo = target - min(state, state0 + moved)
             if todo <= 0.25 * step:
