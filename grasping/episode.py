@@ -26,7 +26,7 @@ from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
-from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, retreat
+from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, raised, retreat
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
 from sim.bullet import pybullet
@@ -115,11 +115,13 @@ class _Stop(Exception):
 class _Replan(Exception):
     """Abandon the current plan and plan again from here."""
 
-    def __init__(self, detail: str, exclude: str | None = None, reason: Reason = Reason.NO_GRASP):
+    def __init__(self, detail: str, exclude: str | None = None, reason: Reason = Reason.NO_GRASP,
+                 regrasp: bool = False):
         super().__init__(detail)
         self.detail = detail
         self.exclude = exclude
         self.reason = reason
+        self.regrasp = regrasp
 
 
 def _call(observer: Any, hook: str, *args) -> None:
@@ -192,6 +194,7 @@ class _Episode:
         self.observations = 0
         self.last_estimate: ObjectEstimate | None = None
         self.first_points: int | None = None  # object points in the first view, nothing in the way
+        self.plan_estimate: ObjectEstimate | None = None  # the estimate the current plan was made from
         self.start_state: float | None = None  # open tasks: the target joint's first estimated state
         self.regrasps = 0
 
@@ -260,6 +263,7 @@ class _Episode:
             if j is not None and self.start_state is None:
                 self.start_state = float(west.joint_state[j]) if len(west.joint_state) > j else None
             t = time.perf_counter()
+            self.plan_estimate = west
             plan = self.planner(obs, west, joint=j, exclude=tuple(exclude), start_state=self.start_state)
             self.timings["plan"] += time.perf_counter() - t
             if isinstance(plan, PlanFailure):
@@ -272,7 +276,7 @@ class _Episode:
                 last = (rp.reason, rp.detail)
                 if rp.exclude:
                     exclude.append(rp.exclude)
-                self._back_off()
+                self._back_off(clear_view=rp.regrasp)
         return last
 
     def _phase(self, phase: Phase) -> MotionResult:
@@ -340,13 +344,22 @@ class _Episode:
             return outcome
         return self._actuate(plan)
 
-    def _back_off(self) -> None:
-        """After an abandoned grasp: open, and back off along the approach axis (best effort)."""
+    def _back_off(self, clear_view: bool = False) -> None:
+        """After an abandoned grasp: open, and back off along the approach axis (best effort).
+
+        `clear_view` (a regrasp) also lifts the hand and returns the arm home, so the next view
+        of the part is not half hidden: with the hand beside a lid, its estimated state was
+        0.3 rad short.
+        """
         self.ctl.forbidden_bodies.discard(self.scene.world.table_id)
         self.ctl.open_gripper()
         T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
         self.ctl.move_linear(retreat(T, 0.08))
         self.ctl.forbidden_bodies.add(self.scene.world.table_id)
+        if clear_view:
+            T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
+            self.ctl.move_linear(raised(T, 0.10))
+            self.ctl.move_to_q(self.scene.robot.home_q)
 
     # Pick -------------------------------------------------------------------------------------
 
@@ -389,6 +402,7 @@ class _Episode:
         step = pcfg.arc_step if typ == "revolute" else pcfg.line_step
         failure: tuple[Reason, str] | None = None
         state0: float | None = None
+        axis, origin = self.plan_estimate.joint_axis[j], self.plan_estimate.joint_origin[j]
         seen: list[tuple[float, float]] = []  # (estimated state, motion commanded until then)
         moved = 0.0  # joint motion commanded so far
         for k in range(cfg.max_actuation_segments):
@@ -402,13 +416,13 @@ class _Episode:
             todo = target - min(state, state0 + moved)
             if todo <= 0.25 * step:
                 break
+            # The hand goes on from where it is, about the hinge (or along the slide) where the
+            # plan saw it: the base does not move, and its re-estimate with the hand in view
+            # wanders by centimetres, so the estimates only track the joint's state. (A pushed
+            # lid resting on the fingers follows them; following its re-estimated pose instead
+            # made the hand jump between segments.)
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
-            if plan.push:  # nothing holds the part to the hand: follow the part as now estimated
-                T_now = west.T_world_part[plan.candidate.part] @ plan.T_part_tcp
-                if typ == "revolute" and plan.follow != 1.0:  # the hand turns by `follow` of the part's turn
-                    axis = west.joint_axis[j] / np.linalg.norm(west.joint_axis[j])
-                    T_now[:3, :3] = axis_angle_to_matrix(axis, -(1.0 - plan.follow) * (state - state0)) @ T_now[:3, :3]
-            T_next = hand_motion(typ, west.joint_axis[j], west.joint_origin[j], min(step, todo), T_now, plan.follow)
+            T_next = hand_motion(typ, axis, origin, min(step, todo), T_now, plan.follow)
             moved += min(step, todo)
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
@@ -430,7 +444,7 @@ class _Episode:
                 self.regrasps += 1
                 self.info["regrasps"] = float(self.regrasps)
                 raise _Replan(f"regrasp {self.regrasps} at joint state {float(west.joint_state[j]):.2f}",
-                              reason=failure[0] if failure is not None else Reason.TIMEOUT)
+                              reason=failure[0] if failure is not None else Reason.TIMEOUT, regrasp=True)
         self._release(plan)
         return self._open_success(j, failure)
 

@@ -19,10 +19,10 @@ from grasping.benchmark import benchmark
 FLOORS_FILE = CHECKPOINT_DIR / "grasp_floors.json"
 CI_SEED = 1000
 CI_EPISODES = 4
-# A handful of categories: rigid picks and a pick around child parts. The open tasks join once
-# Flow6D opens them (laptop 1/4 and drawer 0/4 on these seeds: a floor of 0 could not fail).
+# A handful of categories: rigid picks, a pick around child parts, and the three open tasks.
 CI_CASES: tuple[tuple[str, str], ...] = (("can", "flow6d"), ("mug", "flow6d"), ("box", "flow6d"),
-                                         ("scissors", "flow6d"))
+                                         ("scissors", "flow6d"), ("laptop", "flow6d"), ("drawer", "flow6d"),
+                                         ("dishwasher", "flow6d"))
 
 
 def case_name(category: str, estimator: str) -> str:

@@ -10,6 +10,8 @@ def test_every_ci_case_has_a_floor():
     floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
     missing = [case_name(*c) for c in CI_CASES if case_name(*c) not in floors]
     assert not missing, f"run `python -m grasping.floors measure` for {missing}"
+    vacuous = [case_name(*c) for c in CI_CASES if floors[case_name(*c)]["floor"] < 1]
+    assert not vacuous, f"a floor of 0 successes cannot fail: drop {vacuous} from CI_CASES or fix them"
 
 
 @pytest.mark.slow
