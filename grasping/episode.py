@@ -55,6 +55,10 @@ class EpisodeConfig:
     replan_rotation_deg: float = 15.0
     # ... and only while at least this fraction of the first view's object points is visible.
     occluded_fraction: float = 0.5
+    # Views per planning decision (the first plan, each re-plan, the pre-grasp check), and the
+    # rotation weight (m per rad) of the medoid that picks one estimate among them.
+    consensus_views: int = 3
+    consensus_rad_m: float = 0.05
     max_actuation_segments: int = 40
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
@@ -71,6 +75,8 @@ class EpisodeConfig:
     disturb_yaw_open: float = 0.08
 
     def __post_init__(self) -> None:
+        if self.consensus_views < 1:
+            raise ValueError(f"consensus_views must be >= 1. Got {self.consensus_views}.")
         if self.time_budget <= 0 or self.max_plans < 1:
             raise ValueError(f"time_budget must be > 0 and max_plans >= 1. Got {self.time_budget}, {self.max_plans}.")
 
@@ -229,6 +235,24 @@ class _Episode:
         self.last_estimate = west
         return obs, west
 
+    def perceive_consensus(self) -> tuple[Observation, ObjectEstimate]:
+        """`consensus_views` views from where the arm stands, and the medoid of their estimates.
+
+        Flow6D samples its flows from noise, so two views of an unmoved cabinet can disagree by
+        3 cm or, rarely, by a quarter turn; the medoid (the estimate nearest the others in root
+        position plus `consensus_rad_m` metres per radian) is robust to one outlier in three
+        and stays a real estimate (its parts and joints consistent).
+        """
+        views = [self.perceive() for _ in range(self.cfg.consensus_views)]
+        if len(views) == 1:
+            return views[0]
+        T = np.stack([w.T_world_part[0] for _, w in views])
+        d = np.linalg.norm(T[:, None, :3, 3] - T[None, :, :3, 3], axis=-1)
+        rel = np.einsum("iab,jac->ijbc", T[:, :3, :3], T[:, :3, :3])  # R_i^T R_j
+        angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
+        best = int(np.argmin((d + self.cfg.consensus_rad_m * angle).sum(1)))
+        return views[best]
+
     # Main loop --------------------------------------------------------------------------------
 
     def run(self) -> EpisodeResult:
@@ -259,7 +283,7 @@ class _Episode:
         j = self.scene.target_joint
         for attempt in range(self.cfg.max_plans):
             self.info["plans"] = float(attempt + 1)
-            obs, west = self.perceive()
+            obs, west = self.perceive_consensus()
             if j is not None and self.start_state is None:
                 self.start_state = float(west.joint_state[j]) if len(west.joint_state) > j else None
             t = time.perf_counter()
@@ -322,7 +346,7 @@ class _Episode:
             if name == "pregrasp":
                 if self.disturb and not self.disturbed:
                     self._displace()
-                obs, west = self.perceive()
+                obs, west = self.perceive_consensus()
                 why = self._moved(west, plan)
                 if why is not None and obs.num_points < self.cfg.occluded_fraction * self.first_points:
                     # The hand hides much of the object: the re-estimate jumps (4 to 10 cm on
