@@ -52,6 +52,10 @@ class EpisodeConfig:
     # clearance checks (laptop with flow6d: 11/50 at 1 cm, 4/4 at 3 cm on seeds 0-3); a
     # `--disturb` push (pick 3 to 6 cm) still exceeds them.
     replan_translation: float = 0.025
+    # Open tasks: a cabinet's estimate jitters by 2 to 3 cm from view to view with nothing moved
+    # (dishwasher: 3 re-plans in a row, each from a still scene); a grasp that misses the handle
+    # closes on nothing and plans again anyway.
+    replan_translation_open: float = 0.05
     replan_rotation_deg: float = 15.0
     # ... and only while at least this fraction of the first view's object points is visible.
     occluded_fraction: float = 0.5
@@ -313,7 +317,8 @@ class _Episode:
         c = plan.candidate
         T_new = west.T_world_part[c.part] @ plan.T_part_tcp
         dt = float(np.linalg.norm(T_new[:3, 3] - c.T_world_tcp[:3, 3]))
-        if dt > self.cfg.replan_translation:
+        limit = self.cfg.replan_translation_open if self.scene.task == "open" else self.cfg.replan_translation
+        if dt > limit:
             return f"target moved {dt * 100:.1f} cm"
         if not self.scene.spec.symmetric:
             da = float(rotation_angle_deg(T_new[:3, :3], c.T_world_tcp[:3, :3]))

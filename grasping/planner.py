@@ -214,6 +214,12 @@ def lowest_finger_z(T_world_tcp: np.ndarray, width: float) -> float:
     return float(transform_points(T_world_tcp, np.asarray(corners))[:, 2].min())
 
 
+def lowest_hand_z(T_world_tcp: np.ndarray, width: float) -> float:
+    """World z of the lowest point of the open fingers and the whole hand (its face and back)."""
+    back = [[x, y, -HAND_FRONT - 0.09] for x in (-HAND_HALF[0], HAND_HALF[0]) for y in (-HAND_HALF[1], HAND_HALF[1])]
+    return min(lowest_finger_z(T_world_tcp, width), float(transform_points(T_world_tcp, np.asarray(back))[:, 2].min()))
+
+
 def part_points(estimate: ObjectEstimate, points_world: np.ndarray, margin: float = 0.01) -> np.ndarray:
     """(N,) index of the part whose (grown) box each point lies in, nearest box centre on ties; -1 none."""
     N, P = len(points_world), estimate.num_parts
@@ -631,7 +637,12 @@ class GraspPlanner:
         arm, wrist = self.arm_height(path)
         limit = min(self.config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
         limit -= 0.005
-        return bool(arm.min() >= self.config.arm_clearance and wrist.min() >= limit)
+        # The hand itself (20 cm across its closing axis, which stands vertical at a door's bar)
+        # reaches below the wrist line: no lower than the table clearance, or than at the ends.
+        T = self.controller.T_world_tcp_of(np.asarray(path).reshape(-1, 7))
+        hand = np.array([lowest_hand_z(Tk, MAX_WIDTH) for Tk in T])
+        hand_limit = min(self.config.table_clearance, hand[0], hand[-1]) - 0.005
+        return bool(arm.min() >= self.config.arm_clearance and wrist.min() >= limit and hand.min() >= hand_limit)
 
     def posture_cost(self, q: np.ndarray) -> np.ndarray:
         """(..., 7) -> (...): low for relaxed configurations, steep near joint limits.
@@ -704,6 +715,9 @@ class GraspPlanner:
         # would put the staging pose under the handle, towards the table.
         staged = self.category in STAGED and abs(float(c.T_world_tcp[2, 2])) < np.sin(np.radians(15.0))
         T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
+        # An approach from below (a low handle) puts the pre-grasp and staging poses lower still.
+        if min(lowest_hand_z(T_pre, c.width), lowest_hand_z(T_first, c.width)) < cfg.table_clearance:
+            return PlanFailure(Reason.COLLISION, f"{c.label}: the hand would be in the table before the approach")
         res = ctl.solve_ik(T_first, q_seed=q_grasp, num_restarts=0)
         if not res.success[0]:
             return PlanFailure(Reason.IK_FAILURE, f"{c.label}: {'staging' if staged else 'pre-grasp'} pose not reachable")
@@ -729,6 +743,8 @@ class GraspPlanner:
             path, failure = ctl.plan_linear(T_pre, q_start=q)
             if failure is not None:
                 return PlanFailure(failure.reason, f"{c.label} to the pre-grasp: {failure.detail}")
+            if not self._clear(np.concatenate([[q], path])):
+                return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the way to the pre-grasp")
             q = path[-1]
             phases.append(Phase("pregrasp", PhaseKind.LINEAR, T_world_tcp=T_pre))
         path, failure = ctl.plan_linear(c.T_world_tcp, q_start=q)
