@@ -102,6 +102,14 @@ class EpisodeObserver:
     def on_outcome(self, result: EpisodeResult) -> None: ...
 
 
+def medoid_index(T: np.ndarray, rad_m: float) -> int:
+    """Index of the pose nearest all the others: (V, 4, 4) poses, distance = metres + `rad_m` x radians."""
+    d = np.linalg.norm(T[:, None, :3, 3] - T[None, :, :3, 3], axis=-1)
+    rel = np.einsum("iab,jac->ijbc", T[:, :3, :3], T[:, :3, :3])  # R_i^T R_j
+    angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
+    return int(np.argmin((d + rad_m * angle).sum(1)))
+
+
 _IK: PandaIK | None = None
 
 
@@ -248,14 +256,7 @@ class _Episode:
         and stays a real estimate (its parts and joints consistent).
         """
         views = [self.perceive() for _ in range(self.cfg.consensus_views)]
-        if len(views) == 1:
-            return views[0]
-        T = np.stack([w.T_world_part[0] for _, w in views])
-        d = np.linalg.norm(T[:, None, :3, 3] - T[None, :, :3, 3], axis=-1)
-        rel = np.einsum("iab,jac->ijbc", T[:, :3, :3], T[:, :3, :3])  # R_i^T R_j
-        angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
-        best = int(np.argmin((d + self.cfg.consensus_rad_m * angle).sum(1)))
-        return views[best]
+        return views[medoid_index(np.stack([w.T_world_part[0] for _, w in views]), self.cfg.consensus_rad_m)]
 
     # Main loop --------------------------------------------------------------------------------
 

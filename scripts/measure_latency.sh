@@ -2,10 +2,15 @@
 # Batch-1 latency of every shipped checkpoint on its own test data, for the README tables:
 # `flow6d evaluate` on the first 50 test samples (medians over those 50 clouds, batch 1), 2 threads.
 # Run it on an otherwise idle machine. Output: runs/latency/NAME.eval.json (perception.report --latency runs/latency).
+# Usage: scripts/measure_latency.sh [NAME ...]   (checkpoint names, e.g. box can-regression; default: all)
 set -euo pipefail
 mkdir -p runs/latency
-for ckpt in assets/checkpoints/*.pt; do
-  name=$(basename "$ckpt" .pt)
+names=("$@")
+if [ ${#names[@]} -eq 0 ]; then
+  for ckpt in assets/checkpoints/*.pt; do names+=("$(basename "$ckpt" .pt)"); done
+fi
+for name in "${names[@]}"; do
+  ckpt="assets/checkpoints/$name.pt"
   category=${name%-regression}
   flow6d evaluate --checkpoint "$ckpt" --data "data/$category-test" --max-samples 50 --threads 2 \
       --json "runs/latency/$name.eval.json" > /dev/null

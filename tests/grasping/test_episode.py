@@ -175,3 +175,19 @@ def test_disturbed_pick_recovers():
     result = run_episode("box", 1, "oracle", disturb=True)
     assert result.success, result.detail
     assert result.info["plans"] >= 2  # it noticed the move and planned again
+
+
+def test_medoid_rejects_one_outlier_view():
+    """Of three estimates, a quarter-turn or a 30 cm outlier is never the one planned from."""
+    from grasping.episode import medoid_index
+    from sim.geometry import axis_angle_to_matrix, make_transform
+
+    a = make_transform(np.eye(3), np.array([0.30, 0.00, 0.10]))
+    b = make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), 0.02), np.array([0.31, 0.00, 0.10]))
+    flip = make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.pi / 2), np.array([0.30, 0.01, 0.10]))
+    far = make_transform(np.eye(3), np.array([0.60, 0.00, 0.10]))
+    for outlier in (flip, far):
+        for order in ([0, 1, 2], [2, 0, 1], [1, 2, 0]):
+            poses = np.stack([a, b, outlier])[order]
+            assert order[medoid_index(poses, 0.05)] != 2
+    assert medoid_index(a[None], 0.05) == 0
