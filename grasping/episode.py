@@ -64,6 +64,9 @@ class EpisodeConfig:
     consensus_views: int = 3
     consensus_rad_m: float = 0.05
     max_actuation_segments: int = 40
+    # The joint axis the hand turns about while opening: "plan" (the estimate the plan was made
+    # from, with the hand out of view) or "latest" (re-estimated before every segment).
+    actuation_axis: str = "plan"
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
     # Success
@@ -79,6 +82,8 @@ class EpisodeConfig:
     disturb_yaw_open: float = 0.08
 
     def __post_init__(self) -> None:
+        if self.actuation_axis not in ("plan", "latest"):
+            raise ValueError(f"actuation_axis must be 'plan' or 'latest'. Got {self.actuation_axis!r}.")
         if self.consensus_views < 1:
             raise ValueError(f"consensus_views must be >= 1. Got {self.consensus_views}.")
         if self.time_budget <= 0 or self.max_plans < 1:
@@ -452,6 +457,8 @@ class _Episode:
             # lid resting on the fingers follows them; following its re-estimated pose instead
             # made the hand jump between segments.)
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
+            if cfg.actuation_axis == "latest":
+                axis, origin = west.joint_axis[j], west.joint_origin[j]
             T_next = hand_motion(typ, axis, origin, min(step, todo), T_now, plan.follow)
             moved += min(step, todo)
             result = self.ctl.move_linear(T_next)
@@ -465,8 +472,10 @@ class _Episode:
         else:
             failure = (Reason.TIMEOUT, f"joint not at its target after {cfg.max_actuation_segments} segments")
         self.info["joint_held"] = float(scene.world.joint_states()[j])
-        if plan.partial or (failure is not None and failure[0] in (Reason.IK_FAILURE, Reason.UNREACHABLE)):
-            # The arm ran out of reach before the goal: let go and grasp the part where it now is.
+        if plan.partial or (failure is not None and failure[0] in (Reason.IK_FAILURE, Reason.UNREACHABLE, Reason.SLIP)):
+            # The arm ran out of reach before the goal, or the handle slipped out of the fingers
+            # (the hand's arc about the estimated hinge drifts off the door's): let go and grasp
+            # the part where it now is.
             _, west = self.perceive()
             enough = self.planner.sufficient_state(west, j, self.start_state)
             progress = float(west.joint_state[j]) - state0 if state0 is not None else 0.0
