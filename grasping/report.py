@@ -4,7 +4,9 @@
 
 One row per category (in the order of the first file), one column group per file's estimator:
 successes / episodes, rate, Wilson 95 % interval and failures by reason; then the pick and open
-means of each estimator over the categories it ran.
+means of each estimator over the categories it ran. `--update FILE` (repeatable) replaces the
+categories FILE ran in the same estimator's column (a rerun of some categories after a change
+that only they exercise); those cells are marked with a dagger.
 """
 from __future__ import annotations
 
@@ -19,7 +21,20 @@ def _cell(entry: dict[str, Any] | None) -> str:
         return "- | - |"
     lo, hi = entry["ci95"]
     fails = ", ".join(f"{k} {v}" for k, v in sorted(entry["failures"].items())) or "-"
-    return f"{entry['successes']}/{entry['episodes']} ({entry['success_rate']:.0f} %, {lo:.0f} to {hi:.0f}) | {fails} |"
+    mark = " †" if entry.get("updated") else ""
+    return f"{entry['successes']}/{entry['episodes']}{mark} ({entry['success_rate']:.0f} %, {lo:.0f} to {hi:.0f}) | {fails} |"
+
+
+def apply_updates(summaries: list[dict[str, Any]], updates: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each update's categories replace those of the summary with the same estimator (marked `updated`)."""
+    out = [{**s, "per_category": dict(s["per_category"])} for s in summaries]
+    for u in updates:
+        target = next((s for s in out if s["estimator"] == u["estimator"]), None)
+        if target is None:
+            raise SystemExit(f"report: --update for estimator {u['estimator']!r}, which no summary has")
+        for c, entry in u["per_category"].items():
+            target["per_category"][c] = {**entry, "updated": True}
+    return out
 
 
 def table(summaries: list[dict[str, Any]]) -> str:
@@ -45,11 +60,15 @@ def table(summaries: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("summaries", nargs="+", type=Path, help="benchmark JSON files (flow6d benchmark --json)")
+    ap.add_argument("--update", action="append", type=Path, default=[],
+                    help="a benchmark JSON whose categories replace the same estimator's (repeatable)")
     args = ap.parse_args(argv)
-    missing = [str(p) for p in args.summaries if not p.is_file()]
+    missing = [str(p) for p in args.summaries + args.update if not p.is_file()]
     if missing:
         raise SystemExit(f"report: no benchmark JSON at {', '.join(missing)}")
-    print(table([json.loads(p.read_text()) for p in args.summaries]))
+    summaries = apply_updates([json.loads(p.read_text()) for p in args.summaries],
+                              [json.loads(p.read_text()) for p in args.update])
+    print(table(summaries))
 
 
 if __name__ == "__main__":

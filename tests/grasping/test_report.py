@@ -19,3 +19,17 @@ def test_table_puts_estimators_side_by_side_with_task_means():
     drawer = next(r for r in rows if r.startswith("| drawer |"))
     assert drawer.endswith("- | - |")  # oracle did not run the drawer
     assert "| **open mean** | | 100.0 % over 1 |" in table([a, b])
+
+
+def test_update_replaces_the_rerun_categories_of_the_same_estimator():
+    from grasping.report import apply_updates
+
+    base = _summary("flow6d", [("can", "pick", [True, True]), ("drawer", "open", [False, False])])
+    rerun = _summary("flow6d", [("drawer", "open", [True, False])])
+    merged = apply_updates([base], [rerun])
+    text = table(merged)
+    drawer = next(r for r in text.splitlines() if r.startswith("| drawer |"))
+    can = next(r for r in text.splitlines() if r.startswith("| can |"))
+    assert "1/2 † (50 %" in drawer and "†" not in can
+    assert "| **open mean** | | 50.0 % over 1 |" in text
+    assert base["per_category"]["drawer"]["successes"] == 0  # the inputs are left as they were
