@@ -459,8 +459,9 @@ class _Episode:
             T_now = self.ctl.T_world_tcp_of(robot.joint_positions())
             if cfg.actuation_axis == "latest":
                 axis, origin = west.joint_axis[j], west.joint_origin[j]
-            T_next = hand_motion(typ, axis, origin, min(step, todo), T_now, plan.follow)
-            moved += min(step, todo)
+            amount = min(step, todo)
+            T_next = hand_motion(typ, axis, origin, amount, T_now, plan.follow)
+            moved += amount
             result = self.ctl.move_linear(T_next)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:

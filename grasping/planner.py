@@ -204,20 +204,30 @@ def points_between(T_world_tcp: np.ndarray, width: float, points_world: np.ndarr
                       & (p[:, 2] < FINGER_TIP) & (p[:, 2] > -0.0095)))
 
 
-def lowest_finger_z(T_world_tcp: np.ndarray, width: float) -> float:
-    """World z of the lowest corner of the open fingers and the hand's face."""
+def _hand_corners(width: float, back: bool) -> np.ndarray:
+    """(M, 3) TCP-frame corners of the open fingers and the hand's face (and its back if `back`)."""
     xs = (-FINGER_HALF_X, FINGER_HALF_X)
     ys = (-width / 2 - FINGER_THICKNESS, width / 2 + FINGER_THICKNESS)
-    zs = (-FINGER_BACK, FINGER_TIP)
-    corners = [[x, y, z] for x in xs for y in ys for z in zs]
-    corners += [[x, y, -HAND_FRONT] for x in (-HAND_HALF[0], HAND_HALF[0]) for y in (-HAND_HALF[1], HAND_HALF[1])]
-    return float(transform_points(T_world_tcp, np.asarray(corners))[:, 2].min())
+    corners = [[x, y, z] for x in xs for y in ys for z in (-FINGER_BACK, FINGER_TIP)]
+    faces = (-HAND_FRONT, -HAND_FRONT - 0.09) if back else (-HAND_FRONT,)
+    corners += [[x, y, z] for x in (-HAND_HALF[0], HAND_HALF[0]) for y in (-HAND_HALF[1], HAND_HALF[1]) for z in faces]
+    return np.asarray(corners)
 
 
-def lowest_hand_z(T_world_tcp: np.ndarray, width: float) -> float:
-    """World z of the lowest point of the open fingers and the whole hand (its face and back)."""
-    back = [[x, y, -HAND_FRONT - 0.09] for x in (-HAND_HALF[0], HAND_HALF[0]) for y in (-HAND_HALF[1], HAND_HALF[1])]
-    return min(lowest_finger_z(T_world_tcp, width), float(transform_points(T_world_tcp, np.asarray(back))[:, 2].min()))
+def _lowest_z(T_world_tcp: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) poses, (M, 3) TCP-frame corners -> (...) world z of the lowest corner."""
+    return (T_world_tcp[..., 2:3, :3] @ corners.T + T_world_tcp[..., 2:3, 3:]).min(axis=(-2, -1))
+
+
+def lowest_finger_z(T_world_tcp: np.ndarray, width: float) -> float:
+    """World z of the lowest corner of the open fingers and the hand's face."""
+    return float(_lowest_z(np.asarray(T_world_tcp), _hand_corners(width, back=False)))
+
+
+def lowest_hand_z(T_world_tcp: np.ndarray, width: float) -> np.ndarray:
+    """(..., 4, 4) -> (...) world z of the lowest point of the open fingers and the whole hand
+    (its face and back)."""
+    return _lowest_z(np.asarray(T_world_tcp), _hand_corners(width, back=True))
 
 
 def part_points(estimate: ObjectEstimate, points_world: np.ndarray, margin: float = 0.01) -> np.ndarray:
@@ -553,19 +563,16 @@ class GraspPlanner:
         e = estimate.extents[part]
         return self._front_handle_grasp(estimate, points, part, e[2] / 2 - 0.05, "handle")
 
-    def _lid_surface(self, estimate: ObjectEstimate, points: np.ndarray, part: int, y: float
-                     ) -> tuple[float, float] | None:
-        """The lid's observed front edge x and outer-surface z (lid frame) near `y`, or None.
+    @staticmethod
+    def _lid_surface(local: np.ndarray, e: np.ndarray, y: float) -> tuple[float, float] | None:
+        """The lid's observed front edge x and outer-surface z near `y`, or None.
+
+        Args:
+            local: (N, 3) the lid's observed points in its estimated frame. e: (3,) its extents.
 
         The camera sees the lid's outer face (+z) and its front edge; the fingers' place comes from
         them, so a lid estimated a few millimetres off does not put the fingers into the lid.
         """
-        e = estimate.extents[part]
-        owner = part_points(estimate, points, margin=0.01)
-        own = points[owner == part]
-        if len(own) < 10:
-            return None
-        local = transform_points(invert_transform(estimate.T_world_part[part]), own)
         near = local[(np.abs(local[:, 1] - y) < 0.03) & (local[:, 0] > e[0] / 2 - 0.05)]
         if len(near) < 10:
             return None
@@ -585,11 +592,13 @@ class GraspPlanner:
         part = get_category("laptop").joints[joint].child
         R, c, e = self._root(estimate, part)
         cfg = self.config
+        own = points[part_points(estimate, points, margin=0.01) == part]
+        local = transform_points(invert_transform(estimate.T_world_part[part]), own)
         out = []
         k = 0
         for y in (0.0, 0.06, -0.06):
             x, z = e[0] / 2 - 0.012, -e[2] / 2 - FINGER_HALF_X - 0.002
-            seen = self._lid_surface(estimate, points, part, y)
+            seen = self._lid_surface(local, e, y)
             if seen is not None:
                 x, z = seen[0] - 0.012, seen[1] - e[2] - FINGER_HALF_X - 0.002
             # The fingers may slide in obliquely (turned about the lid's normal): the arm reaches
@@ -639,8 +648,7 @@ class GraspPlanner:
         limit -= 0.005
         # The hand itself (20 cm across its closing axis, which stands vertical at a door's bar)
         # reaches below the wrist line: no lower than the table clearance, or than at the ends.
-        T = self.controller.T_world_tcp_of(np.asarray(path).reshape(-1, 7))
-        hand = np.array([lowest_hand_z(Tk, MAX_WIDTH) for Tk in T])
+        hand = lowest_hand_z(self.controller.T_world_tcp_of(np.asarray(path).reshape(-1, 7)), MAX_WIDTH)
         hand_limit = min(self.config.table_clearance, hand[0], hand[-1]) - 0.005
         return bool(arm.min() >= self.config.arm_clearance and wrist.min() >= limit and hand.min() >= hand_limit)
 
@@ -716,7 +724,7 @@ class GraspPlanner:
         staged = self.category in STAGED and abs(float(c.T_world_tcp[2, 2])) < np.sin(np.radians(15.0))
         T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
         # An approach from below (a low handle) puts the pre-grasp and staging poses lower still.
-        if min(lowest_hand_z(T_pre, c.width), lowest_hand_z(T_first, c.width)) < cfg.table_clearance:
+        if lowest_hand_z(np.stack([T_pre, T_first]), c.width).min() < cfg.table_clearance:
             return PlanFailure(Reason.COLLISION, f"{c.label}: the hand would be in the table before the approach")
         res = ctl.solve_ik(T_first, q_seed=q_grasp, num_restarts=0)
         if not res.success[0]:
