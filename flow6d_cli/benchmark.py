@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", choices=ESTIMATORS, default="oracle", help="pose estimator (default: oracle)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
+    p.add_argument("--hypotheses", type=int, default=None, metavar="H",
+                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 5)")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial (default: OUT with .jsonl)")
@@ -45,6 +47,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be at least 1. Got {args.episodes}.")
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
+    if args.hypotheses is not None and args.hypotheses < 1:
+        raise ValueError(f"--hypotheses must be at least 1. Got {args.hypotheses}.")
+    from grasping.episode import EpisodeConfig
+
+    config = EpisodeConfig(hypotheses=args.hypotheses)
     log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(categories) * args.episodes, unit="episode", desc=f"benchmark {args.estimator}") as bar:
@@ -53,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{line['category']} {'ok' if line['success'] else line['reason']}")
 
         summary = benchmark(categories, args.episodes, args.seed, args.estimator, workers=args.workers,
-                            disturb=args.disturb, log_path=log, progress=progress,
+                            disturb=args.disturb, log_path=log, progress=progress, config=config,
                             checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     args.json.write_text(json.dumps(summary, indent=1) + "\n")
     for c, row in summary["per_category"].items():

@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pose estimator (default: oracle, the simulator's ground truth)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
+    p.add_argument("--hypotheses", type=int, default=None, metavar="H",
+                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 5)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: robot, object, camera, estimates, grasps, plan, phases")
@@ -33,7 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from grasping.episode import run_episode
+    from grasping.episode import EpisodeConfig, run_episode
+
+    if args.hypotheses is not None and args.hypotheses < 1:
+        raise ValueError(f"--hypotheses must be at least 1. Got {args.hypotheses}.")
 
     observer = None
     if args.record is not None or args.spawn:
@@ -47,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(str(exc)) from None
     try:
         result = run_episode(args.category, args.seed, args.estimator, disturb=args.disturb, observer=observer,
+                             config=EpisodeConfig(hypotheses=args.hypotheses),
                              checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     finally:
         if observer is not None:

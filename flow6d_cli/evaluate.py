@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", choices=("flow6d", "stage1"), default="flow6d",
                    help="flow6d: both stages; stage1: anchor bin centres only (Flow6D checkpoints)")
     p.add_argument("--top-n", type=int, default=None, help="top-N bins for the residual prior (default: checkpoint's)")
+    p.add_argument("--hypotheses", type=int, default=None, metavar="H",
+                   help="resampled runs pooled per cloud (default: the checkpoint's, 5; 1 = one run, as in the paper)")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N samples only (0: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
     p.add_argument("--plots", type=Path, default=None, help="write error-CDF plots (PNG) to this folder")
@@ -72,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"evaluate {estimator.category} {kind}")
     try:
         result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
-                          seed=args.seed, progress=True)
+                          seed=args.seed, progress=True, hypotheses=args.hypotheses)
         print(format_table(result.report))
         if args.json:
             write_json(result.report, args.json)
@@ -110,5 +112,6 @@ def record_estimates(recorder: RecorderLike, estimator: Flow6DEstimator, data: S
     for i in tqdm(range(count), desc="record", leave=False):
         sample = data[i]
         pose = estimator.estimate(sample["points"], T_world_cam=sample.get("T_world_cam"), top_n=args.top_n,
-                                  stage1_only=kind == "stage1", return_trace=True, seed=args.seed + i)
+                                  stage1_only=kind == "stage1", return_trace=True, seed=args.seed + i,
+                                  hypotheses=args.hypotheses)
         log_estimate(recorder, pose, i, sample=sample, part_names=part_names)

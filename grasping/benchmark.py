@@ -86,7 +86,9 @@ def _estimator_for(category: str) -> Estimator | str:
             if _job["factory"] is not None:
                 cache[category] = _job["factory"](category)
             else:
-                cache[category] = make_estimator(_job["estimator"], category, _job["checkpoint_dir"])
+                config = _job["config"]
+                cache[category] = make_estimator(_job["estimator"], category, _job["checkpoint_dir"],
+                                                 hypotheses=None if config is None else config.hypotheses)
         except (ValueError, FileNotFoundError):
             cache[category] = _job["estimator"] or "oracle"  # run_episode turns it into BAD_INPUT
     return cache[category]
@@ -190,7 +192,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
             for line in lines:
                 f.write(json.dumps({"estimator": estimator, **line}, sort_keys=True) + "\n")
     summary = summarize(lines, categories, estimator)
-    summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories)}
+    summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories),
+                         "hypotheses": None if config is None else config.hypotheses}
     return summary
 
 

@@ -45,6 +45,8 @@ class EpisodeConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     time_budget: float = 60.0  # simulated seconds for the whole episode
+    # Checkpoint estimators: resampled runs pooled per estimate (None: the checkpoint's, 5).
+    hypotheses: int | None = None
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.
     # Re-plan at the pre-grasp only past these: with the hand in view the re-estimate moves by
@@ -179,7 +181,8 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
         get_category(category)
         # A recording observer asks for the estimator's internals (`wants_trace`).
         trace = bool(getattr(observer, "wants_trace", False))
-        est = make_estimator(estimator, category, checkpoint_dir, trace=trace) if isinstance(estimator, str) else estimator
+        est = (make_estimator(estimator, category, checkpoint_dir, trace=trace, hypotheses=cfg.hypotheses)
+               if isinstance(estimator, str) else estimator)
     except (ValueError, FileNotFoundError) as exc:
         return bad(str(exc).splitlines()[0])
     try:

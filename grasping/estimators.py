@@ -112,20 +112,23 @@ class CheckpointEstimator:
         min_points: observations with fewer object points are refused (EstimatorError).
         trace: also return the model's internals (DFM bin distributions per step, CFM residual
             trajectory) for visual debugging; costs a little time, so off unless recording.
+        hypotheses: resampled runs pooled per estimate (None: the checkpoint's; see
+            `Flow6DEstimator.estimate`).
     """
 
-    def __init__(self, model, name: str, min_points: int = 64, trace: bool = False):
+    def __init__(self, model, name: str, min_points: int = 64, trace: bool = False, hypotheses: int | None = None):
         self.model = model
         self.name = name
         self.min_points = int(min_points)
         self.trace = bool(trace)
+        self.hypotheses = hypotheses
 
     def estimate(self, observation: Observation) -> PoseEstimate:
         if observation.num_points < self.min_points:
             raise HiddenObjectError(f"only {observation.num_points} object points visible (need {self.min_points})")
         try:
             return self.model.estimate(observation.points, T_world_cam=observation.T_world_cam,
-                                       return_trace=self.trace)
+                                       return_trace=self.trace, hypotheses=self.hypotheses)
         except ValueError as exc:
             raise EstimatorError(f"{self.name}: {exc}") from None
 
@@ -137,7 +140,7 @@ def checkpoint_path(category: str, estimator: str, checkpoint_dir: str | Path | 
 
 
 def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None = None,
-                   device: str = "cpu", seed: int = 0, trace: bool = False) -> Estimator:
+                   device: str = "cpu", seed: int = 0, trace: bool = False, hypotheses: int | None = None) -> Estimator:
     """The estimator called `name` for `category`.
 
     Raises:
@@ -155,7 +158,7 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
     from perception.estimator import Flow6DEstimator
 
     model = Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed)
-    return CheckpointEstimator(model, name, trace=trace)
+    return CheckpointEstimator(model, name, trace=trace, hypotheses=hypotheses)
 
 
 # The planner's view ---------------------------------------------------------------------------

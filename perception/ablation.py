@@ -54,8 +54,12 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
 
 
 def run(train_dir: str, test_dir: str, out_dir: Path, minutes: float, bins: tuple[int, ...], top_ns: tuple[int, ...],
-        seed: int = 0, max_samples: int = 400, overrides: tuple[str, ...] = (), max_steps: int = 0) -> dict[str, Any]:
-    """Train one model per K (resuming), evaluate every N; returns the JSON-able result."""
+        seed: int = 0, max_samples: int = 400, overrides: tuple[str, ...] = (), max_steps: int = 0,
+        hypotheses: int = 1) -> dict[str, Any]:
+    """Train one model per K (resuming), evaluate every N; returns the JSON-able result.
+
+    `hypotheses` runs are pooled per cloud (default 1: one run, as in the paper's table).
+    """
     from perception.train import train
     from sim.dataset import load
 
@@ -72,13 +76,15 @@ def run(train_dir: str, test_dir: str, out_dir: Path, minutes: float, bins: tupl
         # "--": stage 1 alone (the top bin's centre, no CFM), as in the paper's table.
         for N in (None, *top_ns):
             kind = "stage1" if N is None else "flow6d"
-            r = evaluate(est, test, kind=kind, top_n=N, max_samples=max_samples, latency_samples=0, seed=seed)
+            r = evaluate(est, test, kind=kind, top_n=N, max_samples=max_samples, latency_samples=0, seed=seed,
+                         hypotheses=hypotheses)
             metrics = {c: r.report["metrics"].get(c) for c in COLUMNS}
             if N is None:
                 metrics["gt_in_topn_rot"] = metrics["gt_in_topn_trans"] = None
             rows.append({"num_bins": K, "top_n": N, "metrics": metrics})
             print(markdown_table(rows[-1:]).splitlines()[-1], flush=True)
-    result = {"category": test.category, "minutes_per_model": minutes, "seed": seed, "train": runs, "rows": rows,
+    result = {"category": test.category, "minutes_per_model": minutes, "seed": seed, "hypotheses": hypotheses,
+              "train": runs, "rows": rows,
               "test_samples": min(max_samples, len(test)) if max_samples else len(test)}
     write_json(result, out_dir / "ablation.json")
     return result
@@ -94,13 +100,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--top-n", type=int, nargs="+", default=list(DEFAULT_TOP_N))
     ap.add_argument("--samples", type=int, default=400, help="test samples to score (0: all)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hypotheses", type=int, default=1, help="pooled runs per cloud (default: 1, as in the paper)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="training config override (repeatable)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
         result = run(args.train, args.test, Path(args.out), args.minutes, tuple(args.bins), tuple(args.top_n),
-                     args.seed, args.samples, tuple(args.set))
+                     args.seed, args.samples, tuple(args.set), hypotheses=args.hypotheses)
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"ablation: {e}") from None
     print(markdown_table(result["rows"]))

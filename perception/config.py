@@ -214,6 +214,28 @@ class CFMConfig(_Serializable):
 
 
 @dataclass
+class HypothesisConfig(_Serializable):
+    """Inference only: H resampled runs per cloud, pooled (perception/hypotheses.py, estimator.py).
+
+    The paper runs once per cloud. Each run sees its own random resampling of the cloud to the
+    encoder's point budget and, for Flow6D, its own DFM chain and mixture draw; pooling H runs
+    removes most of that spread (NOTES.md, "Several hypotheses per cloud"). Not used in
+    training; checkpoints written before this existed load with these defaults.
+    """
+
+    num: int = 5
+    # Inlier tolerances around the medoid hypothesis (also the distance units that pick it).
+    rot_tol_deg: float = 10.0
+    trans_tol_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.num < 1:
+            raise ValueError(f"hypotheses.num must be >= 1. Got {self.num}.")
+        _positive("hypotheses.rot_tol_deg", self.rot_tol_deg)
+        _positive("hypotheses.trans_tol_m", self.trans_tol_m)
+
+
+@dataclass
 class JointConfig(_Serializable):
     """Articulated categories: the joint head on the root-canonicalized cloud (see perception/joints.py).
 
@@ -265,6 +287,7 @@ class Flow6DConfig(_Serializable):
     dfm: DFMConfig = field(default_factory=DFMConfig)
     cfm: CFMConfig = field(default_factory=CFMConfig)
     joints: JointConfig = field(default_factory=JointConfig)
+    hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
     cfm_weight: float = 1.0
     size_weight: float = 1.0
     joint_weight: float = 1.0
@@ -300,6 +323,9 @@ class RegressionConfig(_Serializable):
     num_layers: int = 3
     # Articulated categories: the same joint head as Flow6D's, on this model's (observed-cloud) features.
     joints: JointConfig = field(default_factory=JointConfig)
+    # Inference only, as for Flow6D: the baseline is deterministic per resampling, so its
+    # hypotheses differ by the resampled points alone.
+    hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
     rot_weight: float = 1.0
     trans_weight: float = 1.0
     size_weight: float = 1.0

@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -18,9 +19,11 @@ from torch import nn
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig
+from perception.hypotheses import pool_hypotheses
 from perception.processor import check_points, prepare_cloud, to_torch
+from sim.categories import get_category
 
-STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "total")
+STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
 
 
 @dataclass
@@ -56,9 +59,11 @@ class PoseEstimate:
         joint_type: J names ("revolute" | "prismatic"); joint_axis (unit), joint_origin (a point on
             the axis): (B, J, 3) camera frame; joint_state: (B, J) radians or metres, 0 = closed.
             Empty for rigid categories.
-        timings_ms: per-stage wall time for the whole batch: preprocess, encoder, dfm, cfm, joints, total.
+        timings_ms: per-stage wall time for the whole batch: preprocess, encoder, dfm, cfm, joints,
+            pool (pooling the hypotheses), total.
         frame: the working frame ("camera" | "gravity"); R_work_cam: (B, 3, 3); centroid: (B, 3).
         trace: filled when asked for.
+        hypotheses: how many resampled runs were pooled per cloud.
     """
 
     R: np.ndarray
@@ -76,6 +81,7 @@ class PoseEstimate:
     R_work_cam: np.ndarray
     centroid: np.ndarray
     trace: EstimateTrace | None = field(default=None)
+    hypotheses: int = 1
 
     @property
     def batch_size(self) -> int:
@@ -101,6 +107,9 @@ class Flow6DEstimator:
         self.bins: PoseBins | None = getattr(model, "bins", None)
         self.seed = seed
         self.model_type = "flow6d" if self.bins is not None else "regression"
+        # The symmetry hypotheses are compared under: the category's order with everything in
+        # view (a mug counts as asymmetric, since its handle may show).
+        self.symmetry = get_category(self.config.category).symmetry_order(True)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, category: str | None = None,
@@ -119,12 +128,19 @@ class Flow6DEstimator:
 
     def estimate(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None = None,
                  top_n: int | None = None, stage1_only: bool = False, return_trace: bool = False,
-                 seed: int | None = None) -> PoseEstimate:
+                 seed: int | None = None, hypotheses: int | None = None) -> PoseEstimate:
         """Estimate every part's pose (and, for articulated categories, every joint's parameters).
 
         Articulated categories: part 0 is the root from the two-stage pipeline; child parts come
         from the joint head's axis, origin and state composed along the category's kinematic tree
         (perception/joints.py); `timings_ms["joints"]` is that step.
+
+        Several hypotheses per cloud (`hypotheses` > 1): the cloud is resampled to the encoder's
+        point budget that many times, each resampling goes through the model as its own batch row
+        (for Flow6D with its own DFM chain and mixture draw), and the root poses are pooled by
+        `perception.hypotheses.pool_hypotheses` in the camera frame. Child parts and joints are
+        the medoid row's, moved rigidly with the root's pooling correction; bins, top-N, centroid
+        and trace are the medoid row's; extents are the inliers' mean.
 
         Args:
             points: (N, 3) or (B, N, 3) array, or a list of (N_i, 3) arrays; camera frame, metres.
@@ -134,6 +150,8 @@ class Flow6DEstimator:
             stage1_only: return the anchor bin centres (no CFM refinement).
             return_trace: attach the DFM bin distributions and CFM trajectory.
             seed: seed of the resampling and sampler RNGs (default: the estimator's).
+            hypotheses: resampled runs pooled per cloud (default: the checkpoint's
+                `hypotheses.num`; 1 is one run, as in the paper).
         Raises:
             ValueError: empty, too small or non-finite clouds, bad shapes, missing T_world_cam.
         """
@@ -152,10 +170,14 @@ class Flow6DEstimator:
             raise ValueError("this model works in the gravity-aligned frame: pass T_world_cam (camera extrinsics).")
         if top_n is not None and self.bins is not None and not 1 <= top_n <= self.bins.num_bins:
             raise ValueError(f"top_n must be in 1..{self.bins.num_bins}. Got {top_n}.")
+        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
+        if H < 1:
+            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
         seed = self.seed if seed is None else seed
         rng = np.random.default_rng(seed)
+        # Row b * H + h is hypothesis h of cloud b.
         rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng)
-                for i, c in enumerate(clouds)]
+                for i, c in enumerate(clouds) for _ in range(H)]
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         batch = to_torch(batch_np, self.device)
         t_pre = (time.perf_counter() - t0) * 1e3
@@ -163,44 +185,60 @@ class Flow6DEstimator:
         gen = torch.Generator(device=self.device).manual_seed(seed)
         pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
                                   return_trace=return_trace)  # type: ignore[operator]
-        R_wc = batch_np["R_work_cam"]  # (B, 3, 3)
-        c = batch_np["centroid"]  # (B, 3)
-        R_w = pred.R.cpu().numpy()
-        t_w = pred.t.cpu().numpy()
+        t_pool = time.perf_counter()
+        R_wc = batch_np["R_work_cam"]  # (B H, 3, 3)
+        c = batch_np["centroid"]  # (B H, 3)
         R_cw = np.swapaxes(R_wc, -1, -2)[:, None]
-        R = R_cw @ R_w
-        t = (R_cw @ t_w[..., None])[..., 0] + c[:, None]
-        timings = {"preprocess": t_pre, **pred.timings_ms}
+        R = R_cw @ pred.R.cpu().numpy()
+        t = (R_cw @ pred.t.cpu().numpy()[..., None])[..., 0] + c[:, None]
+        extents = pred.extents.cpu().numpy().astype(np.float64)
+        J = self.config.num_joints
+        joint_type: tuple[str, ...] = ()
+        axis, origin, state = np.zeros((B * H, J, 3)), np.zeros((B * H, J, 3)), np.zeros((B * H, J))
+        if pred.joint_axis is not None and pred.joint_origin is not None and pred.joint_state is not None:
+            joint_type = self.model.tree.types  # type: ignore[attr-defined]
+            axis = (R_cw @ pred.joint_axis.cpu().numpy()[..., None])[..., 0]
+            origin = (R_cw @ pred.joint_origin.cpu().numpy()[..., None])[..., 0] + c[:, None]
+            state = pred.joint_state.cpu().numpy()
+        pick = np.arange(B) * H  # each cloud's medoid row
+        if H > 1:
+            pooled = pool_hypotheses(torch.from_numpy(R[:, 0].reshape(B, H, 3, 3)), torch.from_numpy(t[:, 0].reshape(B, H, 3)),
+                                     self.symmetry, math.radians(self.config.hypotheses.rot_tol_deg),
+                                     self.config.hypotheses.trans_tol_m)
+            pick = pick + pooled.medoid.numpy()
+            w = pooled.inliers.numpy().astype(np.float64)
+            extents = (extents.reshape(B, H, *extents.shape[1:]) * w[:, :, None, None]).sum(1) / w.sum(1)[:, None, None]
+            # The rigid correction that takes the medoid row's root to the pooled root, for every part and joint.
+            dR = pooled.R.numpy() @ np.swapaxes(R[pick, 0], -1, -2)  # (B, 3, 3)
+            dt = pooled.t.numpy() - (dR @ t[pick, 0, :, None])[..., 0]
+            R = dR[:, None] @ R[pick]
+            t = (dR[:, None] @ t[pick][..., None])[..., 0] + dt[:, None]
+            axis = (dR[:, None] @ axis[pick][..., None])[..., 0]
+            origin = (dR[:, None] @ origin[pick][..., None])[..., 0] + dt[:, None]
+            state = state[pick]
+        timings = {"preprocess": t_pre, **pred.timings_ms, "pool": (time.perf_counter() - t_pool) * 1e3}
         timings["total"] = (time.perf_counter() - t0) * 1e3
         trace = None
         if return_trace and pred.dfm_trace is not None and self.bins is not None:
             tr = pred.dfm_trace
             trace = EstimateTrace(
                 dfm_times=tr.times.cpu().numpy(),
-                dfm_states=tr.states.transpose(0, 1).cpu().numpy(),
-                dfm_probs=tr.probs.transpose(0, 1).cpu().numpy(),
-                cfm_states=None if pred.cfm_trace is None else pred.cfm_trace.transpose(0, 1).cpu().numpy(),
+                dfm_states=tr.states.transpose(0, 1).cpu().numpy()[pick],
+                dfm_probs=tr.probs.transpose(0, 1).cpu().numpy()[pick],
+                cfm_states=None if pred.cfm_trace is None else pred.cfm_trace.transpose(0, 1).cpu().numpy()[pick],
                 bin_centers=self.bins.all_centers().numpy(),
                 bins=self.bins,
             )
-        J = self.config.num_joints
-        joint_type: tuple[str, ...] = ()
-        axis, origin, state = np.zeros((B, J, 3)), np.zeros((B, J, 3)), np.zeros((B, J))
-        if pred.joint_axis is not None and pred.joint_origin is not None and pred.joint_state is not None:
-            tree = self.model.tree  # type: ignore[attr-defined]
-            joint_type = tree.types
-            axis = (R_cw @ pred.joint_axis.cpu().numpy()[..., None])[..., 0]
-            origin = (R_cw @ pred.joint_origin.cpu().numpy()[..., None])[..., 0] + c[:, None]
-            state = pred.joint_state.cpu().numpy()
 
-        def _np(x: torch.Tensor | None) -> np.ndarray | None:
-            return None if x is None else x.cpu().numpy()
+        def _rows(x: torch.Tensor | None) -> np.ndarray | None:
+            return None if x is None else x.cpu().numpy()[pick]
 
         return PoseEstimate(
-            R=R, t=t, extents=pred.extents.cpu().numpy().astype(np.float64),
-            top_bins=_np(pred.top_idx), top_probs=_np(pred.top_p), anchor_bins=_np(pred.bins),
+            R=R, t=t, extents=extents,
+            top_bins=_rows(pred.top_idx), top_probs=_rows(pred.top_p), anchor_bins=_rows(pred.bins),
             joint_type=joint_type, joint_axis=axis, joint_origin=origin, joint_state=state,
-            timings_ms=timings, frame=self.frame, R_work_cam=R_wc, centroid=c, trace=trace,
+            timings_ms=timings, frame=self.frame, R_work_cam=R_wc[pick], centroid=c[pick], trace=trace,
+            hypotheses=H,
         )
 
 

@@ -75,12 +75,13 @@ def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping
 
 def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], kind: str = "flow6d",
              top_n: int | None = None, batch_size: int = 64, latency_samples: int = 50, max_samples: int = 0,
-             seed: int = 0, progress: bool = False) -> EvaluationResult:
+             seed: int = 0, progress: bool = False, hypotheses: int | None = None) -> EvaluationResult:
     """Run `estimator` over `samples` (dicts in the dataset format) and score it.
 
     Args:
         kind: "flow6d" (both stages), "stage1" (anchor bin centres only), or "regression"
             (must match a regression checkpoint).
+        hypotheses: Flow6D runs pooled per cloud (default: the checkpoint's; see `Flow6DEstimator.estimate`).
     """
     if kind not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {ESTIMATORS}. Got {kind!r}.")
@@ -102,7 +103,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         chunk = [samples[i] for i in range(b0, min(M, b0 + batch_size))]
         Tw = np.stack([np.asarray(s["T_world_cam"]) for s in chunk]) if "T_world_cam" in chunk[0] else None
         pose = estimator.estimate([np.asarray(s["points"]) for s in chunk], T_world_cam=Tw, top_n=top_n,
-                                  stage1_only=stage1, seed=seed + b0)
+                                  stage1_only=stage1, seed=seed + b0, hypotheses=hypotheses)
         T_gt = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64) for s in chunk])
         sym = np.array([symmetry_order(str(s["category"]), bool(s.get("handle_visible", True))) for s in chunk])
         rot_e.append(rotation_errors_deg(pose.R[:, 0], T_gt[:, 0, :3, :3], sym))
@@ -125,7 +126,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
     for i in range(min(latency_samples, M)):
         s = samples[i]
         p = estimator.estimate(np.asarray(s["points"]), T_world_cam=s.get("T_world_cam"), top_n=top_n,
-                               stage1_only=stage1, seed=seed + i)
+                               stage1_only=stage1, seed=seed + i, hypotheses=hypotheses)
         for k in STAGES:
             lat[k].append(p.timings_ms.get(k, 0.0))
     latency = {k: float(np.median(v)) if v else None for k, v in lat.items()}
@@ -155,6 +156,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         "category": estimator.category,
         "num_samples": int(M),
         "estimator": kind,
+        "hypotheses": int(hypotheses or estimator.config.hypotheses.num),
         "metrics": metrics,
         "parts": parts,
         "joints": joints,
@@ -221,7 +223,8 @@ def format_table(report: Mapping[str, Any]) -> str:
         return "-" if v is None else fmt.format(v)
 
     lines = [
-        f"{report['category']}  {report['estimator']}  n={report['num_samples']}",
+        f"{report['category']}  {report['estimator']}  n={report['num_samples']}"
+        + (f"  hypotheses={report['hypotheses']}" if report.get("hypotheses") else ""),
         f"  rot err  mean {f(m['rot_err_deg_mean'])} deg  median {f(m['rot_err_deg_median'])} deg   "
         f"trans err mean {f(m['trans_err_cm_mean'], '{:.2f}')} cm   size err {f(m['size_err_cm_mean'], '{:.2f}')} cm",
         f"  5deg2cm {f(m['acc_5deg2cm'])}%  5deg5cm {f(m['acc_5deg5cm'])}%  10deg2cm {f(m['acc_10deg2cm'])}%  "

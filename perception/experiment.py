@@ -139,6 +139,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-samples", type=int, default=300)
+    ap.add_argument("--hypotheses", type=int, default=1,
+                    help="pooled runs per cloud in the evaluation (default: 1, as the tables in NOTES.md)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--frame-stats", action="store_true")
     ap.add_argument("--joints-given-true-root", metavar="CKPT", default=None,
@@ -179,7 +181,8 @@ def main(argv: list[str] | None = None) -> None:
     kinds = ("flow6d", "stage1") if args.model == "flow6d" else ("regression",)
     reports = {}
     for kind in kinds:
-        r = evaluate(est, test, kind=kind, max_samples=args.eval_samples, latency_samples=30, seed=args.seed)
+        r = evaluate(est, test, kind=kind, max_samples=args.eval_samples, latency_samples=30, seed=args.seed,
+                     hypotheses=args.hypotheses)
         print(format_table(r.report))
         reports[kind] = r.report
     reports["train"] = {"steps": res.steps, "elapsed_s": res.elapsed_s, "s_per_step": res.s_per_step, "overrides": args.set}

@@ -1,10 +1,10 @@
 """README tables from the shipped checkpoints and their evaluation JSONs (no hand copying).
 
-    python -m perception.report [--names can can-regression mug ...] [--runs runs]
+    python -m perception.report [--names can can-regression mug ...] [--runs runs] [--tag .h1]
 
 For each name, reads `assets/checkpoints/NAME.pt` (training steps and time from its stats) and
-`RUNS/NAME.eval.json` (written by `scripts/train_shipped.sh`, i.e. `flow6d evaluate` on the
-400-sample test set), and prints one markdown table for the rigid checkpoints and one for the
+`RUNS/NAME{TAG}.eval.json` (written by `scripts/train_shipped.sh` or `scripts/evaluate_shipped.sh`,
+i.e. `flow6d evaluate` on a test set), and prints one markdown table for the rigid checkpoints and one for the
 articulated ones (per-part rotation / normalized translation errors, per-joint state errors).
 """
 from __future__ import annotations
@@ -16,9 +16,9 @@ from typing import Any
 
 from assets import CHECKPOINT_DIR
 
-RIGID_HEAD = ("| checkpoint | estimator | train steps (batch 128) | train minutes | rot median (deg) | trans mean (cm) "
+RIGID_HEAD = ("| checkpoint | estimator | H | train steps (batch 128) | train minutes | rot median (deg) | trans mean (cm) "
               "| 5deg2cm | 5deg5cm | 10deg2cm | 10deg5cm | size err (cm) | latency batch 1 (ms) |")
-ARTIC_HEAD = ("| checkpoint | estimator | train steps | train minutes | per-part rot mean (deg) "
+ARTIC_HEAD = ("| checkpoint | estimator | H | train steps | train minutes | per-part rot mean (deg) "
               "| per-part trans mean (normalized) | joint state error | latency batch 1 (ms) |")
 
 
@@ -33,14 +33,15 @@ def _fmt(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def rows(names: list[str], runs: Path, latency: Path | None = None) -> tuple[list[str], list[str]]:
+def rows(names: list[str], runs: Path, latency: Path | None = None, tag: str = "") -> tuple[list[str], list[str]]:
     """(rigid rows, articulated rows) for the names that have both a checkpoint and an eval JSON.
 
+    H is the number of pooled hypotheses the evaluation used (reports older than that option: 1).
     Latency comes from `latency/NAME.eval.json` where that exists (`scripts/measure_latency.sh`,
     run on an idle machine), else from the accuracy evaluation's own report."""
     rigid, artic = [], []
     for name in names:
-        path = runs / f"{name}.eval.json"
+        path = runs / f"{name}{tag}.eval.json"
         if not (CHECKPOINT_DIR / f"{name}.pt").is_file() or not path.is_file():
             continue
         rep, stats = json.loads(path.read_text()), train_stats(name)
@@ -48,7 +49,7 @@ def rows(names: list[str], runs: Path, latency: Path | None = None) -> tuple[lis
         lat_rep = json.loads(lat_path.read_text()) if lat_path is not None and lat_path.is_file() else rep
         m, lat = rep["metrics"], lat_rep.get("latency_ms", {}).get("total")
         steps, minutes = stats.get("steps"), (stats.get("elapsed_s") or 0) / 60
-        head = f"| {name}.pt | {rep['estimator']} | {steps} | {minutes:.0f} |"
+        head = f"| {name}.pt | {rep['estimator']} | {rep.get('hypotheses') or 1} | {steps} | {minutes:.0f} |"
         if len(rep.get("parts", [])) > 1:
             parts_rot = ", ".join(_fmt(p["rot_err_deg_mean"]) for p in rep["parts"])
             parts_tr = ", ".join(_fmt(p["trans_err_norm_mean"], 3) for p in rep["parts"])
@@ -61,11 +62,11 @@ def rows(names: list[str], runs: Path, latency: Path | None = None) -> tuple[lis
     return rigid, artic
 
 
-def rigid_means(names: list[str], runs: Path) -> dict[str, dict[str, float]]:
+def rigid_means(names: list[str], runs: Path, tag: str = "") -> dict[str, dict[str, float]]:
     """Per estimator, the mean over rigid categories of 10deg5cm and 5deg2cm (percent), and the count."""
     acc: dict[str, list[tuple[float, float]]] = {}
     for name in names:
-        path = runs / f"{name}.eval.json"
+        path = runs / f"{name}{tag}.eval.json"
         if not (CHECKPOINT_DIR / f"{name}.pt").is_file() or not path.is_file():
             continue
         rep = json.loads(path.read_text())
@@ -80,14 +81,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
     ap.add_argument("--runs", type=Path, default=Path("runs"), help="folder of NAME.eval.json files")
     ap.add_argument("--latency", type=Path, default=None, help="folder of latency-only NAME.eval.json files (scripts/measure_latency.sh)")
+    ap.add_argument("--tag", default="", help="read NAME{TAG}.eval.json, e.g. .h1 (see scripts/evaluate_shipped.sh)")
     args = ap.parse_args(argv)
     names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
-    rigid, artic = rows(names, args.runs, args.latency)
+    rigid, artic = rows(names, args.runs, args.latency, args.tag)
     sep = lambda head: "|" + "---|" * (head.count("|") - 1)  # noqa: E731
     for head, body in ((RIGID_HEAD, rigid), (ARTIC_HEAD, artic)):
         if body:
             print("\n".join([head, sep(head), *body]), end="\n\n")
-    for est, m in rigid_means(names, args.runs).items():
+    for est, m in rigid_means(names, args.runs, args.tag).items():
         print(f"{est}: mean over {m['categories']} rigid categories: 10deg5cm {m['acc_10deg5cm']:.1f} %, "
               f"5deg2cm {m['acc_5deg2cm']:.1f} %")
 

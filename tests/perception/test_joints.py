@@ -157,11 +157,13 @@ def test_joint_loss_is_zero_at_the_truth(laptop_samples):
     assert loss.item() < 1e-4 and info["j_pose"] < 1e-4
 
 
-def test_estimator_returns_parts_and_joints(laptop_ckpt, laptop_samples):
+@pytest.mark.parametrize("hypotheses", [1, 3])
+def test_estimator_returns_parts_and_joints(laptop_ckpt, laptop_samples, hypotheses):
     est = Flow6DEstimator.from_checkpoint(laptop_ckpt, category="laptop")
     pts = np.stack([s["points"] for s in laptop_samples[:3]])
     Tw = np.stack([s["T_world_cam"] for s in laptop_samples[:3]])
-    out = est.estimate(pts, T_world_cam=Tw)
+    # pooled (3): the lid and the hinge must move with the pooled root, or the check below fails
+    out = est.estimate(pts, T_world_cam=Tw, hypotheses=hypotheses)
     assert out.R.shape == (3, 2, 3, 3) and out.t.shape == (3, 2, 3) and out.extents.shape == (3, 2, 3)
     assert out.joint_type == ("revolute",) and out.joint_axis.shape == (3, 1, 3) and out.joint_state.shape == (3, 1)
     np.testing.assert_allclose(np.linalg.norm(out.joint_axis, axis=-1), 1.0, atol=1e-6)

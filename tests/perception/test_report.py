@@ -16,6 +16,6 @@ def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
     rigid, artic = rows(["can", "nonexistent-checkpoint", "missing"], tmp_path)
     steps = train_stats("can")["steps"]
     assert len(rigid) == 1 and not artic  # no checkpoint, no row
-    assert rigid[0].startswith(f"| can.pt | flow6d | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
+    assert rigid[0].startswith(f"| can.pt | flow6d | 1 | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
     means = rigid_means(["can", "nonexistent-checkpoint"], tmp_path)
     assert means == {"flow6d": {"acc_10deg5cm": 100.0, "acc_5deg2cm": 99.5, "categories": 1}}
