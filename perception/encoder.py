@@ -44,6 +44,19 @@ class PointMLP(nn.Module):
         return x.reshape(shape + (self.out_dim,))
 
 
+def max_pool(x: Tensor, dim: int) -> Tensor:
+    """Max over `dim`; the same values whichever way, computed the fastest way for the mode.
+
+    Training: `max(dim).values`, whose backward scatters to one index (`amax`'s backward builds
+    an equality mask over the whole (B, S, k, C) tensor: 2x slower fwd + bwd at batch 128).
+    Inference: `amax`, which skips the indices (5x faster at batch 128, 15x at batch 5, one
+    thread; NOTES.md, "Latency").
+    """
+    if torch.is_grad_enabled() and x.requires_grad:
+        return x.max(dim=dim).values
+    return x.amax(dim=dim)
+
+
 class PointNet2Encoder(nn.Module):
     """Two set-abstraction levels and a global one, max-pooled to one feature per cloud."""
 
@@ -67,13 +80,11 @@ class PointNet2Encoder(nn.Module):
         p = points * self.cfg.point_scale
         c1 = gather(p, idx1)  # (B, S1, 3)
         local1 = gather(p, nbr1) - c1.unsqueeze(2)  # (B, S1, k1, 3)
-        # max(dim).values, not amax: same value, but its backward scatters to one index instead of
-        # building an equality mask over the whole (B, S, k, C) tensor (NOTES.md: training speed).
-        f1 = self.sa1(local1).max(dim=2).values  # (B, S1, C1)
+        f1 = max_pool(self.sa1(local1), 2)  # (B, S1, C1)
         c2 = gather(c1, idx2)  # (B, S2, 3)
         local2 = gather(c1, nbr2) - c2.unsqueeze(2)  # (B, S2, k2, 3)
-        f2 = self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)).max(dim=2).values  # (B, S2, C2)
-        return self.glob(torch.cat([c2, f2], dim=-1)).max(dim=1).values  # (B, Cg)
+        f2 = max_pool(self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)), 2)  # (B, S2, C2)
+        return max_pool(self.glob(torch.cat([c2, f2], dim=-1)), 1)  # (B, Cg)
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequential:

@@ -23,3 +23,18 @@ def test_sa1_norm_switches_batchnorm_in_the_first_level_only():
     bn = lambda m: sum(isinstance(x, torch.nn.BatchNorm1d) for x in m.modules())  # noqa: E731
     assert bn(with_norm.sa1) == len(with_norm.cfg.sa1_mlp) and bn(without.sa1) == 0
     assert bn(with_norm.sa2) == bn(without.sa2) == len(without.cfg.sa2_mlp)
+
+
+def test_inference_pooling_equals_training_pooling(samples):
+    # amax without gradients, max(dim).values with them: the same features either way
+    cfg = tiny_encoder()
+    batch = to_torch(prepare_dataset(samples[:4], "gravity", cfg))
+    enc = PointNet2Encoder(cfg).eval()
+    args = [batch[k] for k in ("points", "idx1", "nbr1", "idx2", "nbr2")]
+    with_grad = enc(*args)
+    assert with_grad.requires_grad
+    with torch.no_grad():
+        without = enc(*args)
+    assert torch.equal(with_grad.detach(), without)
+    g = torch.autograd.grad(with_grad.sum(), next(enc.parameters()))[0]
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
