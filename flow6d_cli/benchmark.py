@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
-                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 5)")
+                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial (default: OUT with .jsonl)")

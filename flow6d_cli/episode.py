@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
-                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 5)")
+                   help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: robot, object, camera, estimates, grasps, plan, phases")

@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="flow6d: both stages; stage1: anchor bin centres only (Flow6D checkpoints)")
     p.add_argument("--top-n", type=int, default=None, help="top-N bins for the residual prior (default: checkpoint's)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
-                   help="resampled runs pooled per cloud (default: the checkpoint's, 5; 1 = one run, as in the paper)")
+                   help="resampled runs pooled per cloud (default: the checkpoint's, 3; 1 = one run, as in the paper)")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N samples only (0: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
     p.add_argument("--plots", type=Path, default=None, help="write error-CDF plots (PNG) to this folder")

@@ -45,7 +45,7 @@ class EpisodeConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     time_budget: float = 60.0  # simulated seconds for the whole episode
-    # Checkpoint estimators: resampled runs pooled per estimate (None: the checkpoint's, 5).
+    # Checkpoint estimators: resampled runs pooled per estimate (None: the checkpoint's, 3).
     hypotheses: int | None = None
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.

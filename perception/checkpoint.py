@@ -132,3 +132,42 @@ def load(path: str | os.PathLike, category: str | None = None, device: str | tor
     except Exception as e:  # unpickling refused or corrupt file
         raise ValueError(f"{path} cannot be read as a Flow6D checkpoint: {type(e).__name__}: {str(e).splitlines()[0]}") from None
     return build_from_dict(ckpt, str(path), category, device)
+
+
+def set_hypotheses(path: str | os.PathLike, num: int) -> None:
+    """Rewrite how many pooled hypotheses a checkpoint runs by default (inference only: the
+    weights, bins and training stats are untouched; see `config.HypothesisConfig`).
+
+    Raises:
+        FileNotFoundError, ValueError: as `load`, or an invalid count.
+    """
+    from perception.config import HypothesisConfig
+
+    load(path)  # refuses anything that is not a readable checkpoint of this format
+    ckpt = torch.load(Path(path), map_location="cpu", weights_only=True)
+    hyp = {**ckpt["config"].get("hypotheses", {}), "num": int(num)}
+    HypothesisConfig.from_dict(hyp)
+    ckpt["config"] = {**ckpt["config"], "hypotheses": hyp}
+    atomic_torch_save(ckpt, path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """`python -m perception.checkpoint set-hypotheses N CKPT [CKPT ...]`."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Edit a checkpoint's inference settings.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("set-hypotheses", help="default pooled hypotheses per cloud (flow6d evaluate --hypotheses)")
+    p.add_argument("num", type=int)
+    p.add_argument("checkpoints", nargs="+", type=Path)
+    args = ap.parse_args(argv)
+    try:
+        for path in args.checkpoints:
+            set_hypotheses(path, args.num)
+            print(f"{path}: hypotheses.num = {args.num}")
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"checkpoint: {e}") from None
+
+
+if __name__ == "__main__":
+    main()

@@ -218,12 +218,15 @@ class HypothesisConfig(_Serializable):
     """Inference only: H resampled runs per cloud, pooled (perception/hypotheses.py, estimator.py).
 
     The paper runs once per cloud. Each run sees its own random resampling of the cloud to the
-    encoder's point budget and, for Flow6D, its own DFM chain and mixture draw; pooling H runs
-    removes most of that spread (NOTES.md, "Several hypotheses per cloud"). Not used in
-    training; checkpoints written before this existed load with these defaults.
+    encoder's point budget (a random subset; for a cloud already at the budget a random order,
+    which moves the farthest-point-sampling start and so the whole grouping) and, for Flow6D, its
+    own DFM chain and mixture draw; pooling H runs removes most of that spread (NOTES.md,
+    "Several hypotheses per cloud"). 3 keeps the rigid and articulated latencies inside their
+    25 and 30 ms targets; 5 is a little more accurate and slower. Not used in training;
+    checkpoints written before this existed load with these defaults.
     """
 
-    num: int = 5
+    num: int = 3
     # Inlier tolerances around the medoid hypothesis (also the distance units that pick it).
     rot_tol_deg: float = 10.0
     trans_tol_m: float = 0.02

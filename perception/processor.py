@@ -58,17 +58,17 @@ def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray
 
 
 def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
-    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (unsorted).
+    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (nearest first).
 
-    Squared distances one coordinate at a time, not `query @ ref.T`: a BLAS product this small
-    wakes OpenBLAS's spinning threads (up to 20 ms a call on a busy 2-core machine), and a
-    (S, M, 3) broadcast costs a large temporary; this is about 2 ms for 128 x 2048.
+    Exact distances (`torch.cdist` without its matrix-product shortcut, which rounds differently
+    and would let a near tie flip under a rotation of the cloud) and `topk`: 0.47 ms for
+    128 x 1024 against 1.4 ms for the numpy version it replaced (a coordinate-wise distance
+    matrix and `argpartition`), with the same neighbour sets (NOTES.md, "Latency").
     """
-    d2 = np.zeros((len(query), len(ref)), dtype=np.result_type(query, ref))
-    for axis in range(3):
-        diff = query[:, None, axis] - ref[None, :, axis]
-        d2 += diff * diff
-    return np.argpartition(d2, k - 1, axis=1)[:, :k]
+    q = torch.from_numpy(np.ascontiguousarray(query))
+    r = torch.from_numpy(np.ascontiguousarray(ref, dtype=query.dtype))
+    d = torch.cdist(q, r, compute_mode="donot_use_mm_for_euclid_dist")
+    return d.topk(k, dim=-1, largest=False).indices.numpy()
 
 
 @dataclass

@@ -76,14 +76,41 @@ def rigid_means(names: list[str], runs: Path, tag: str = "") -> dict[str, dict[s
                   "categories": len(v)} for est, v in acc.items()}
 
 
+def compare_rows(names: list[str], runs: Path, tags: list[str]) -> list[str]:
+    """One row per checkpoint: 5deg2cm, mean rotation / translation error under each tag's evaluation.
+
+    For the pooled-hypotheses table: tags such as .h1 .h3 .h5 (`scripts/evaluate_shipped.sh -H`);
+    rigid categories only, and only names with a report for every tag.
+    """
+    out = []
+    for name in names:
+        paths = [runs / f"{name}{tag}.eval.json" for tag in tags]
+        if not all(p.is_file() for p in paths):
+            continue
+        reps = [json.loads(p.read_text()) for p in paths]
+        if len(reps[0].get("parts", [])) > 1:
+            continue
+        cols = [" / ".join(_fmt(r["metrics"][k], d) for r in reps)
+                for k, d in (("acc_5deg2cm", 1), ("rot_err_deg_mean", 2), ("trans_err_cm_mean", 2))]
+        out.append(f"| {name}.pt | {reps[0]['estimator']} | " + " | ".join(cols) + " |")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
     ap.add_argument("--runs", type=Path, default=Path("runs"), help="folder of NAME.eval.json files")
     ap.add_argument("--latency", type=Path, default=None, help="folder of latency-only NAME.eval.json files (scripts/measure_latency.sh)")
     ap.add_argument("--tag", default="", help="read NAME{TAG}.eval.json, e.g. .h1 (see scripts/evaluate_shipped.sh)")
+    ap.add_argument("--compare", nargs="+", default=None, metavar="TAG",
+                    help="instead: one rigid table comparing these tags side by side, e.g. .h1 .h3 .h5")
     args = ap.parse_args(argv)
     names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+    if args.compare:
+        label = " / ".join(t.lstrip(".") or "default" for t in args.compare)
+        head = f"| checkpoint | estimator | 5deg2cm ({label}) | rot mean, deg ({label}) | trans mean, cm ({label}) |"
+        print("\n".join([head, "|---|---|---|---|---|", *compare_rows(names, args.runs, args.compare)]))
+        return
     rigid, artic = rows(names, args.runs, args.latency, args.tag)
     sep = lambda head: "|" + "---|" * (head.count("|") - 1)  # noqa: E731
     for head, body in ((RIGID_HEAD, rigid), (ARTIC_HEAD, artic)):

@@ -161,3 +161,23 @@ def test_checkpoint_written_before_sa1_norm_loads_with_batchnorm(trained_ckpt, t
     has_bn = lambda m: any(isinstance(x, torch.nn.BatchNorm1d) for x in m.encoder.sa1.modules())  # noqa: E731
     assert loaded.config.encoder.sa1_norm is True and has_bn(loaded.model)
     assert not has_bn(current.model)
+
+
+def test_set_hypotheses_rewrites_only_the_inference_count(trained_ckpt, samples, tmp_path):
+    import shutil
+
+    path = tmp_path / "edited.pt"
+    shutil.copy(trained_ckpt, path)
+    ckpt_io.set_hypotheses(path, 2)
+    before, after = ckpt_io.load(trained_ckpt), ckpt_io.load(path)
+    assert after.config.hypotheses.num == 2 and before.config.hypotheses.num != 2
+    for (k, a), b in zip(before.model.state_dict().items(), after.model.state_dict().values()):
+        assert torch.equal(a, b), k
+    s = samples[0]
+    a = Flow6DEstimator(before.model).estimate(s["points"], T_world_cam=s["T_world_cam"], seed=1, hypotheses=2)
+    b = Flow6DEstimator(after.model).estimate(s["points"], T_world_cam=s["T_world_cam"], seed=1)
+    np.testing.assert_array_equal(a.R, b.R)
+    with pytest.raises(ValueError, match="hypotheses.num must be >= 1"):
+        ckpt_io.set_hypotheses(path, 0)
+    with pytest.raises(FileNotFoundError):
+        ckpt_io.set_hypotheses(tmp_path / "missing.pt", 3)

@@ -19,3 +19,17 @@ def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
     assert rigid[0].startswith(f"| can.pt | flow6d | 1 | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
     means = rigid_means(["can", "nonexistent-checkpoint"], tmp_path)
     assert means == {"flow6d": {"acc_10deg5cm": 100.0, "acc_5deg2cm": 99.5, "categories": 1}}
+
+
+def test_compare_rows_put_the_tags_side_by_side(tmp_path):
+    import json
+
+    from perception.report import compare_rows
+
+    for tag, acc in ((".h1", 91.5), (".h3", 96.25)):
+        rep = {"estimator": "flow6d", "hypotheses": int(tag[2:]),
+               "metrics": {"acc_5deg2cm": acc, "rot_err_deg_mean": 2.0, "trans_err_cm_mean": 0.5}}
+        (tmp_path / f"can{tag}.eval.json").write_text(json.dumps(rep))
+    rows = compare_rows(["can", "missing"], tmp_path, [".h1", ".h3"])
+    assert rows == ["| can.pt | flow6d | 91.5 / 96.2 | 2.00 / 2.00 | 0.50 / 0.50 |"]
+    assert compare_rows(["can"], tmp_path, [".h1", ".h5"]) == []  # a tag without its report: no row
