@@ -16,7 +16,7 @@ DFM_LOSSES: tuple[str, ...] = ("gkl", "ce", "gkl+ce")
 ANCHOR_SOURCES: tuple[str, ...] = ("model", "noise")
 TOPN_SOURCES: tuple[str, ...] = ("final", "first", "mean")
 SYMMETRIC_TARGETS: tuple[str, ...] = ("hypothesis", "anchor")
-CFM_OUTPUTS: tuple[str, ...] = ("velocity", "endpoint")
+CFM_OUTPUTS: tuple[str, ...] = ("velocity", "endpoint", "endpoint-offset")
 MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
 
 C = TypeVar("C")
@@ -197,6 +197,10 @@ class CFMConfig(_Serializable):
     # path's velocity; the loss is the endpoint's squared error) or "velocity" (the paper: regress
     # u_t = z1 - (1 - sigma_min) z0). Same path, ODE and sampler either way; on the mug at equal
     # steps endpoint reached 5deg2cm 87.3 % against 58.7 % (NOTES.md).
+    # "endpoint-offset": the same endpoint, output as an offset from the current state
+    # (z1_hat = z_t + network), so that a good start is kept unless the cloud says otherwise
+    # (stage 2 re-estimated the translation instead of refining it); on the mug at equal steps it
+    # measured worse (5deg2cm 90.8 vs 96.2 %, NOTES.md), so it is opt-in.
     predict: str = "endpoint"
 
     def __post_init__(self) -> None:

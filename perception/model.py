@@ -158,7 +158,13 @@ class Flow6D(nn.Module):
     def _velocity(self, g: Tensor, z: Tensor, t: Tensor) -> Tensor:
         """The CFM velocity field at (z, t) on canonical-cloud features g: (B, 6)."""
         out = self.velocity(g, z, t)
-        return self.ot_path.velocity_from_endpoint(out, z, t) if self.config.cfm.predict == "endpoint" else out
+        if self.config.cfm.predict == "velocity":
+            return out
+        return self.ot_path.velocity_from_endpoint(self._endpoint(out, z), z, t)
+
+    def _endpoint(self, out: Tensor, z: Tensor) -> Tensor:
+        """The network's endpoint estimate z1_hat (B, 6) from its output at state z (endpoint outputs)."""
+        return out + z if self.config.cfm.predict == "endpoint-offset" else out
 
     def symmetric_target(self, R_gt: Tensor, R_a: Tensor, T_a: Tensor, z0: Tensor, order: Tensor) -> Tensor:
         """The member of each true rotation's symmetry family the flow should reach: (B, 3, 3).
@@ -239,7 +245,10 @@ class Flow6D(nn.Module):
                 z1c = z1.float().clamp(-50, 50)
                 z_t, u = self.ot_path.sample(z0.float(), z1c, tc)
                 out = self.velocity(g, z_t, tc)
-                l_cfm = cfm_loss(out, z1c if c.cfm.predict == "endpoint" else u).mean()
+                if c.cfm.predict == "velocity":
+                    l_cfm = cfm_loss(out, u).mean()
+                else:
+                    l_cfm = cfm_loss(self._endpoint(out, z_t), z1c).mean()
                 loss = loss + c.cfm_weight * l_cfm
                 info["cfm"] = l_cfm.item()
             size = self._size(g)

@@ -181,3 +181,26 @@ def test_set_hypotheses_rewrites_only_the_inference_count(trained_ckpt, samples,
         ckpt_io.set_hypotheses(path, 0)
     with pytest.raises(FileNotFoundError):
         ckpt_io.set_hypotheses(tmp_path / "missing.pt", 3)
+
+
+@pytest.mark.parametrize("predict", ["endpoint", "endpoint-offset"])
+def test_endpoint_outputs_and_what_a_silent_network_does(samples, predict):
+    from perception.bins import PoseBins
+
+    cfg = tiny_flow6d()
+    cfg.cfm.predict = predict
+    data = prepare_dataset(samples[:8], cfg.frame, cfg.encoder)
+    model = Flow6D(cfg, PoseBins.from_translations(cfg.num_bins, torch.from_numpy(np.asarray(data["t"])[:, 0])))
+    last = model.velocity.net[-1]
+    torch.nn.init.zeros_(last.weight)
+    torch.nn.init.zeros_(last.bias)
+    g = torch.randn(4, model.encoder.out_dim)
+    z = torch.randn(4, 6)
+    t = torch.full((4,), 0.3)
+    v = model._velocity(g, z, t)
+    a = 1 - cfg.cfm.sigma_min
+    # a network that outputs 0 aims at the origin (endpoint) or stays where it is (offset)
+    expected = (-a * z) / (1 - a * 0.3) if predict == "endpoint" else (1 - a) * z / (1 - a * 0.3)
+    torch.testing.assert_close(v, expected)
+    loss, info = model.compute_loss(to_torch(data))
+    assert torch.isfinite(loss) and info["cfm"] >= 0
