@@ -47,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be at least 1. Got {args.episodes}.")
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
-    if args.hypotheses is not None and args.hypotheses < 1:
-        raise ValueError(f"--hypotheses must be at least 1. Got {args.hypotheses}.")
     from grasping.episode import EpisodeConfig
 
     config = EpisodeConfig(hypotheses=args.hypotheses)

@@ -37,8 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from grasping.episode import EpisodeConfig, run_episode
 
-    if args.hypotheses is not None and args.hypotheses < 1:
-        raise ValueError(f"--hypotheses must be at least 1. Got {args.hypotheses}.")
+    config = EpisodeConfig(hypotheses=args.hypotheses)  # refuses a bad count before any recording opens
 
     observer = None
     if args.record is not None or args.spawn:
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(str(exc)) from None
     try:
         result = run_episode(args.category, args.seed, args.estimator, disturb=args.disturb, observer=observer,
-                             config=EpisodeConfig(hypotheses=args.hypotheses),
+                             config=config,
                              checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     finally:
         if observer is not None:

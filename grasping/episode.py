@@ -84,6 +84,8 @@ class EpisodeConfig:
     disturb_yaw_open: float = 0.08
 
     def __post_init__(self) -> None:
+        if self.hypotheses is not None and self.hypotheses < 1:
+            raise ValueError(f"hypotheses must be >= 1. Got {self.hypotheses}.")
         if self.actuation_axis not in ("plan", "latest"):
             raise ValueError(f"actuation_axis must be 'plan' or 'latest'. Got {self.actuation_axis!r}.")
         if self.consensus_views < 1:

@@ -117,6 +117,16 @@ def build_from_dict(ckpt: dict[str, Any], source: str = "checkpoint", category: 
     return LoadedModel(model, model_type, config, bins, ckpt["category"], ckpt.get("train_stats", {}))
 
 
+def _read(path: Path) -> Any:
+    """A checkpoint file's contents, unpickled without executing code (FileNotFoundError, ValueError)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # unpickling refused or corrupt file
+        raise ValueError(f"{path} cannot be read as a Flow6D checkpoint: {type(e).__name__}: {str(e).splitlines()[0]}") from None
+
+
 def load(path: str | os.PathLike, category: str | None = None, device: str | torch.device = "cpu") -> LoadedModel:
     """Read a checkpoint without executing pickled code and rebuild its model (in eval mode).
 
@@ -125,13 +135,7 @@ def load(path: str | os.PathLike, category: str | None = None, device: str | tor
         ValueError: not a Flow6D checkpoint, another format version, or another category.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # unpickling refused or corrupt file
-        raise ValueError(f"{path} cannot be read as a Flow6D checkpoint: {type(e).__name__}: {str(e).splitlines()[0]}") from None
-    return build_from_dict(ckpt, str(path), category, device)
+    return build_from_dict(_read(path), str(path), category, device)
 
 
 def set_hypotheses(path: str | os.PathLike, num: int) -> None:
@@ -141,13 +145,10 @@ def set_hypotheses(path: str | os.PathLike, num: int) -> None:
     Raises:
         FileNotFoundError, ValueError: as `load`, or an invalid count.
     """
-    from perception.config import HypothesisConfig
-
-    load(path)  # refuses anything that is not a readable checkpoint of this format
-    ckpt = torch.load(Path(path), map_location="cpu", weights_only=True)
-    hyp = {**ckpt["config"].get("hypotheses", {}), "num": int(num)}
-    HypothesisConfig.from_dict(hyp)
-    ckpt["config"] = {**ckpt["config"], "hypotheses": hyp}
+    ckpt = _read(Path(path))
+    if isinstance(ckpt, dict) and isinstance(ckpt.get("config"), dict):
+        ckpt["config"] = {**ckpt["config"], "hypotheses": {**ckpt["config"].get("hypotheses", {}), "num": int(num)}}
+    build_from_dict(ckpt, str(path))  # refuses another format, and validates the edited config
     atomic_torch_save(ckpt, path)
 
 

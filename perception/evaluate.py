@@ -156,7 +156,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         "category": estimator.category,
         "num_samples": int(M),
         "estimator": kind,
-        "hypotheses": int(hypotheses or estimator.config.hypotheses.num),
+        "hypotheses": int(pose.hypotheses),
         "metrics": metrics,
         "parts": parts,
         "joints": joints,
