@@ -32,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config field, e.g. --set flow6d.dfm.loss=ce (repeatable)")
+    p.add_argument("--init-from", type=Path, default=None, metavar="CKPT",
+                   help="fine-tune: start from this checkpoint's weights and model config (same category, "
+                        "model and training data); --set then changes what differs, e.g. the loss")
     p.add_argument("--debug", action="store_true", help="train 3 steps only (smoke test)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -48,7 +51,15 @@ def run(args: argparse.Namespace) -> int:
         data_dir=str(args.data), out=str(args.out), model=args.model, minutes=args.minutes,
         max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed, device=args.device,
         num_threads=args.threads, debug=args.debug, progress=not args.no_progress,
+        init_from=str(args.init_from or ""),
     ).to_dict()
+    if args.init_from is not None:
+        from perception.checkpoint import load
+
+        src = load(args.init_from, category=args.category)
+        if src.model_type != args.model:
+            raise ValueError(f"--init-from {args.init_from} is a {src.model_type} checkpoint, not {args.model}")
+        base[args.model] = src.config.to_dict()
     for model in ("flow6d", "regression"):
         base[model]["category"] = args.category
         base[model]["num_parts"] = spec.num_parts

@@ -72,6 +72,7 @@ def save(path: str | os.PathLike, model: nn.Module, train_stats: dict[str, Any] 
 # implicitly used; `upgrade_config` fills them in so those checkpoints keep loading unchanged.
 LEGACY_ENCODER_DEFAULTS: dict[str, Any] = {"sa1_norm": True}
 LEGACY_CFM_DEFAULTS: dict[str, Any] = {"symmetric_target": "anchor", "predict": "velocity"}
+LEGACY_DFM_DEFAULTS: dict[str, Any] = {"mse_form": "mean"}
 
 
 def upgrade_config(config: dict[str, Any]) -> dict[str, Any]:
@@ -81,6 +82,8 @@ def upgrade_config(config: dict[str, Any]) -> dict[str, Any]:
         config["encoder"] = {**LEGACY_ENCODER_DEFAULTS, **config["encoder"]}
     if "cfm" in config:
         config["cfm"] = {**LEGACY_CFM_DEFAULTS, **config["cfm"]}
+    if "dfm" in config:
+        config["dfm"] = {**LEGACY_DFM_DEFAULTS, **config["dfm"]}
     return config
 
 

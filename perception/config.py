@@ -15,6 +15,7 @@ from perception.frames import FRAMES
 DFM_LOSSES: tuple[str, ...] = ("gkl", "ce", "gkl+ce")
 ANCHOR_SOURCES: tuple[str, ...] = ("model", "noise")
 TOPN_SOURCES: tuple[str, ...] = ("final", "first", "mean")
+MSE_FORMS: tuple[str, ...] = ("mean", "expected")
 SYMMETRIC_TARGETS: tuple[str, ...] = ("hypothesis", "anchor")
 CFM_OUTPUTS: tuple[str, ...] = ("velocity", "endpoint", "endpoint-offset")
 MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
@@ -134,6 +135,13 @@ class DFMConfig(_Serializable):
     # indices, whose squared error reaches ~K^2 / 4 and dominates the gradient early on; the
     # short runs in NOTES.md did not show the normalized form to be better, so it is opt-in.
     mse_normalize: bool = False
+    # "mean": the paper's squared error of the expected index, (E_p[k] - k*)^2. It only sees the
+    # posterior's mean, so mass on a far bin is as good as mass near the truth if it moves the mean
+    # the right way: trained posteriors grow "lever" modes at the ends of the translation range
+    # (NOTES.md). "expected" (default, measured better there): the expected squared error
+    # E_p[(k - k*)^2] = the paper's term plus the posterior's variance, which charges far mass by
+    # its squared distance. Checkpoints that predate the field were trained with "mean".
+    mse_form: str = "expected"
     # Training times are drawn from U[0, 1 - t_eps]: the KL's jump weight diverges at t = 1.
     t_eps: float = 1e-3
     # Euler step of the sampler (paper: 0.1, i.e. 10 network evaluations).
@@ -146,6 +154,7 @@ class DFMConfig(_Serializable):
     def __post_init__(self) -> None:
         _choice("dfm.loss", self.loss, DFM_LOSSES)
         _choice("dfm.topn_from", self.topn_from, TOPN_SOURCES)
+        _choice("dfm.mse_form", self.mse_form, MSE_FORMS)
         for name in ("hidden", "num_layers", "bin_embedding", "time_embedding", "kappa_power", "step_size"):
             _positive(f"dfm.{name}", getattr(self, name))
         if not 0 < self.t_eps < 1:
@@ -380,6 +389,9 @@ class TrainConfig(_Serializable):
     log_every: int = 10
     # Use at most this many training samples (0 = all).
     max_samples: int = 0
+    # Start from this checkpoint's weights instead of a fresh model (fine-tuning, e.g. with another
+    # loss). Its model must be the one this config builds: same category, sizes and bins.
+    init_from: str = ""
     debug: bool = False
     progress: bool = True
 

@@ -71,16 +71,26 @@ def posterior_cross_entropy(logits: Tensor, x_1: Tensor) -> Tensor:
     return F.cross_entropy(logits.transpose(1, 2), x_1, reduction="none")
 
 
-def expected_index_mse(logits: Tensor, x_1: Tensor, normalize: bool = False) -> Tensor:
-    """(B, d, K), (B, d) -> (B, d) squared error of sum_k p_k k against the true index.
+def expected_index_mse(logits: Tensor, x_1: Tensor, normalize: bool = False, form: str = "mean") -> Tensor:
+    """(B, d, K), (B, d) -> (B, d) squared index error of the posterior against the true index.
 
+    form "mean" (the paper's): (sum_k p_k k - k*)^2, the squared error of the expected index.
+    form "expected": sum_k p_k (k - k*)^2, the expected squared error; it equals the "mean" form
+    plus the posterior's variance, so mass far from the truth costs its squared distance even
+    when it leaves the mean where it should be.
     In bins (the paper's letter), or with `normalize` in units of the index range (k / (K - 1)).
     """
     K = logits.shape[-1]
     k = torch.arange(K, device=logits.device, dtype=logits.dtype)
-    expected = (logits.softmax(-1) * k).sum(-1)
-    err = expected - x_1.to(logits.dtype)
-    return (err / (K - 1)) ** 2 if normalize else err**2
+    p = logits.softmax(-1)
+    x = x_1.to(logits.dtype)
+    if form == "mean":
+        err2 = ((p * k).sum(-1) - x) ** 2
+    elif form == "expected":
+        err2 = (p * (k - x.unsqueeze(-1)) ** 2).sum(-1)
+    else:
+        raise ValueError(f"form must be 'mean' or 'expected'. Got {form!r}.")
+    return err2 / (K - 1) ** 2 if normalize else err2
 
 
 @dataclass

@@ -5,6 +5,7 @@
     python -m perception.experiment --train DIR --frame-stats      # pitch / tilt per frame
     python -m perception.experiment --train DIR --test DIR --joints-given-true-root CKPT   # articulated
     python -m perception.experiment --train DIR --test DIR --cfm-given-true-bins CKPT      # stage 2 alone
+    python -m perception.experiment --train DIR --test DIR --range-end-stats CKPT          # stage-1 "lever" modes
 
 Writes `<out>.eval.json` (flow6d and stage1 reports, or the regression report) and prints tables.
 """
@@ -128,6 +129,41 @@ def cfm_given_true_bins(checkpoint: str, data_dir: str, max_samples: int = 200, 
     return out
 
 
+def range_end_stats(checkpoint: str, data_dir: str, max_samples: int = 400, seed: int = 0,
+                    batch_size: int = 100) -> dict[str, Any]:
+    """Stage-1 "lever" diagnostic: how often the anchor bin, and how much of the top-N probability,
+    falls in the bins beyond the training translations' range.
+
+    A translation bin range is the training [min, max] widened by `bins.trans_margin` of the span on
+    each side, so floor(K m / (1 + 2 m)) bins at each end (5 at K = 60, m = 0.1) hold no training
+    sample at all: mass there is the network's, not the data's. Per translation dimension (tx, ty,
+    tz), in percent of the clouds (one run each, seeds as `evaluate`).
+    """
+    from sim.dataset import load
+
+    est = Flow6DEstimator.from_checkpoint(checkpoint)
+    if est.bins is None:
+        raise ValueError(f"{checkpoint} is a regression checkpoint; the diagnostic needs a Flow6D one.")
+    K, m = est.config.num_bins, est.config.bins.trans_margin
+    n_end = int(np.floor(K * m / (1 + 2 * m)))
+    ends = np.r_[np.arange(n_end), np.arange(K - n_end, K)]
+    ds = load(data_dir)
+    n = min(max_samples, len(ds))
+    anchor_hits, end_mass = [], []
+    for b0 in range(0, n, batch_size):
+        chunk = [ds[i] for i in range(b0, min(n, b0 + batch_size))]
+        pose = est.estimate([np.asarray(s["points"]) for s in chunk], T_world_cam=np.stack([s["T_world_cam"] for s in chunk]),
+                            seed=seed + b0, hypotheses=1)
+        assert pose.anchor_bins is not None and pose.top_bins is not None and pose.top_probs is not None
+        anchor_hits.append(np.isin(pose.anchor_bins[:, 3:], ends))
+        end_mass.append((pose.top_probs[:, 3:] * np.isin(pose.top_bins[:, 3:], ends)).sum(-1))
+    hits, mass = np.concatenate(anchor_hits), np.concatenate(end_mass)
+    return {"checkpoint": str(checkpoint), "num_samples": int(n), "end_bins_per_side": n_end,
+            "anchor_in_end_bins_pct": dict(zip(("tx", "ty", "tz"), (100 * hits.mean(0)).round(2).tolist())),
+            "any_anchor_in_end_bins_pct": float(round(100 * hits.any(-1).mean(), 2)),
+            "topn_prob_in_end_bins_mean": dict(zip(("tx", "ty", "tz"), mass.astype(np.float64).mean(0).round(4).tolist()))}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", required=True)
@@ -147,6 +183,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="articulated diagnostic: evaluate CKPT's joint head on --test with the true root pose")
     ap.add_argument("--cfm-given-true-bins", metavar="CKPT", default=None,
                     help="stage-2 diagnostic: CKPT's CFM on --test with a perfect stage 1 (true bins)")
+    ap.add_argument("--range-end-stats", metavar="CKPT", default=None,
+                    help="stage-1 diagnostic: share of CKPT's anchors on --test in the translation bins beyond the training range")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -155,6 +193,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.cfm_given_true_bins:
         print(json.dumps(cfm_given_true_bins(args.cfm_given_true_bins, args.test, args.eval_samples, args.seed), indent=2))
+        return
+    if args.range_end_stats:
+        print(json.dumps(range_end_stats(args.range_end_stats, args.test, args.eval_samples, args.seed), indent=2))
         return
     if args.joints_given_true_root:
         print(json.dumps(joints_given_true_root(args.joints_given_true_root, args.test, args.eval_samples, args.seed), indent=2))

@@ -45,6 +45,11 @@ def summarize(rot_deg: np.ndarray, trans_cm: np.ndarray, size_cm: np.ndarray | N
         "rot_err_deg_mean": float(rot.mean()),
         "rot_err_deg_median": float(np.median(rot)),
         "trans_err_cm_mean": float(tr.mean()),
+        # The tail: how far the worst estimates sit from the accuracy thresholds.
+        "rot_err_deg_p99": float(np.percentile(rot, 99)),
+        "rot_err_deg_max": float(rot.max()),
+        "trans_err_cm_p99": float(np.percentile(tr, 99)),
+        "trans_err_cm_max": float(tr.max()),
     }
     for deg, cm in THRESHOLDS:
         out[f"acc_{deg}deg{cm}cm"] = float(100.0 * np.mean((rot <= deg) & (tr <= cm)))

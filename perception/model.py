@@ -203,7 +203,7 @@ class Flow6D(nn.Module):
         logits = self.dfm(feat, x_t, t)
         gkl = generalized_kl(logits, x1, x_t, t, self.schedule).mean()
         ce = posterior_cross_entropy(logits, x1).mean()
-        mse = expected_index_mse(logits, x1, c.dfm.mse_normalize).mean()
+        mse = expected_index_mse(logits, x1, c.dfm.mse_normalize, c.dfm.mse_form).mean()
         loss_dfm = c.dfm.mse_weight * mse
         if "gkl" in c.dfm.loss:
             loss_dfm = loss_dfm + c.dfm.kl_weight * gkl

@@ -1,6 +1,8 @@
 """README tables from the shipped checkpoints and their evaluation JSONs (no hand copying).
 
     python -m perception.report [--names can can-regression mug ...] [--runs runs] [--tag .h1]
+    python -m perception.report --compare .h1 .h3 .h5      # 5deg2cm and mean errors side by side
+    python -m perception.report --tails --tag .test2k      # 99th-percentile and max errors
 
 For each name, reads `assets/checkpoints/NAME.pt` (training steps and time from its stats) and
 `RUNS/NAME{TAG}.eval.json` (written by `scripts/train_shipped.sh` or `scripts/evaluate_shipped.sh`,
@@ -96,6 +98,28 @@ def compare_rows(names: list[str], runs: Path, tags: list[str]) -> list[str]:
     return out
 
 
+def tail_rows(names: list[str], runs: Path, tag: str = "") -> list[str]:
+    """One row per rigid checkpoint: samples, 5deg2cm, and the error tails (99th percentile, max).
+
+    Shows how far the worst estimates sit from the 5 deg / 2 cm thresholds, i.e. whether a test set
+    can still rank two estimators at that accuracy or both are at its ceiling with room to spare.
+    """
+    out = []
+    for name in names:
+        path = runs / f"{name}{tag}.eval.json"
+        if not path.is_file():
+            continue
+        rep = json.loads(path.read_text())
+        m = rep["metrics"]
+        if len(rep.get("parts", [])) > 1 or "rot_err_deg_max" not in m:
+            continue
+        tails = " | ".join(f"{_fmt(m[a], d)} / {_fmt(m[b], d)}" for a, b, d in (
+            ("rot_err_deg_p99", "rot_err_deg_max", 2), ("trans_err_cm_p99", "trans_err_cm_max", 2)))
+        out.append(f"| {name}.pt | {rep['estimator']} | {rep.get('hypotheses') or 1} | {rep['num_samples']} "
+                   f"| {_fmt(m['acc_5deg2cm'])} | {tails} |")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
@@ -104,8 +128,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--tag", default="", help="read NAME{TAG}.eval.json, e.g. .h1 (see scripts/evaluate_shipped.sh)")
     ap.add_argument("--compare", nargs="+", default=None, metavar="TAG",
                     help="instead: one rigid table comparing these tags side by side, e.g. .h1 .h3 .h5")
+    ap.add_argument("--tails", action="store_true",
+                    help="instead: the rigid error tails (99th percentile, max) of the --tag reports")
     args = ap.parse_args(argv)
     names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+    if args.tails:
+        head = ("| checkpoint | estimator | H | test samples | 5deg2cm | rot err p99 / max (deg) "
+                "| trans err p99 / max (cm) |")
+        print("\n".join([head, "|---|---|---|---|---|---|---|", *tail_rows(names, args.runs, args.tag)]))
+        return
     if args.compare:
         label = " / ".join(t.lstrip(".") or "default" for t in args.compare)
         head = f"| checkpoint | estimator | 5deg2cm ({label}) | rot mean, deg ({label}) | trans mean, cm ({label}) |"

@@ -53,7 +53,10 @@ _RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "devic
 
 
 def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in _RESUMABLE}
+    """What must not change on resume: everything but the budget and machinery, and only the
+    config of the model being trained (the other one's defaults may move on meanwhile)."""
+    unused = "regression" if d.get("model") == "flow6d" else "flow6d"
+    return {k: v for k, v in d.items() if k not in _RESUMABLE and k != unused}
 
 
 def cosine_lr(progress: float, lr: float, min_factor: float) -> float:
@@ -78,6 +81,29 @@ def build_model(config: TrainConfig, data: Mapping[str, np.ndarray]) -> nn.Modul
             raise ValueError(f"the training data has no joint targets; is it {mc.category!r} data?")
         head.set_priors(data)
     return model
+
+
+def init_weights(model: nn.Module, path: str) -> dict[str, Any]:
+    """Copy a checkpoint's weights (and buffers: bins' priors, joint priors) into `model`, which was
+    built from this run's config; returns the source's training stats.
+
+    Raises:
+        ValueError: another category or model type, other layer sizes, or other bins.
+    """
+    src = ckpt_io.load(path)
+    if type(src.model) is not type(model) or src.model.config.category != model.config.category:  # type: ignore[union-attr]
+        raise ValueError(f"--init-from {path}: a {src.model.config.category} {type(src.model).__name__} "  # type: ignore[union-attr]
+                         f"cannot start a {model.config.category} {type(model).__name__} run.")  # type: ignore[union-attr]
+    bins_src, bins_new = getattr(src.model, "bins", None), getattr(model, "bins", None)
+    if bins_src is not None and bins_new is not None and bins_src.to_dict() != bins_new.to_dict():
+        raise ValueError(f"--init-from {path}: its bins differ from the ones this run's data gives "
+                         "(another training set?).")
+    theirs, ours = src.model.state_dict(), model.state_dict()
+    bad = sorted(k for k in set(theirs) | set(ours) if k not in theirs or k not in ours or theirs[k].shape != ours[k].shape)
+    if bad:
+        raise ValueError(f"--init-from {path}: its layers do not match this run's config ({', '.join(bad[:4])}).")
+    model.load_state_dict(theirs)
+    return dict(src.train_stats)
 
 
 def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:
@@ -118,7 +144,13 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     data = prepare_dataset([samples[i] for i in range(n)], mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
     prep_s = time.perf_counter() - t_prep
 
-    model = build_model(config, data).to(device)
+    model = build_model(config, data)
+    init_stats: dict[str, Any] = {}
+    if config.init_from and not state_path.is_file():
+        src_stats = init_weights(model, config.init_from)
+        init_stats = {"init_from": config.init_from, "init_steps": src_stats.get("steps"),
+                      "init_elapsed_s": src_stats.get("elapsed_s")}
+    model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     step, elapsed = 0, 0.0
@@ -135,6 +167,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         opt.load_state_dict(state["optimizer"])
         step, elapsed = int(state["step"]), float(state["elapsed_s"])
         prev_s_per_step = state["model"].get("train_stats", {}).get("s_per_step")
+        init_stats = {k: v for k, v in state["model"].get("train_stats", {}).items() if k.startswith("init_")}
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["numpy_rng"]
     model.train()
@@ -166,7 +199,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     def save_all() -> None:
         stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "seed": config.seed,
                  "data_dir": str(config.data_dir), "s_per_step": s_per_step(),
-                 "batch_size": B, "prep_s": prep_s, "last": info}
+                 "batch_size": B, "prep_s": prep_s, "last": info, **init_stats}
         ckpt_io.save(ckpt_path, model, stats)
         ckpt_io.atomic_torch_save({
             "train_config": config.to_dict(), "model": ckpt_io.checkpoint_dict(model, stats),

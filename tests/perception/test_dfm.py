@@ -51,6 +51,29 @@ def test_ce_and_mse_terms():
     torch.testing.assert_close(expected_index_mse(flat, x1), (x1.float() - (K - 1) / 2) ** 2)
 
 
+def test_expected_form_charges_far_mass_that_the_paper_form_ignores():
+    """A "lever": mass on a far bin that puts the mean exactly on the truth. The paper's squared
+    error of the expected index is 0 there; the expected squared error is the paper's term plus
+    the variance, so it is not."""
+    K = 60
+    x1 = torch.tensor([[20]])
+    p = torch.zeros(1, 1, K, dtype=torch.float64)
+    p[0, 0, 0], p[0, 0, 25] = 0.2, 0.8  # mean 0.8 * 25 = 20 = the true index
+    logits = p.clamp_min(1e-300).log()
+    assert expected_index_mse(logits, x1).item() < 1e-12
+    var = 0.2 * 20**2 + 0.8 * 5**2
+    assert abs(expected_index_mse(logits, x1, form="expected").item() - var) < 1e-9
+    # In general: expected form = mean form + variance of the index under p.
+    logits = torch.randn(B, D, K, dtype=torch.float64)
+    x1 = torch.randint(0, K, (B, D))
+    q = logits.softmax(-1)
+    k = torch.arange(K, dtype=torch.float64)
+    var = (q * k**2).sum(-1) - (q * k).sum(-1) ** 2
+    torch.testing.assert_close(expected_index_mse(logits, x1, form="expected"), expected_index_mse(logits, x1) + var)
+    torch.testing.assert_close(expected_index_mse(logits, x1, normalize=True, form="expected"),
+                               expected_index_mse(logits, x1, form="expected") / (K - 1) ** 2)
+
+
 def exact_posterior(q: torch.Tensor, schedule: PolynomialSchedule):
     """The true x1-posterior of the uniform-source mixture path for a data distribution q (D, K)."""
     K = q.shape[-1]

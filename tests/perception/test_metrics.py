@@ -15,8 +15,11 @@ def test_errors_and_accuracies_hand_made():
     m = summarize(rot, tr, np.zeros(4))
     assert m["acc_5deg2cm"] == 25.0 and m["acc_5deg5cm"] == 50.0 and m["acc_10deg2cm"] == 50.0 and m["acc_10deg5cm"] == 75.0
     assert abs(m["rot_err_deg_median"] - 1.5) < 1e-9 and m["gt_in_topn_rot"] is None
+    assert m["rot_err_deg_max"] == 8.0 and m["trans_err_cm_max"] == 6.0
+    assert abs(m["rot_err_deg_p99"] - (3 + 0.97 * 5)) < 1e-9  # linear interpolation between the two largest
     assert set(m) == {"rot_err_deg_mean", "rot_err_deg_median", "trans_err_cm_mean", "acc_5deg2cm", "acc_5deg5cm",
-                      "acc_10deg2cm", "acc_10deg5cm", "gt_in_topn_rot", "gt_in_topn_trans", "size_err_cm_mean"}
+                      "acc_10deg2cm", "acc_10deg5cm", "gt_in_topn_rot", "gt_in_topn_trans", "size_err_cm_mean",
+                      "rot_err_deg_p99", "rot_err_deg_max", "trans_err_cm_p99", "trans_err_cm_max"}
 
 
 def test_size_and_topn():

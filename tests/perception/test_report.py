@@ -33,3 +33,15 @@ def test_compare_rows_put_the_tags_side_by_side(tmp_path):
     rows = compare_rows(["can", "missing"], tmp_path, [".h1", ".h3"])
     assert rows == ["| can.pt | flow6d | 91.5 / 96.2 | 2.00 / 2.00 | 0.50 / 0.50 |"]
     assert compare_rows(["can"], tmp_path, [".h1", ".h5"]) == []  # a tag without its report: no row
+
+
+def test_tail_rows_show_the_worst_errors_and_skip_reports_without_them(tmp_path):
+    from perception.report import tail_rows
+
+    m = {"acc_5deg2cm": 100.0, "rot_err_deg_p99": 0.25, "rot_err_deg_max": 0.5, "trans_err_cm_p99": 0.75, "trans_err_cm_max": 1.125}
+    (tmp_path / "can.test2k.eval.json").write_text(json.dumps({"estimator": "flow6d", "hypotheses": 3, "num_samples": 2000,
+                                                               "metrics": m}))
+    (tmp_path / "box.test2k.eval.json").write_text(json.dumps({"estimator": "flow6d", "num_samples": 400,
+                                                               "metrics": {"acc_5deg2cm": 99.0}}))  # an older report
+    assert tail_rows(["can", "box", "missing"], tmp_path, ".test2k") == [
+        "| can.pt | flow6d | 3 | 2000 | 100.0 | 0.25 / 0.50 | 0.75 / 1.12 |"]

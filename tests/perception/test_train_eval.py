@@ -38,3 +38,44 @@ def test_evaluate_report_format(samples, trained_ckpt, tmp_path):
     assert "5deg2cm" in format_table(rep)
     s1 = evaluate(est, samples[:4], kind="stage1", batch_size=4, latency_samples=1)
     assert s1.report["estimator"] == "stage1"
+
+
+def test_init_from_copies_the_weights_and_refuses_another_model(samples, trained_ckpt, tmp_path):
+    import pytest
+    import torch
+
+    from perception import checkpoint as ckpt_io
+    from perception.train import init_weights
+
+    out = tmp_path / "ft" / "mug.pt"
+    cfg = tiny_train(out, max_steps=1, init_from=str(trained_ckpt))
+    cfg.flow6d.dfm.mse_form = "expected"  # a fine-tune with another loss
+    train(cfg, samples=samples)
+    tuned, src = ckpt_io.load(out), ckpt_io.load(trained_ckpt)
+    assert tuned.config.dfm.mse_form == "expected" and tuned.train_stats["init_from"] == str(trained_ckpt)
+    assert tuned.train_stats["init_steps"] == src.train_stats["steps"] == 2
+    # One Adam step (lr 5e-4) away from the source's parameters, not a fresh initialization.
+    a, b = dict(tuned.model.named_parameters()), src.model.state_dict()
+    assert max((a[k] - b[k]).abs().max().item() for k in a) < 2e-3
+    fresh = ckpt_io.load(out).model
+    for prm in fresh.parameters():
+        torch.nn.init.zeros_(prm)
+    init_weights(fresh, str(trained_ckpt))
+    assert all(torch.equal(fresh.state_dict()[k], b[k]) for k in b)
+    other = tiny_train(tmp_path / "reg.pt", model="regression", max_steps=1, init_from=str(trained_ckpt))
+    with pytest.raises(ValueError, match="cannot start"):
+        train(other, samples=samples)
+
+
+def test_resume_compares_only_the_trained_models_config(samples, tmp_path):
+    import pytest
+
+    out = tmp_path / "reg" / "mug-regression.pt"
+    train(tiny_train(out, model="regression", max_steps=2), samples=samples)
+    later = tiny_train(out, model="regression", max_steps=3)
+    later.flow6d.dfm.mse_form = "mean"  # the unused Flow6D config's defaults moved on: still the same run
+    assert train(later, samples=samples).steps == 3
+    changed = tiny_train(out, model="regression", max_steps=4)
+    changed.regression.hidden = 32  # the trained model's own config: another run
+    with pytest.raises(ValueError, match="another configuration"):
+        train(changed, samples=samples)
