@@ -35,6 +35,14 @@ def _fmt(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def _budget(stats: dict[str, Any]) -> str:
+    """"steps | minutes" cells; a fine-tuned checkpoint shows its source's share first ("686 + 563")."""
+    steps, minutes = stats.get("steps"), (stats.get("elapsed_s") or 0) / 60
+    if stats.get("init_steps") is None:
+        return f"{steps} | {minutes:.0f}"
+    return f"{stats['init_steps']} + {steps} | {(stats.get('init_elapsed_s') or 0) / 60:.0f} + {minutes:.0f}"
+
+
 def rows(names: list[str], runs: Path, latency: Path | None = None, tag: str = "") -> tuple[list[str], list[str]]:
     """(rigid rows, articulated rows) for the names that have both a checkpoint and an eval JSON.
 
@@ -50,8 +58,7 @@ def rows(names: list[str], runs: Path, latency: Path | None = None, tag: str = "
         lat_path = latency / f"{name}.eval.json" if latency is not None else None
         lat_rep = json.loads(lat_path.read_text()) if lat_path is not None and lat_path.is_file() else rep
         m, lat = rep["metrics"], lat_rep.get("latency_ms", {}).get("total")
-        steps, minutes = stats.get("steps"), (stats.get("elapsed_s") or 0) / 60
-        head = f"| {name}.pt | {rep['estimator']} | {rep.get('hypotheses') or 1} | {steps} | {minutes:.0f} |"
+        head = f"| {name}.pt | {rep['estimator']} | {rep.get('hypotheses') or 1} | {_budget(stats)} |"
         if len(rep.get("parts", [])) > 1:
             parts_rot = ", ".join(_fmt(p["rot_err_deg_mean"]) for p in rep["parts"])
             parts_tr = ", ".join(_fmt(p["trans_err_norm_mean"], 3) for p in rep["parts"])

@@ -12,6 +12,7 @@ Files, for `out = runs/mug.pt`:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -49,14 +50,22 @@ def paths_for(out: str | Path) -> tuple[Path, Path, Path]:
 
 
 # Fields that may change between a run and its resumption (budget, machinery), not the run itself.
-_RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "device", "checkpoint_every_s", "log_every")
+# `out` too: the state file's location already ties it to the run, and a run's files may be renamed.
+_RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "device", "checkpoint_every_s", "log_every",
+              "out")
+
+
+TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig)) - {"flow6d", "regression"}
 
 
 def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
     """What must not change on resume: everything but the budget and machinery, and only the
     config of the model being trained (the other one's defaults may move on meanwhile)."""
-    unused = "regression" if d.get("model") == "flow6d" else "flow6d"
-    return {k: v for k, v in d.items() if k not in _RESUMABLE and k != unused}
+    model = "flow6d" if d.get("model") == "flow6d" else "regression"
+    out = {k: v for k, v in d.items() if k not in _RESUMABLE and k in TRAIN_FIELDS | {model}}
+    # Inference-only settings (pooled hypotheses) may be edited between sessions, too.
+    out[model] = {k: v for k, v in dict(d.get(model, {})).items() if k != "hypotheses"}
+    return out
 
 
 def cosine_lr(progress: float, lr: float, min_factor: float) -> float:
@@ -163,6 +172,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             raise ValueError(f"{state_path} belongs to a run with another configuration; remove it or pick another --out.")
         loaded = ckpt_io.build_from_dict(state["model"], str(state_path), device=device)
         model = loaded.model.to(device)
+        model.config.hypotheses = mc.hypotheses  # type: ignore[union-attr]  # this run's inference default
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         opt.load_state_dict(state["optimizer"])
         step, elapsed = int(state["step"]), float(state["elapsed_s"])

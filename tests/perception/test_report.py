@@ -1,7 +1,7 @@
 """README tables are built from checkpoints and eval JSONs, not typed by hand."""
 import json
 
-from perception.report import rigid_means, rows, train_stats
+from perception.report import _budget, rigid_means, rows, train_stats
 
 
 def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
@@ -14,9 +14,8 @@ def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
               "joints": [{"state_err_mean": 0.1, "state_unit": "rad"}]}
     (tmp_path / "nonexistent-checkpoint.eval.json").write_text(json.dumps(laptop))
     rigid, artic = rows(["can", "nonexistent-checkpoint", "missing"], tmp_path)
-    steps = train_stats("can")["steps"]
     assert len(rigid) == 1 and not artic  # no checkpoint, no row
-    assert rigid[0].startswith(f"| can.pt | flow6d | 1 | {steps} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
+    assert rigid[0].startswith(f"| can.pt | flow6d | 1 | {_budget(train_stats('can'))} |") and "| 99.5 | 99.8 | 100.0 | 100.0 | 1.00 | 9.5 |" in rigid[0]
     means = rigid_means(["can", "nonexistent-checkpoint"], tmp_path)
     assert means == {"flow6d": {"acc_10deg5cm": 100.0, "acc_5deg2cm": 99.5, "categories": 1}}
 
@@ -45,3 +44,10 @@ def test_tail_rows_show_the_worst_errors_and_skip_reports_without_them(tmp_path)
                                                                "metrics": {"acc_5deg2cm": 99.0}}))  # an older report
     assert tail_rows(["can", "box", "missing"], tmp_path, ".test2k") == [
         "| can.pt | flow6d | 3 | 2000 | 100.0 | 0.25 / 0.50 | 0.75 / 1.12 |"]
+
+
+def test_a_fine_tuned_checkpoint_shows_both_budgets():
+    from perception.report import _budget
+
+    assert _budget({"steps": 686, "elapsed_s": 1200.5}) == "686 | 20"
+    assert _budget({"steps": 563, "elapsed_s": 481.0, "init_steps": 686, "init_elapsed_s": 1200.5}) == "686 + 563 | 20 + 8"

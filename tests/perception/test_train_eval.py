@@ -72,9 +72,18 @@ def test_resume_compares_only_the_trained_models_config(samples, tmp_path):
 
     out = tmp_path / "reg" / "mug-regression.pt"
     train(tiny_train(out, model="regression", max_steps=2), samples=samples)
+    moved = tmp_path / "renamed" / "mug-regression.pt"  # a run's files may be renamed
+    moved.parent.mkdir()
+    for a, b in zip(paths_for(out), paths_for(moved)):
+        a.rename(b)
+    out = moved
     later = tiny_train(out, model="regression", max_steps=3)
     later.flow6d.dfm.mse_form = "mean"  # the unused Flow6D config's defaults moved on: still the same run
+    later.regression.hypotheses.num = 5  # an inference-only default edited since: still the same run
     assert train(later, samples=samples).steps == 3
+    from perception import checkpoint as ckpt_io
+
+    assert ckpt_io.load(out).config.hypotheses.num == 5  # and the checkpoint takes the new default
     changed = tiny_train(out, model="regression", max_steps=4)
     changed.regression.hidden = 32  # the trained model's own config: another run
     with pytest.raises(ValueError, match="another configuration"):
