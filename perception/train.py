@@ -12,7 +12,6 @@ Files, for `out = runs/mug.pt`:
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -55,14 +54,11 @@ _RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "devic
               "out")
 
 
-TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig)) - {"flow6d", "regression"}
-
-
 def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
     """What must not change on resume: everything but the budget and machinery, and only the
     config of the model being trained (the other one's defaults may move on meanwhile)."""
     model = "flow6d" if d.get("model") == "flow6d" else "regression"
-    out = {k: v for k, v in d.items() if k not in _RESUMABLE and k in TRAIN_FIELDS | {model}}
+    out = {k: v for k, v in d.items() if k not in _RESUMABLE and k not in ("flow6d", "regression")}
     # Inference-only settings (pooled hypotheses) may be edited between sessions, too.
     out[model] = {k: v for k, v in dict(d.get(model, {})).items() if k != "hypotheses"}
     return out
