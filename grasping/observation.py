@@ -12,7 +12,7 @@ import numpy as np
 
 from grasping.scene import EpisodeScene, ObjectEstimate
 from sim.camera import backproject
-from sim.generate import part_segmentation
+from sim.observe import part_segmentation
 from sim.geometry import transform_points
 from sim.noise import DepthNoiseConfig, apply_depth_noise
 

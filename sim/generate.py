@@ -1,4 +1,4 @@
-"""Synthetic training data: render random scenes of one category and write dataset shards.
+"""Synthetic training data: the sharded writer around `sim.sampling`'s scene samplers.
 
 Work is split into shards of `shard_size` samples. Shard k draws everything from
 `make_rng(seed, split, category, k)`, so shards are independent: any worker can make any shard,
@@ -9,239 +9,23 @@ viewpoints, which keeps URDF loading off the per-sample cost.
 """
 from __future__ import annotations
 
-import dataclasses
-import json
 import multiprocessing
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
-import numpy as np
 
 from sim import dataset
-from sim.camera import Camera, CameraConfig, RenderResult, backproject, sample_viewpoint
-from sim.categories import build_instance, get_category, instance_ids, load_user_object
+from sim.categories import build_instance, instance_ids, load_user_object
 from sim.categories.instance import Instance
-from sim.geometry import invert_transform, transform_points
-from sim.noise import DepthNoiseConfig, apply_depth_noise
+from sim.observe import mask_roi, part_segmentation
+from sim.sampling import GenerationConfig, RenderedSample, SceneSampler, UserObject, handle_visible, hard_config
 from sim.seeding import make_rng
-from sim.world import World, WorldConfig
 
-GENERATOR_VERSION = "1.0"
-SPLITS = ("train", "test")
-
-
-@dataclass(frozen=True)
-class UserObject:
-    """A user's URDF or mesh standing in for instances of a category."""
-
-    path: str
-    object_frame: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    scale: float = 1.0
-
-
-@dataclass(frozen=True)
-class GenerationConfig:
-    """Everything that determines a dataset; stored in its manifest."""
-
-    category: str
-    split: str = "train"
-    num: int = 1000
-    seed: int = 0
-    # Points per sample; None takes the category's default (1024 rigid, 2048 articulated).
-    points: int | None = None
-    shard_size: int = 64
-    views_per_instance: int = 8
-    # Size of the split's instance pool the shards draw from.
-    num_instances: int = 400
-    # Views with fewer valid object pixels than this are redrawn.
-    min_visible_pixels: int = 200
-    max_view_attempts: int = 20
-    # Articulated: this fraction of samples has every joint within the lowest `closed_span` of its
-    # range (closed or nearly: how open tasks start); the rest are uniform over the whole range.
-    # Uniform states alone rarely show a closed cabinet, whose box shape hides which face is front.
-    closed_fraction: float = 0.0
-    closed_span: float = 0.1
-    noise: DepthNoiseConfig = DepthNoiseConfig()
-    camera: CameraConfig = CameraConfig()
-    world: WorldConfig = WorldConfig()
-    user_object: UserObject | None = None
-
-    def __post_init__(self) -> None:
-        get_category(self.category)  # raises on an unknown category
-        if self.split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}. Got {self.split!r}.")
-        if self.num < 1:
-            raise ValueError(f"--num must be at least 1. Got {self.num}.")
-        if self.points is not None and self.points < 32:
-            raise ValueError(f"--points must be at least 32. Got {self.points}.")
-        if self.shard_size < 1 or self.views_per_instance < 1 or self.num_instances < 1:
-            raise ValueError(
-                "shard_size, views_per_instance and num_instances must be >= 1. "
-                f"Got {self.shard_size}, {self.views_per_instance}, {self.num_instances}."
-            )
-        if not (0.0 <= self.closed_fraction <= 1.0 and 0.0 < self.closed_span <= 1.0):
-            raise ValueError(f"--closed-fraction must be in [0, 1] and closed_span in (0, 1]. "
-                             f"Got {self.closed_fraction}, {self.closed_span}.")
-
-    @property
-    def num_points(self) -> int:
-        return self.points if self.points is not None else get_category(self.category).num_points
-
-    @property
-    def num_shards(self) -> int:
-        return -(-self.num // self.shard_size)
-
-    def shard_count(self, k: int) -> int:
-        return min(self.shard_size, self.num - k * self.shard_size)
-
-    def to_json(self) -> dict[str, Any]:
-        """The config as plain JSON types (tuples become lists), as stored in the manifest."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-
-@dataclass
-class RenderedSample:
-    """One sample plus the images it came from (kept only when a recording wants them)."""
-
-    sample: dict[str, Any]
-    depth_noisy: np.ndarray | None = None
-    # (H, W) part index per pixel, -1 off the object.
-    part_seg: np.ndarray | None = None
-
-
-class SceneSampler:
-    """Renders labelled samples of one instance at a time in a world it owns."""
-
-    def __init__(self, config: GenerationConfig):
-        self.config = config
-        self.spec = get_category(config.category)
-        self.world = World(config.world)
-        self.camera = Camera(config.camera)
-
-    def close(self) -> None:
-        self.world.close()
-
-    def load(self, instance: Instance) -> None:
-        self.world.load_object(instance)
-
-    def sample(self, rng: np.random.Generator, keep_images: bool = False) -> RenderedSample:
-        """Random pose, joint states and viewpoint for the loaded instance; raises if never visible."""
-        cfg = self.config
-        for _ in range(cfg.max_view_attempts):
-            self.world.place_object_randomly(rng, self._joint_states(rng))
-            lo, hi = self.world.object_aabb()
-            radius = float(np.linalg.norm(hi - lo)) / 2
-            T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng, radius)
-            render = self.camera.render(self.world.client, T_world_cam)
-            mask = render.seg_body == self.world.object.body_id
-            roi = mask_roi(mask)
-            if roi is None:
-                continue
-            # Only the object's region becomes points, so only it gets the (per-pixel) noise model.
-            depth_roi = apply_depth_noise(render.depth[roi], cfg.noise, rng)
-            offset = np.array([roi[0].start, roi[1].start])
-            K_roi = self.camera.intrinsics.K.copy()
-            K_roi[0, 2] -= offset[1]
-            K_roi[1, 2] -= offset[0]
-            points, pixels = backproject(depth_roi, K_roi, mask[roi])
-            pixels += offset
-            if len(points) >= cfg.min_visible_pixels:
-                break
-        else:
-            inst = self.world.object.instance
-            raise RuntimeError(
-                f"{inst.category} instance {inst.instance_id}: fewer than {cfg.min_visible_pixels} object pixels "
-                f"in {cfg.max_view_attempts} random views; check the camera ranges"
-            )
-        # Link index -> part index as a lookup table (link -1, the base, sits at slot 0).
-        part_links = np.asarray(self.world.object.part_links)
-        lookup = np.zeros(part_links.max() + 2, dtype=np.int8)
-        lookup[part_links + 1] = np.arange(len(part_links))
-        labels = lookup[render.seg_link[pixels[:, 0], pixels[:, 1]] + 1]
-        n = cfg.num_points
-        choice = rng.choice(len(points), size=n, replace=len(points) < n)
-        sample = self._labels(T_world_cam, points[choice], labels[choice], len(points))
-        if keep_images:
-            obj = self.world.object
-            depth = render.depth.copy()
-            depth[roi] = depth_roi
-            return RenderedSample(sample, depth, part_segmentation(render, obj.body_id, obj.part_links))
-        return RenderedSample(sample)
-
-    def _joint_states(self, rng: np.random.Generator) -> np.ndarray | None:
-        """Joint states for the next view: None (uniform, the world's rule) or near-closed ones."""
-        cfg = self.config
-        if self.spec.num_joints == 0 or cfg.closed_fraction == 0.0 or rng.uniform() >= cfg.closed_fraction:
-            return None
-        limits = self.world.object.instance.joint_limits.reshape(-1, 2)
-        return limits[:, 0] + (limits[:, 1] - limits[:, 0]) * rng.uniform(0.0, cfg.closed_span, len(limits))
-
-    def _labels(self, T_world_cam: np.ndarray, points: np.ndarray, labels: np.ndarray, visible: int) -> dict[str, Any]:
-        world = self.world
-        inst = world.object.instance
-        T_cam_world = invert_transform(T_world_cam)
-        axes, origins, states = world.joint_params()
-        T_cam_obj = T_cam_world @ world.object_pose()
-        return {
-            "points": points.astype(np.float32),
-            "part_labels": labels.astype(np.int8),
-            "T_cam_part": T_cam_world @ world.part_poses(),
-            "part_extents": np.asarray(inst.part_extents, dtype=np.float32),
-            "joint_type": np.asarray(inst.joint_types, dtype="<U9").reshape(-1),
-            "joint_axis": (axes @ T_cam_world[:3, :3].T).reshape(-1, 3),
-            "joint_origin": transform_points(T_cam_world, origins).reshape(-1, 3),
-            "joint_state": states.astype(np.float64),
-            "category": np.asarray(inst.category, dtype="<U16"),
-            "instance_id": np.int64(inst.instance_id),
-            "handle_visible": np.bool_(handle_visible(inst, T_cam_obj, points)),
-            "intrinsics": self.camera.intrinsics.K,
-            "T_world_cam": np.asarray(T_world_cam, dtype=np.float64),
-            "T_cam_obj": T_cam_obj,
-            "extents": np.asarray(inst.extents, dtype=np.float32),
-            "num_visible": np.int64(visible),
-        }
-
-
-def mask_roi(mask: np.ndarray, margin: int = 3) -> tuple[slice, slice] | None:
-    """Row and column slices of the bounding box of `mask` (H, W) grown by `margin` pixels.
-
-    The margin keeps the pixels just outside the object, which edge dropout needs to see the
-    depth jump at the silhouette. None when the mask is empty.
-    """
-    rows = np.flatnonzero(mask.any(axis=1))
-    if len(rows) == 0:
-        return None
-    cols = np.flatnonzero(mask.any(axis=0))
-    h, w = mask.shape
-    return (slice(max(rows[0] - margin, 0), min(rows[-1] + margin + 1, h)),
-            slice(max(cols[0] - margin, 0), min(cols[-1] + margin + 1, w)))
-
-
-def part_segmentation(render: RenderResult, body_id: int, part_links: tuple[int, ...]) -> np.ndarray:
-    """(H, W) int32 part index per pixel of the object `body_id`, -1 elsewhere."""
-    seg = np.full(render.seg_body.shape, -1, dtype=np.int32)
-    on_object = render.seg_body == body_id
-    for p, link in enumerate(part_links):
-        seg[on_object & (render.seg_link == link)] = p
-    return seg
-
-
-def handle_visible(instance: Instance, T_cam_obj: np.ndarray, points: np.ndarray, min_points: int = 10) -> bool:
-    """Whether a category's asymmetric feature (the mug handle) is in view.
-
-    True for categories that have no such feature. For the mug: at least `min_points` observed
-    points fall inside the handle's canonical box (`features["handle_box_min"/"handle_box_max"]`).
-    """
-    feats = instance.features
-    if "handle_box_min" not in feats:
-        return True
-    canonical = transform_points(invert_transform(T_cam_obj), points)
-    lo, hi = np.asarray(feats["handle_box_min"]), np.asarray(feats["handle_box_max"])
-    inside = np.all((canonical >= lo) & (canonical <= hi), axis=1)
-    return bool(inside.sum() >= min_points)
+# 1.1: samples record their scene (visib_fract, foreign_fraction, scene_id, object_index,
+# num_objects, rest_pose); "hard" scenes.
+GENERATOR_VERSION = "1.1"
 
 
 def resolve_instances(config: GenerationConfig, cache_dir: Path) -> list[int] | Instance:
@@ -258,6 +42,9 @@ def shard_samples(
     """All samples of shard `k`, deterministic in (seed, split, category, k)."""
     rng = make_rng(config.seed, config.split, config.category, k)
     pool = resolve_instances(config, cache_dir)
+    # Scene ids count from the shard's first sample index: unique in the dataset, any worker.
+    sampler.scene_id = k * config.shard_size
+    sampler.cache_dir = str(cache_dir)
     out: list[RenderedSample] = []
     count = config.shard_count(k)
     while len(out) < count:
@@ -312,7 +99,7 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
         old = dataset.read_manifest(out_dir)
         # Fields added since a dataset was made compare at their defaults.
         defaults = GenerationConfig(category=config.category).to_json()
-        if {**defaults, **old["config"]} != config.to_json():
+        if old.get("generator_version") != GENERATOR_VERSION or {**defaults, **old["config"]} != config.to_json():
             raise ValueError(
                 f"{out_dir} already holds a dataset made with a different configuration; "
                 "use another --out or delete it"
@@ -411,6 +198,7 @@ def remove_partial(out_dir: Path) -> None:
 
 __all__ = [
     "GenerationConfig",
+    "hard_config",
     "UserObject",
     "RenderedSample",
     "SceneSampler",

@@ -1,0 +1,201 @@
+"""Multi-object tabletop scenes: placement without overlap, then physics settling.
+
+A scene is a list of instances placed on the table of a `World`:
+
+1. Each object gets a footprint circle (radius: half its horizontal box diagonal upright, half
+   its full diagonal when toppled) and a position drawn uniformly in the placement region;
+   a draw that overlaps an earlier circle (plus `gap`) is redrawn, and an object with no free
+   spot after `max_place_attempts` draws is left out. The first object (the scene's target)
+   is drawn first, so it is always placed.
+2. Rigid objects are toppled with probability `toppled_fraction`: a uniformly random
+   orientation, dropped from `drop_height` above the table. The others stand upright at a
+   random yaw. Articulated objects always stand upright, with random joint states.
+3. Physics runs until every object is at rest (speeds below `rest_speed` / `rest_spin`) or
+   `max_settle_time` has passed. Objects that end below the table top (rolled off) are removed.
+4. Each object's rest pose is classified from the angle between its canonical up axis and
+   world up (`rest_pose_of`): "upright", "tilted" (leaning, e.g. on a neighbour), "side",
+   "upside_down".
+
+Everything random comes from the RNG passed in. A single-object scene is the case of one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.categories import Instance, get_category
+from sim.geometry import make_transform
+from sim.world import ObjectBody, World
+
+REST_POSES: tuple[str, ...] = ("upright", "tilted", "side", "upside_down")
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Placement region (world frame, metres), toppling and settling of a multi-object scene."""
+
+    x_range: tuple[float, float] = (-0.30, 0.30)
+    y_range: tuple[float, float] = (-0.30, 0.30)
+    gap: float = 0.01
+    max_place_attempts: int = 60
+    toppled_fraction: float = 0.3
+    drop_height: tuple[float, float] = (0.01, 0.06)
+    max_settle_time: float = 4.0
+    settle_chunk: float = 0.1
+    rest_speed: float = 0.005
+    rest_spin: float = 0.05
+    # Objects roll and spin forever on PyBullet's frictionless-rolling contacts; a little rolling
+    # and spinning friction lets a toppled bottle come to rest within the settle time.
+    rolling_friction: float = 0.002
+    spinning_friction: float = 0.002
+
+    def __post_init__(self) -> None:
+        for name in ("x_range", "y_range", "drop_height"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name} must be (low, high) with low <= high. Got {(lo, hi)}.")
+        if not 0.0 <= self.toppled_fraction <= 1.0:
+            raise ValueError(f"toppled_fraction must be in [0, 1]. Got {self.toppled_fraction}.")
+        if self.max_place_attempts < 1 or self.max_settle_time < 0 or self.settle_chunk <= 0:
+            raise ValueError("max_place_attempts must be >= 1, max_settle_time >= 0 and settle_chunk > 0.")
+
+
+@dataclass
+class SceneObject:
+    """One object of a scene: its body, whether it was dropped toppled, and how it came to rest."""
+
+    body: ObjectBody
+    toppled: bool
+    rest_pose: str = "upright"
+
+    @property
+    def instance(self) -> Instance:
+        return self.body.instance
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """(3, 3) uniformly random rotation (a normalized Gaussian quaternion)."""
+    q = rng.standard_normal(4)
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rest_pose_of(T_world_obj: np.ndarray) -> str:
+    """How an object rests, from the angle between its canonical z and world z (degrees):
+    < 20 upright, 20-70 tilted, 70-110 side, 110-160 tilted, > 160 upside_down."""
+    angle = np.degrees(np.arccos(np.clip(np.asarray(T_world_obj)[2, 2], -1.0, 1.0)))
+    if angle < 20.0:
+        return "upright"
+    if angle > 160.0:
+        return "upside_down"
+    if 70.0 <= angle <= 110.0:
+        return "side"
+    return "tilted"
+
+
+def footprint_radius(instance: Instance, toppled: bool) -> float:
+    """Radius of the circle an object may cover on the table (metres)."""
+    ext = np.asarray(instance.extents, dtype=np.float64)
+    return float(np.linalg.norm(ext if toppled else ext[:2]) / 2)
+
+
+def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.random.Generator,
+               cfg: ClutterConfig) -> np.ndarray | None:
+    for _ in range(cfg.max_place_attempts):
+        xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
+        if all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed):
+            return xy
+    return None
+
+
+def place_objects(world: World, instances: list[Instance], rng: np.random.Generator,
+                  config: ClutterConfig = ClutterConfig(),
+                  joint_states: list[np.ndarray | None] | None = None) -> list[SceneObject]:
+    """Load `instances` into `world` (beside what it holds), place and settle them.
+
+    Args:
+        world: the world; its table top is z = 0.
+        instances: the scene's objects, target first (the target is always placed).
+        rng: every draw of the scene.
+        config: placement region, toppling, settling.
+        joint_states: per instance, joint states to set (None: uniform within the limits).
+
+    Returns:
+        The objects that were placed and stayed on the table, in the order of `instances`
+        (the target may be missing only if it rolled off the table).
+    """
+    placed: list[tuple[np.ndarray, float]] = []
+    objects: list[SceneObject] = []
+    for i, inst in enumerate(instances):
+        spec = get_category(inst.category)
+        toppled = not spec.articulated and rng.uniform() < config.toppled_fraction
+        radius = footprint_radius(inst, toppled)
+        xy = _free_spot(radius, placed, rng, config)
+        if xy is None:
+            if i == 0:  # the target: the region is empty so far, only a huge object misses it
+                xy = np.array([np.mean(config.x_range), np.mean(config.y_range)])
+            else:
+                continue
+        body = world.add_object(inst)
+        client = world.client
+        client.changeDynamics(body.body_id, -1, rollingFriction=config.rolling_friction,
+                              spinningFriction=config.spinning_friction)
+        states = joint_states[i] if joint_states is not None else None
+        if states is None:
+            limits = inst.joint_limits.reshape(-1, 2)
+            states = rng.uniform(limits[:, 0], limits[:, 1])
+        world.set_joint_states(states, body)
+        if toppled:
+            T = make_transform(random_rotation(rng), np.array([xy[0], xy[1], 0.0]))
+            world.set_object_pose(T, body)
+            T[2, 3] += rng.uniform(*config.drop_height) - world.object_aabb(body)[0][2]
+            world.set_object_pose(T, body)
+        else:
+            world.rest_on_table(xy, rng.uniform(-np.pi, np.pi), body)
+        placed.append((xy, radius))
+        objects.append(SceneObject(body, toppled))
+    settle(world, [o.body for o in objects], config)
+    kept = []
+    for obj in objects:
+        if world.object_aabb(obj.body)[1][2] < 0.0 or not _on_table(world, obj.body):
+            world.remove_object(obj.body)
+            continue
+        obj.rest_pose = rest_pose_of(world.object_pose(obj.body))
+        kept.append(obj)
+    return kept
+
+
+def _on_table(world: World, body: ObjectBody) -> bool:
+    """Whether the object's centre lies over the table top."""
+    half = np.asarray(world.config.table_size[:2]) / 2
+    centre = world.object_pose(body)[:2, 3]
+    return bool(np.all(np.abs(centre) <= half))
+
+
+def settle(world: World, bodies: list[ObjectBody], config: ClutterConfig = ClutterConfig()) -> float:
+    """Step physics until every body rests or `max_settle_time` passes; returns the time stepped."""
+    client = world.client
+    steps = max(1, int(round(config.settle_chunk / world.config.time_step)))
+    elapsed = 0.0
+    while elapsed < config.max_settle_time:
+        for _ in range(steps):
+            client.stepSimulation()
+        elapsed += steps * world.config.time_step
+        moving = False
+        for body in bodies:
+            v, w = client.getBaseVelocity(body.body_id)
+            if np.linalg.norm(v) > config.rest_speed or np.linalg.norm(w) > config.rest_spin:
+                moving = True
+                break
+        if not moving:
+            break
+    return elapsed
+
+
+__all__ = ["ClutterConfig", "SceneObject", "REST_POSES", "place_objects", "settle", "rest_pose_of",
+           "random_rotation", "footprint_radius"]
