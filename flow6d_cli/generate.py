@@ -2,14 +2,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import Callable
 
 from tqdm import tqdm
 
 from sim.categories import CATEGORIES, get_category
-from sim.generate import GenerationConfig, RenderedSample, UserObject, generate, prepare_output
+from sim.generate import GenerationConfig, RenderedSample, UserObject, generate, hard_config, prepare_output
+from sim.masks import MaskErrorConfig
 from sim.noise import DepthNoiseConfig
+from sim.scene import ClutterConfig
 
 
 def _frame(text: str) -> tuple[float, ...]:
@@ -41,6 +44,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=int, default=None,
                    help="points per sample (default: 1024 rigid, 2048 articulated)")
     p.add_argument("--noise", choices=("on", "off"), default="on", help="depth-noise model (default: on)")
+    p.add_argument("--scene", choices=("single", "hard"), default="single",
+                   help="single: one upright object per view; hard: 2-6 settled objects of any categories, "
+                        "about 30%% of rigid ones toppled, mask errors on, camera elevation 5-88 deg and "
+                        "distance up to 1.6 m (default: single)")
+    p.add_argument("--mask-errors", choices=("on", "off"), default=None,
+                   help="instance-mask error model (default: on for --scene hard, off for single)")
+    p.add_argument("--toppled-fraction", type=float, default=None,
+                   help=f"hard: fraction of rigid objects dropped in a random orientation "
+                        f"(default: {ClutterConfig.toppled_fraction})")
+    p.add_argument("--objects", type=int, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="hard: objects per scene, the target included (default: 2 6)")
     p.add_argument("--instances", type=int, default=GenerationConfig.num_instances,
                    help=f"size of the split's instance pool (default: {GenerationConfig.num_instances})")
     p.add_argument("--shard-size", type=int, default=GenerationConfig.shard_size,
@@ -69,7 +83,19 @@ def run(args: argparse.Namespace) -> int:
     user = None
     if args.object is not None:
         user = UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
-    config = GenerationConfig(
+    if args.scene == "single" and (args.toppled_fraction is not None or args.objects is not None):
+        raise ValueError("--toppled-fraction and --objects apply to --scene hard only.")
+    make = hard_config if args.scene == "hard" else GenerationConfig
+    extra = {}
+    if args.mask_errors is not None:
+        extra["mask_errors"] = MaskErrorConfig(enabled=args.mask_errors == "on")
+    if args.toppled_fraction is not None:
+        if not 0.0 <= args.toppled_fraction <= 1.0:
+            raise ValueError(f"--toppled-fraction must be in [0, 1]. Got {args.toppled_fraction}.")
+        extra["clutter"] = dataclasses.replace(ClutterConfig(), toppled_fraction=args.toppled_fraction)
+    if args.objects is not None:
+        extra["num_objects"] = tuple(args.objects)
+    config = make(
         category=args.category,
         split=args.split,
         num=args.num,
@@ -80,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         closed_fraction=args.closed_fraction,
         noise=DepthNoiseConfig(enabled=args.noise == "on"),
         user_object=user,
+        **extra,
     )
     cache_dir = prepare_output(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     recorder = None

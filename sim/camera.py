@@ -152,15 +152,35 @@ class Camera:
         # Column-major flattening, as PyBullet expects.
         self._proj = projection_matrix(config.intrinsics, config.near, config.far).T.reshape(-1).tolist()
 
-    def render(self, client, T_world_cam: np.ndarray) -> RenderResult:
-        """Render (H, W) depth and segmentation from `T_world_cam` (4, 4) with the tiny renderer."""
+    def render(self, client, T_world_cam: np.ndarray, window: tuple[slice, slice] | None = None) -> RenderResult:
+        """Render (H, W) depth and segmentation from `T_world_cam` (4, 4) with the tiny renderer.
+
+        `window` (row and column slices) renders only that part of the frame: the tiny renderer's
+        cost grows with the pixels it fills, and a sample needs only its object's surroundings.
+        The window is rendered through the sub-window's own intrinsics, so its pixels are the
+        full frame's; outside it the result is empty (depth 0, ids -1).
+        """
         intr = self.intrinsics
+        if window is None:
+            return self._render(client, T_world_cam, intr, self._proj)
+        rows, cols = window
+        sub = Intrinsics(width=cols.stop - cols.start, height=rows.stop - rows.start, fx=intr.fx, fy=intr.fy,
+                         cx=intr.cx - cols.start, cy=intr.cy - rows.start)
+        proj = projection_matrix(sub, self.config.near, self.config.far).T.reshape(-1).tolist()
+        part = self._render(client, T_world_cam, sub, proj)
+        depth = np.zeros((intr.height, intr.width), dtype=np.float32)
+        seg_body = np.full((intr.height, intr.width), -1, dtype=np.int32)
+        seg_link = seg_body.copy()
+        depth[window], seg_body[window], seg_link[window] = part.depth, part.seg_body, part.seg_link
+        return RenderResult(depth, seg_body, seg_link, part.T_world_cam)
+
+    def _render(self, client, T_world_cam: np.ndarray, intr: Intrinsics, proj: list[float]) -> RenderResult:
         view = gl_view_matrix(T_world_cam).T.reshape(-1).tolist()
         _, _, _, buffer, seg = client.getCameraImage(
             intr.width,
             intr.height,
             viewMatrix=view,
-            projectionMatrix=self._proj,
+            projectionMatrix=proj,
             renderer=pybullet.ER_TINY_RENDERER,
             flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
         )
@@ -171,6 +191,26 @@ class Camera:
         seg_link = np.where(background, -1, (seg >> 24) - 1).astype(np.int32)
         depth = buffer_to_depth(buffer, self.config.near, self.config.far)
         return RenderResult(depth, seg_body, seg_link, np.asarray(T_world_cam, dtype=np.float64))
+
+    def window_around(self, T_world_cam: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: int
+                      ) -> tuple[slice, slice] | None:
+        """Pixel window covering the world box [lo, hi] (3,) seen from `T_world_cam`, grown by
+        `margin` pixels and clipped to the frame; None when the box is not wholly in front of
+        the camera (then only a full frame is safe) or entirely out of the frame."""
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        T_cam_world = invert_transform(np.asarray(T_world_cam, dtype=np.float64))
+        cam = corners @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+        if np.any(cam[:, 2] <= self.config.near):
+            return None
+        K = self.intrinsics.K
+        u = K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2]
+        v = K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]
+        w, h = self.intrinsics.width, self.intrinsics.height
+        c0, c1 = max(int(np.floor(u.min())) - margin, 0), min(int(np.ceil(u.max())) + margin + 1, w)
+        r0, r1 = max(int(np.floor(v.min())) - margin, 0), min(int(np.ceil(v.max())) + margin + 1, h)
+        if c0 >= c1 or r0 >= r1:
+            return None
+        return slice(r0, r1), slice(c0, c1)
 
 
 def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -75,6 +75,13 @@ class GenerationConfig:
     # Distractors are drawn from the first `distractor_instances` ids of their category's split.
     distractor_instances: int = 50
     distractor_categories: tuple[str, ...] = tuple(CATEGORIES)
+    # Hard scenes: this fraction of views looks at the target from behind a random neighbour
+    # (azimuth within `occluding_view_deg` of the neighbour's direction, elevation at most
+    # `occluding_view_max_elevation_deg`), so that training sees occlusion often; the rest take
+    # the camera's full ranges.
+    occluding_view_fraction: float = 0.5
+    occluding_view_deg: float = 30.0
+    occluding_view_max_elevation_deg: float = 35.0
 
     def __post_init__(self) -> None:
         get_category(self.category)  # raises on an unknown category
@@ -101,6 +108,8 @@ class GenerationConfig:
             get_category(name)
         if self.distractor_instances < 1:
             raise ValueError(f"distractor_instances must be >= 1. Got {self.distractor_instances}.")
+        if not 0.0 <= self.occluding_view_fraction <= 1.0:
+            raise ValueError(f"occluding_view_fraction must be in [0, 1]. Got {self.occluding_view_fraction}.")
 
     @property
     def num_points(self) -> int:
@@ -316,24 +325,27 @@ class SceneSampler:
         return first if first is not None and first.instance is self.instance else None
 
     def _sample_hard(self, rng: np.random.Generator, keep_images: bool) -> RenderedSample:
-        cfg, world = self.config, self.world
+        cfg = self.config
         for _ in range(cfg.max_view_attempts):
             if self._target() is None or self._scene_views >= cfg.views_per_instance:
                 self._new_scene(rng)
                 if self._target() is None:  # the target rolled off the table
                     continue
-            target = self._target()
+            world, target = self.world, self._target()
             body = target.body
             lo, hi = world.object_aabb(body)
             radius = float(np.linalg.norm(hi - lo)) / 2
-            T_world_cam = sample_viewpoint(cfg.camera, (lo + hi) / 2, rng, radius)
-            render = self.camera.render(world.client, T_world_cam)
+            T_world_cam = sample_viewpoint(self._view_range(target, rng), (lo + hi) / 2, rng, radius)
+            # Only the target's surroundings, as far as a mask error can reach, are rendered.
+            margin = cfg.mask_errors.max_reach_px + cfg.observation.roi_margin if cfg.mask_errors.enabled else 8
+            window = self.camera.window_around(T_world_cam, lo, hi, margin)
+            render = self.camera.render(world.client, T_world_cam, window)
             view = observe_object(render, body.body_id, body.part_links, self.camera.intrinsics.K, rng,
                                   cfg.observation)
             if view.num_points < cfg.min_visible_pixels:
                 self._scene_views += 1  # a scene whose target keeps hiding is replaced in time
                 continue
-            alone = self._pixels_alone(body, T_world_cam)
+            alone = self._pixels_alone(body, T_world_cam, self.camera.window_around(T_world_cam, lo, hi, 2))
             labels = SceneLabels(scene_id=self.scene_id - 1, object_index=0, num_objects=len(self._scene),
                                  visib_fract=visible_fraction(int(view.true_mask.sum()), alone),
                                  rest_pose=target.rest_pose)
@@ -341,7 +353,20 @@ class SceneSampler:
             return self._finish(body, T_world_cam, view, render, labels, rng, keep_images)
         raise _never_visible(self.instance, cfg)
 
-    def _pixels_alone(self, body: ObjectBody, T_world_cam: np.ndarray) -> int:
+    def _view_range(self, target: SceneObject, rng: np.random.Generator) -> CameraConfig:
+        """The camera ranges of the next view: the full azimuth range, or behind a neighbour."""
+        cfg = self.config
+        others = [o for o in self._scene if o is not target]
+        if not others or rng.uniform() >= cfg.occluding_view_fraction:
+            return cfg.camera
+        other = others[int(rng.integers(len(others)))]
+        d = self.world.object_pose(other.body)[:2, 3] - self.world.object_pose(target.body)[:2, 3]
+        azimuth = float(np.degrees(np.arctan2(d[1], d[0])))
+        top = max(min(cfg.occluding_view_max_elevation_deg, cfg.camera.max_elevation_deg), cfg.camera.min_elevation_deg)
+        return dataclasses.replace(cfg.camera, min_azimuth_deg=azimuth - cfg.occluding_view_deg,
+                                   max_azimuth_deg=azimuth + cfg.occluding_view_deg, max_elevation_deg=top)
+
+    def _pixels_alone(self, body: ObjectBody, T_world_cam: np.ndarray, window: tuple[slice, slice] | None) -> int:
         """Pixels of `body` in a render with every other object moved out of view."""
         c = self.world.client
         others = [o.body for o in self._scene if o.body is not body]
@@ -349,7 +374,7 @@ class SceneSampler:
         for k, o in enumerate(others):
             c.resetBasePositionAndOrientation(o.body_id, [0.0, 0.0, -50.0 - 5.0 * k], saved[k][1])
         try:
-            render = self.camera.render(c, T_world_cam)
+            render = self.camera.render(c, T_world_cam, window)
         finally:
             for o, (pos, quat) in zip(others, saved):
                 c.resetBasePositionAndOrientation(o.body_id, pos, quat)

@@ -3,10 +3,11 @@
 A scene is a list of instances placed on the table of a `World`:
 
 1. Each object gets a footprint circle (radius: half its horizontal box diagonal upright, half
-   its full diagonal when toppled) and a position drawn uniformly in the placement region;
-   a draw that overlaps an earlier circle (plus `gap`) is redrawn, and an object with no free
-   spot after `max_place_attempts` draws is left out. The first object (the scene's target)
-   is drawn first, so it is always placed.
+   its full diagonal when toppled). The first object (the scene's target) is placed uniformly in
+   the placement region; each other object is drawn packed around it, its circle `gap` to
+   `gap + max_neighbour_gap` from the target's, in a uniform direction (then, if no such spot is
+   free, anywhere in the region). A draw that overlaps an earlier circle (plus `gap`) is redrawn,
+   and an object with no free spot after `max_place_attempts` draws is left out.
 2. Rigid objects are toppled with probability `toppled_fraction`: a uniformly random
    orientation, dropped from `drop_height` above the table. The others stand upright at a
    random yaw. Articulated objects always stand upright, with random joint states.
@@ -35,9 +36,12 @@ REST_POSES: tuple[str, ...] = ("upright", "tilted", "side", "upside_down")
 class ClutterConfig:
     """Placement region (world frame, metres), toppling and settling of a multi-object scene."""
 
-    x_range: tuple[float, float] = (-0.30, 0.30)
-    y_range: tuple[float, float] = (-0.30, 0.30)
+    # A 40 cm square: tight enough that neighbours often hide part of the target.
+    x_range: tuple[float, float] = (-0.20, 0.20)
+    y_range: tuple[float, float] = (-0.20, 0.20)
     gap: float = 0.01
+    # Neighbours stand close around the target, so that they hide parts of it from many views.
+    max_neighbour_gap: float = 0.12
     max_place_attempts: int = 60
     toppled_fraction: float = 0.3
     drop_height: tuple[float, float] = (0.01, 0.06)
@@ -106,8 +110,14 @@ def footprint_radius(instance: Instance, toppled: bool) -> float:
 
 def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.random.Generator,
                cfg: ClutterConfig) -> np.ndarray | None:
-    for _ in range(cfg.max_place_attempts):
-        xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
+    """A table position for a circle of `radius` clear of `placed` (target first), or None."""
+    for attempt in range(cfg.max_place_attempts):
+        if placed and attempt < cfg.max_place_attempts // 2:
+            (centre, r0), angle = placed[0], rng.uniform(-np.pi, np.pi)
+            dist = r0 + radius + cfg.gap + rng.uniform(0.0, cfg.max_neighbour_gap)
+            xy = centre + dist * np.array([np.cos(angle), np.sin(angle)])
+        else:
+            xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
         if all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed):
             return xy
     return None
