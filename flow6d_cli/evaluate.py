@@ -35,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="resampled runs pooled per cloud (default: the checkpoint's, 3; 1 = one run, as in the paper)")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N samples only (0: all)")
+    p.add_argument("--min-visib", type=float, default=None, metavar="F",
+                   help="score only objects whose visible fraction (visib_fract) is at least F, e.g. 0.3")
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
     p.add_argument("--plots", type=Path, default=None, help="write error-CDF plots (PNG) to this folder")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from perception.estimator import Flow6DEstimator
-    from perception.evaluate import evaluate, format_table, plot_error_cdfs, write_json, write_predictions
+    from perception.evaluate import VisibleSubset, evaluate, format_table, plot_error_cdfs, write_json, write_predictions
     from sim.dataset import load
 
     if args.record_samples < 0:
@@ -63,6 +65,10 @@ def run(args: argparse.Namespace) -> int:
     data = load(args.data)
     if data.category != estimator.category:
         raise ValueError(f"{args.checkpoint} is a {estimator.category!r} model but {args.data} holds {data.category!r}")
+    if args.min_visib is not None:
+        data = VisibleSubset(data, args.min_visib)
+        if len(data) == 0:
+            raise ValueError(f"no sample of {args.data} has visib_fract >= {args.min_visib}.")
     kind = "regression" if estimator.model_type == "regression" else args.estimator
     if kind == "regression" and args.estimator == "stage1":
         raise ValueError("--estimator stage1 needs a Flow6D checkpoint; this one is a regression baseline")

@@ -18,9 +18,11 @@ from perception.bins import PoseBins
 from perception.estimator import STAGES, Flow6DEstimator, PoseEstimate
 from perception.frames import symmetry_reference
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
-from perception.metrics import (axis_errors_deg, gt_in_top_n, line_distances, rotation_errors_deg, size_errors_cm,
-                                summarize, translation_errors_cm)
+from perception.metrics import (VISIBILITY_BUCKETS, axis_errors_deg, grouped, gt_in_top_n, line_distances,
+                                rotation_errors_deg, size_errors_cm, summarize, translation_errors_cm,
+                                visibility_bucket)
 from perception.processor import symmetry_order
+from sim.scene import REST_POSES
 
 ESTIMATORS: tuple[str, ...] = ("flow6d", "stage1", "regression")
 
@@ -161,8 +163,42 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         "parts": parts,
         "joints": joints,
         "latency_ms": latency,
+        **scene_groups(samples, M, rot, tr),
     }
     return EvaluationResult(report, R_pred, t_pred, rot, tr, sz, ax, org, st)
+
+
+def scene_groups(samples: Sequence[Mapping[str, Any]], M: int, rot: np.ndarray, tr: np.ndarray) -> dict[str, Any]:
+    """The root's accuracy by visible-fraction bucket (`by_visibility`) and by how the object came to
+    rest (`by_rest_pose`, plus "toppled": every rest pose but upright), for datasets that record them."""
+    out: dict[str, Any] = {}
+    if M and "visib_fract" in samples[0]:
+        visib = np.array([float(samples[i]["visib_fract"]) for i in range(M)])
+        out["by_visibility"] = grouped(rot, tr, visibility_bucket(visib), [b[0] for b in VISIBILITY_BUCKETS])
+    if M and "rest_pose" in samples[0]:
+        rest = np.array([str(samples[i]["rest_pose"]) for i in range(M)], dtype=object)
+        by_rest = grouped(rot, tr, rest, REST_POSES)
+        by_rest.update(grouped(rot, tr, np.where(rest == "upright", "upright", "toppled"), ["toppled"]))
+        out["by_rest_pose"] = by_rest
+    return out
+
+
+class VisibleSubset(Sequence):
+    """The samples of a dataset whose `visib_fract` is at least `min_visib`, in dataset order."""
+
+    def __init__(self, samples: Sequence[Mapping[str, Any]], min_visib: float):
+        self.samples = samples
+        if len(samples) and "visib_fract" not in samples[0]:
+            raise ValueError("--min-visib needs a dataset that records visib_fract (flow6d generate, generator 1.1).")
+        column = getattr(samples, "column", None)
+        visib = column("visib_fract") if column is not None else np.array([float(s["visib_fract"]) for s in samples])
+        self.indices = np.flatnonzero(np.asarray(visib) >= min_visib)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.samples[int(self.indices[i])]
 
 
 def joint_report(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], M: int, axis: np.ndarray,
@@ -238,6 +274,11 @@ def format_table(report: Mapping[str, Any]) -> str:
     for j in report.get("joints", []):
         lines.append(f"  joint {j['name']}: axis {j['axis_err_deg_mean']:.2f} deg  origin {100 * j['origin_err_m_mean']:.2f} cm  "
                      f"state {j['state_err_mean']:.4f} {j['state_unit']}")
+    for key, title in (("by_visibility", "visible fraction"), ("by_rest_pose", "rest pose")):
+        for name, g in report.get(key, {}).items():
+            lines.append(f"  {title} {name:>11}: n={g['num_samples']:<4d} 5deg2cm {g['acc_5deg2cm']:5.1f}%  "
+                         f"10deg5cm {g['acc_10deg5cm']:5.1f}%  rot mean {g['rot_err_deg_mean']:.1f} deg  "
+                         f"trans mean {g['trans_err_cm_mean']:.2f} cm")
     return "\n".join(lines)
 
 

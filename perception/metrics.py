@@ -1,6 +1,8 @@
 """Pose-error metrics of the evaluation report (DESIGN.md): errors, accuracies, GT-in-top-N."""
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 import torch
 
@@ -56,6 +58,39 @@ def summarize(rot_deg: np.ndarray, trans_cm: np.ndarray, size_cm: np.ndarray | N
     out["gt_in_topn_rot"] = None if topn_rot is None else float(100.0 * np.mean(topn_rot))
     out["gt_in_topn_trans"] = None if topn_trans is None else float(100.0 * np.mean(topn_trans))
     out["size_err_cm_mean"] = None if size_cm is None else float(np.mean(size_cm))
+    return out
+
+
+# Visible-fraction buckets of the hard world (BOP's visib_fract), most visible first: (name, low, high).
+VISIBILITY_BUCKETS: tuple[tuple[str, float, float], ...] = (
+    (">=0.9", 0.9, float("inf")), ("0.6-0.9", 0.6, 0.9), ("0.3-0.6", 0.3, 0.6), ("<0.3", float("-inf"), 0.3),
+)
+
+
+def grouped(rot_deg: np.ndarray, trans_cm: np.ndarray, groups: np.ndarray, names: Sequence[str]) -> dict[str, dict]:
+    """Accuracy per group: name -> {"num_samples", and the accuracies and error means of `summarize`}.
+
+    Args:
+        rot_deg, trans_cm: (M,) errors. groups: (M,) the group name of each sample.
+        names: the groups to report, in order; empty groups are left out.
+    """
+    keys = ("rot_err_deg_mean", "rot_err_deg_median", "trans_err_cm_mean",
+            *(f"acc_{deg}deg{cm}cm" for deg, cm in THRESHOLDS))
+    out = {}
+    for name in names:
+        sel = np.asarray(groups) == name
+        if sel.any():
+            m = summarize(np.asarray(rot_deg)[sel], np.asarray(trans_cm)[sel])
+            out[name] = {"num_samples": int(sel.sum()), **{k: m[k] for k in keys}}
+    return out
+
+
+def visibility_bucket(visib_fract: np.ndarray) -> np.ndarray:
+    """(M,) visible fractions -> (M,) bucket names of `VISIBILITY_BUCKETS`."""
+    v = np.asarray(visib_fract, dtype=np.float64)
+    out = np.empty(v.shape, dtype=object)
+    for name, lo, hi in VISIBILITY_BUCKETS:
+        out[(v >= lo) & (v < hi)] = name
     return out
 
 
