@@ -1,4 +1,5 @@
-"""What the estimator sees: the object's points cut from a rendered depth image by its mask.
+"""What the estimator sees: the object's points cut from a rendered depth image by its mask
+(the one observation pipeline, `sim.observe`, that the training data went through).
 
 The simulator's segmentation stands in for the instance-mask network (Mask R-CNN in the paper):
 only pixels of the object's body are lifted, so the robot's own pixels (an occluding arm) never
@@ -11,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasping.scene import EpisodeScene, ObjectEstimate
-from sim.camera import backproject
-from sim.observe import part_segmentation
 from sim.geometry import transform_points
-from sim.noise import DepthNoiseConfig, apply_depth_noise
+from sim.masks import MaskErrorConfig
+from sim.noise import DepthNoiseConfig
+from sim.observe import ObservationConfig, observe_object
 
 
 @dataclass(frozen=True)
@@ -22,12 +23,14 @@ class Observation:
     """One camera frame of the object.
 
     Attributes:
-        depth: (H, W) float32 metric z-depth (noisy when noise is on), 0 invalid.
+        depth: (H, W) float32 metric z-depth (noisy, when noise is on, in the object's region of
+            interest: the only pixels that become points), 0 invalid.
         intrinsics: (3, 3) camera matrix K.
         T_world_cam: (4, 4) camera pose (OpenCV camera frame).
         points: (N, 3) float64 object points in the camera frame (mask and valid depth).
-        mask: (H, W) bool object pixels (before depth dropout).
-        part_labels: (N,) part index per point, when the segmentation knows parts (simulator).
+        mask: (H, W) bool object pixels as the mask model gives them (before depth dropout).
+        part_labels: (N,) part index per point, -1 for a point off the object (a mask error),
+            when the segmentation knows parts (simulator).
         time: simulated seconds at which the frame was taken.
         truth: simulator ground truth at `time` (world frame); only the oracle may read it.
     """
@@ -51,26 +54,26 @@ class Observation:
 
 
 def observe(scene: EpisodeScene, rng: np.random.Generator, noise: DepthNoiseConfig | None = None,
-            time: float = 0.0) -> Observation:
-    """Render the scene's camera now and cut out the object.
+            time: float = 0.0, mask_errors: MaskErrorConfig | None = None) -> Observation:
+    """Render the scene's camera now and cut out the object through `sim.observe.observe_object`,
+    the pipeline the training data went through.
 
     Args:
         scene: the episode scene.
-        rng: draws the depth noise.
+        rng: draws the mask errors and the depth noise.
         noise: depth-noise model; None uses the dataset's default model (as the estimators saw
             in training); `DepthNoiseConfig(enabled=False)` gives clean depth.
         time: sim time stamp to store.
+        mask_errors: the instance-mask error model; None: the exact mask.
     """
     render = scene.render()
-    depth = apply_depth_noise(render.depth, noise if noise is not None else DepthNoiseConfig(), rng)
-    body = scene.body_id
-    mask = render.seg_body == body
-    points, pixels = backproject(depth, scene.camera.intrinsics.K, mask)
-    part_seg = part_segmentation(render, body, scene.world.object.part_links)
-    labels = part_seg[pixels[:, 0], pixels[:, 1]].astype(np.int64) if len(pixels) else np.zeros(0, np.int64)
+    config = ObservationConfig(noise=noise if noise is not None else DepthNoiseConfig(),
+                               mask_errors=mask_errors if mask_errors is not None else MaskErrorConfig())
+    obj = scene.world.object
+    view = observe_object(render, obj.body_id, obj.part_links, scene.camera.intrinsics.K, rng, config)
     return Observation(
-        depth=depth, intrinsics=scene.camera.intrinsics.K, T_world_cam=np.asarray(render.T_world_cam),
-        points=points, mask=mask, part_labels=labels, time=float(time), truth=scene.truth(),
+        depth=view.depth, intrinsics=scene.camera.intrinsics.K, T_world_cam=np.asarray(render.T_world_cam),
+        points=view.points, mask=view.mask, part_labels=view.part_labels, time=float(time), truth=scene.truth(),
     )
 
 

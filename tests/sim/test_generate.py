@@ -201,3 +201,47 @@ def test_closed_fraction_zero_keeps_old_datasets_resumable(tmp_path, cache_dir):
 def test_closed_fraction_out_of_range():
     with pytest.raises(ValueError, match="closed-fraction"):
         small_config("drawer", closed_fraction=1.5)
+
+
+def hard_small(category="can", **kw):
+    from sim.sampling import hard_config
+
+    fields = dict(split="test", num=8, seed=4, shard_size=4, views_per_instance=2, num_instances=3,
+                  distractor_instances=2, distractor_categories=("can", "box", "mug"), num_objects=(3, 4))
+    fields.update(kw)
+    return hard_config(category, **fields)
+
+
+@pytest.mark.slow
+def test_hard_scenes_are_deterministic_across_workers_and_label_their_scene(tmp_path, cache_dir):
+    generate(hard_small(), tmp_path / "one", workers=1, cache_dir=cache_dir)
+    generate(hard_small(), tmp_path / "two", workers=2, cache_dir=cache_dir)
+    for name in (dataset.shard_name(0), dataset.shard_name(1)):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+    ds = dataset.load(tmp_path / "one")
+    visib, foreign = ds.column("visib_fract"), ds.column("foreign_fraction")
+    assert ((visib > 0) & (visib <= 1)).all() and ((foreign >= 0) & (foreign < 1)).all()
+    assert set(ds.column("rest_pose").tolist()) <= {"upright", "tilted", "side", "upside_down"}
+    assert (ds.column("num_objects") >= 2).all() and (ds.column("object_index") == 0).all()
+    scenes = ds.column("scene_id")
+    assert len(set(scenes[:4].tolist()) & set(scenes[4:].tolist())) == 0  # ids unique across shards
+    for sample in ds:
+        # Points labelled as the object's lie in its box; foreign ones (-1) are the mask's errors.
+        own = sample["points"][sample["part_labels"] >= 0].astype(np.float64)
+        local = transform_points(invert_transform(sample["T_cam_part"][0]), own)
+        inside = np.all(np.abs(local) <= sample["part_extents"][0] / 2 + 0.02, axis=1)
+        assert inside.mean() > 0.98
+
+
+def test_single_scenes_record_a_whole_visible_upright_object(tmp_path, cache_dir):
+    generate(small_config("box", num=4), tmp_path, cache_dir=cache_dir)
+    ds = dataset.load(tmp_path)
+    assert (ds.column("visib_fract") == 1.0).all() and (ds.column("foreign_fraction") == 0.0).all()
+    assert ds.column("rest_pose").tolist() == ["upright"] * 4
+    assert sorted(ds.column("scene_id").tolist()) == [0, 1, 2, 3]
+
+
+def test_hard_only_flags_are_refused_for_single_scenes(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "flow6d_cli.main", "generate", "--category", "can", "--num", "4",
+                          "--out", str(tmp_path / "x"), "--objects", "2", "3"], capture_output=True, text=True)
+    assert out.returncode != 0 and "--scene hard only" in out.stderr and "Traceback" not in out.stderr
