@@ -20,7 +20,7 @@ from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig
 from perception.hypotheses import pool_hypotheses
-from perception.processor import check_points, prepare_cloud, to_torch
+from perception.processor import check_points, prepare_cloud, symmetry_order, to_torch
 from sim.categories import get_category
 
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
@@ -109,7 +109,7 @@ class Flow6DEstimator:
         self.model_type = "flow6d" if self.bins is not None else "regression"
         # The symmetry hypotheses are compared under: the category's order with everything in
         # view (a mug counts as asymmetric, since its handle may show).
-        self.symmetry = get_category(self.config.category).symmetry_order(True)
+        self.symmetry = symmetry_order(self.config.category, True)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, category: str | None = None,

@@ -16,7 +16,7 @@ import torch
 
 from perception.bins import PoseBins
 from perception.estimator import STAGES, Flow6DEstimator, PoseEstimate
-from perception.frames import symmetry_reference
+from perception.frames import flip_reference, symmetry_reference
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
 from perception.metrics import (VISIBILITY_BUCKETS, axis_errors_deg, grouped, gt_in_top_n, line_distances,
                                 rotation_errors_deg, size_errors_cm, summarize, translation_errors_cm,
@@ -65,7 +65,7 @@ def true_bins(bins: PoseBins, frame: str, R_work_cam: np.ndarray, centroid: np.n
     t_w = np.einsum("bij,bj->bi", R_work_cam, T[:, :3, 3] - np.asarray(centroid, dtype=np.float64))
     R_t = torch.from_numpy(R_w)
     ref = torch.from_numpy(symmetry_reference(frame))
-    R_t = canonical_symmetric_rotation(R_t, ref, torch.from_numpy(np.asarray(sym)))
+    R_t = canonical_symmetric_rotation(R_t, ref, torch.from_numpy(np.asarray(sym)), torch.from_numpy(flip_reference(frame)))
     return bins.encode(matrix_to_euler(R_t), torch.from_numpy(t_w)).numpy()
 
 

@@ -53,6 +53,19 @@ def work_rotation(frame: str, T_world_cam: np.ndarray | None) -> np.ndarray:
     raise ValueError(f"frame must be one of {FRAMES}. Got {frame!r}.")
 
 
+def flip_reference(frame: str) -> np.ndarray:
+    """Direction (working frame) that picks which end is up for an object that looks the same
+    upside down: the member whose z axis leans toward it (`canonical_symmetric_rotation`).
+
+    Halfway between up and the viewing direction: gravity frame (1, 0, 1) / sqrt(2), camera frame
+    (0, -1, 1) / sqrt(2). Up alone would split lying objects, whose axis is horizontal, on the
+    noise of their tilt; this direction decides them by the end facing away from the camera, and
+    leaves undecided only an axis lying across the view, where both ends look alike anyway.
+    """
+    v = np.array([1.0, 0.0, 1.0]) if frame == "gravity" else np.array([0.0, -1.0, 1.0])
+    return v / np.linalg.norm(v)
+
+
 def symmetry_reference(frame: str) -> np.ndarray:
     """Direction (working frame) that fixes the free yaw of a symmetric object's target.
 

@@ -99,24 +99,41 @@ def up_axis_angle(R_a: Tensor, R_b: Tensor) -> Tensor:
     return torch.atan2(cross, dot)
 
 
+# A symmetry travels as one int code: the order about the object's z axis (0 continuous, n >= 1
+# n-fold, 1 none), plus FLIP when the object also looks the same turned upside down (a half turn
+# about its x axis: a can, a plain box). Upright, the flip never shows; lying down it decides
+# which end is which.
+FLIP = 256
+
+
+def symmetry_code(order: int, flip: bool = False) -> int:
+    """The int code of a symmetry: `order` about z, plus FLIP when upside down looks the same."""
+    return int(order) + (FLIP if flip else 0)
+
+
 def _symmetry_tensor(symmetry: Tensor | int | bool, shape: torch.Size, device: torch.device) -> Tensor:
-    """Symmetry orders as an int64 tensor of `shape`; a bool means continuous (True) or none (False)."""
+    """Symmetry orders (codes without the flip) as an int64 tensor of `shape`; a bool means
+    continuous (True) or none (False)."""
     sym = torch.as_tensor(symmetry, device=device)
     if sym.dtype == torch.bool:
         sym = torch.where(sym, 0, 1)
-    return sym.long().expand(shape)
+    return torch.remainder(sym.long(), FLIP).expand(shape)
 
 
-def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetry: Tensor | int | bool) -> Tensor:
-    """Symmetry-aware rotation error in radians.
+def _flip_tensor(symmetry: Tensor | int | bool, shape: torch.Size, device: torch.device) -> Tensor:
+    """Whether each symmetry code carries FLIP, as a bool tensor of `shape`."""
+    sym = torch.as_tensor(symmetry, device=device)
+    if sym.dtype == torch.bool:
+        return torch.zeros(shape, dtype=torch.bool, device=device)
+    return (sym.long() >= FLIP).expand(shape)
 
-    Args:
-        R_pred, R_gt: (..., 3, 3).
-        symmetry: symmetry order about the object's z axis, scalar or (...): 0 continuous (the
-            up-axis angle), n >= 1 n-fold (the smallest geodesic angle to any R_gt Rz(2 pi k / n);
-            1 is plain geodesic). A bool means continuous (True) or none (False).
-    """
-    order = _symmetry_tensor(symmetry, R_pred.shape[:-2], R_pred.device)
+
+def rotx_pi(like: Tensor) -> Tensor:
+    """(3, 3) half turn about x, in `like`'s dtype and device."""
+    return torch.diag(torch.tensor([1.0, -1.0, -1.0])).to(like)
+
+
+def _spin_error(R_pred: Tensor, R_gt: Tensor, order: Tensor) -> Tensor:
     err = geodesic_angle(R_pred, R_gt)
     max_order = int(order.max()) if order.numel() else 1
     for k in range(1, max_order):
@@ -126,21 +143,49 @@ def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetry: Tensor | int | bool) 
     return torch.where(order == 0, up_axis_angle(R_pred, R_gt), err)
 
 
-def canonical_symmetric_rotation(R: Tensor, reference: Tensor, symmetry: Tensor | int | bool = 0) -> Tensor:
+def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetry: Tensor | int | bool) -> Tensor:
+    """Symmetry-aware rotation error in radians.
+
+    Args:
+        R_pred, R_gt: (..., 3, 3).
+        symmetry: symmetry code (`symmetry_code`), scalar or (...). Its order about z: 0
+            continuous (the up-axis angle), n >= 1 n-fold (the smallest geodesic angle to any
+            R_gt Rz(2 pi k / n); 1 is plain geodesic); with FLIP, the smaller of the errors to
+            R_gt and to R_gt turned upside down. A bool means continuous (True) or none (False).
+    """
+    shape = R_pred.shape[:-2]
+    order = _symmetry_tensor(symmetry, shape, R_pred.device)
+    err = _spin_error(R_pred, R_gt, order)
+    flip = _flip_tensor(symmetry, shape, R_pred.device)
+    if bool(flip.any()):
+        err = torch.where(flip, torch.minimum(err, _spin_error(R_pred, R_gt @ rotx_pi(R_gt), order)), err)
+    return err
+
+
+def canonical_symmetric_rotation(R: Tensor, reference: Tensor, symmetry: Tensor | int | bool = 0,
+                                 up: Tensor | None = None) -> Tensor:
     """Pick the member of R's symmetry family whose x axis leans most toward `reference`.
 
     For an object symmetric about its z axis every R Rz(theta) explains the cloud equally well
     (for an n-fold symmetric one, every R Rz(2 pi k / n)); fixing the member by a direction of
     the observation frame makes the training target a function of the cloud. Where the object
-    z axis is parallel to `reference` the choice falls back to the frame's y axis.
+    z axis is parallel to `reference` the choice falls back to the frame's y axis. With FLIP in
+    the code and `up` given, the upside-down member is taken first wherever its z axis leans
+    more toward `up`.
 
     Args:
         R: (..., 3, 3) object rotations in the observation frame.
         reference: (3,) or (..., 3) direction in the observation frame.
-        symmetry: order, scalar or (...): 0 continuous, n >= 1 n-fold (1 returns R unchanged).
+        symmetry: code, scalar or (...): order 0 continuous, n >= 1 n-fold (1 leaves the spin),
+            plus FLIP.
+        up: (3,) or (..., 3) direction that the chosen member's z axis leans toward (flip only).
     Returns:
-        (..., 3, 3) canonical rotations with the same z axis as R.
+        (..., 3, 3) canonical rotations (the same z axis as R, up to the flip).
     """
+    if up is not None:
+        flip = _flip_tensor(symmetry, R.shape[:-2], R.device)
+        down = (R[..., :, 2] * up.to(R).expand(R.shape[:-2] + (3,))).sum(-1) < 0
+        R = torch.where((flip & down).unsqueeze(-1).unsqueeze(-1), R @ rotx_pi(R), R)
     ref = reference.to(R).expand(R.shape[:-2] + (3,))
     a = (R.transpose(-1, -2) @ ref.unsqueeze(-1)).squeeze(-1)  # reference in object coordinates
     fallback = (R.transpose(-1, -2) @ torch.tensor([0.0, 1.0, 0.0]).to(R).expand_as(ref).unsqueeze(-1)).squeeze(-1)

@@ -176,7 +176,7 @@ class Flow6D(nn.Module):
         R_ref = R_a
         if self.config.cfm.symmetric_target == "hypothesis":
             R_ref, _ = residual_to_pose(R_a, T_a, z0, self.scale)
-        return canonical_symmetric_rotation(R_gt, R_ref[:, :, 0], order)
+        return canonical_symmetric_rotation(R_gt, R_ref[:, :, 0], order, up=R_ref[:, :, 2])
 
     # -- training -------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:

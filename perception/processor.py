@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from perception.config import EncoderConfig
-from perception.frames import symmetry_reference, work_rotation
-from perception.geometry import canonical_symmetric_rotation
+from perception.frames import flip_reference, symmetry_reference, work_rotation
+from perception.geometry import canonical_symmetric_rotation, symmetry_code
 from perception.joints import KinematicTree, joint_targets
 from sim.categories import get_category
 
@@ -25,12 +25,14 @@ MIN_POINTS = 32
 
 
 def symmetry_order(category: str, handle_visible: bool = True) -> int:
-    """Rotational symmetry about z of one observation: 0 continuous, n >= 1 n-fold (1 = none).
+    """The symmetry code (`perception.geometry.symmetry_code`) of one observation: the rotational
+    symmetry about z (0 continuous, n >= 1 n-fold, 1 none) plus FLIP where upside down looks the same.
 
     From the category's spec in `sim.categories` (bottle, bowl, can: continuous; mug: continuous
-    when its handle is out of view; box: 2-fold).
+    when its handle is out of view; box: 2-fold; can and box: flip).
     """
-    return get_category(category).symmetry_order(bool(handle_visible))
+    spec = get_category(category)
+    return symmetry_code(spec.symmetry_order(bool(handle_visible)), spec.flip_symmetric)
 
 
 def check_points(points: np.ndarray) -> np.ndarray:
@@ -141,7 +143,8 @@ def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], 
     order = symmetry_order(str(sample["category"]), bool(sample.get("handle_visible", True)))
     if order != 1:
         ref = torch.from_numpy(symmetry_reference(frame))
-        R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref, order).numpy()
+        up = torch.from_numpy(flip_reference(frame))
+        R[0] = canonical_symmetric_rotation(torch.from_numpy(R[0]), ref, order, up).numpy()
     out = {"R": R, "t": t, "extents": np.asarray(sample["part_extents"], dtype=np.float32),
            "symmetry": np.array(order, dtype=np.int64)}
     if get_category(str(sample["category"])).num_joints:

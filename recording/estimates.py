@@ -140,10 +140,10 @@ def root_errors(estimate: PoseEstimate, sample: Mapping[str, Any], item: int = 0
     The same measures as the evaluation report (`perception.metrics`), for one cloud.
     """
     from perception.metrics import rotation_errors_deg, translation_errors_cm
-    from sim.categories import get_category
+    from perception.processor import symmetry_order
 
     T_gt = np.asarray(sample["T_cam_part"], dtype=np.float64).reshape(-1, 4, 4)[0]
-    sym = get_category(str(sample["category"])).symmetry_order(bool(sample.get("handle_visible", True)))
+    sym = symmetry_order(str(sample["category"]), bool(sample.get("handle_visible", True)))
     rot = rotation_errors_deg(estimate.R[item, :1], T_gt[None, :3, :3], np.array([sym]))[0]
     trans = translation_errors_cm(estimate.t[item, :1], T_gt[None, :3, 3])[0]
     return float(rot), float(trans)
@@ -159,10 +159,10 @@ def true_bins(estimate: PoseEstimate, truth: Mapping[str, Any], item: int = 0) -
     if trace is None or trace.bins is None:
         return None
     from perception.evaluate import true_bins as place
-    from sim.categories import get_category
+    from perception.processor import symmetry_order
 
     T_gt = np.asarray(truth["T_cam_part"], dtype=np.float64).reshape(-1, 4, 4)[:1]
-    sym = get_category(str(truth["category"])).symmetry_order(bool(truth.get("handle_visible", True)))
+    sym = symmetry_order(str(truth["category"]), bool(truth.get("handle_visible", True)))
     sl = slice(item, item + 1)
     return place(trace.bins, estimate.frame, estimate.R_work_cam[sl], estimate.centroid[sl], T_gt, np.array([sym]))[0]
 

@@ -44,9 +44,9 @@ def _articulated(name: str, parts: tuple[str, ...], joints: tuple[JointSpec, ...
 CATEGORIES: dict[str, CategorySpec] = {
     "bottle": _rigid("bottle", symmetric=True),
     "bowl": _rigid("bowl", symmetric=True),
-    "can": _rigid("can", symmetric=True),
+    "can": _rigid("can", symmetric=True, flip_symmetric=True),
     "mug": _rigid("mug", symmetric_when_hidden=True),
-    "box": _rigid("box", discrete_symmetry=2),
+    "box": _rigid("box", discrete_symmetry=2, flip_symmetric=True),
     "laptop": _articulated("laptop", ("base", "lid"), (JointSpec("lid_hinge", 0, 1, "revolute", 0.0, 2.0),), "open"),
     "eyeglasses": _articulated(
         "eyeglasses",

@@ -52,6 +52,10 @@ class CategorySpec:
     # Order n of a discrete rotational symmetry about z: R and R Rz(2 pi k / n) look the same
     # (2 for a box). 1 = none; ignored where `symmetric` (continuous) applies.
     discrete_symmetry: int = 1
+    # Looks the same turned upside down (a half turn about its x axis): a can's foot and top, a
+    # box's bottom and lid differ by millimetres that the depth camera cannot resolve. Only a
+    # toppled object shows it: upright, the up axis settles which end is which.
+    flip_symmetric: bool = False
     num_points: int = 1024
     # The task the grasping package runs on this category.
     task: Literal["pick", "open"] = "pick"

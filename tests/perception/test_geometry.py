@@ -101,3 +101,35 @@ def test_two_fold_symmetric_error_and_canonical_member():
     assert (a - b).abs().max() < 1e-10
     assert torch.minimum(g.geodesic_angle(a, R), g.geodesic_angle(a, R @ half_turn)).max() < 1e-9
     assert (g.canonical_symmetric_rotation(R, ref, 1) - R).abs().max() == 0
+
+
+def _rx(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], dtype=torch.float64)
+
+
+def test_flip_symmetry_forgives_upside_down_and_nothing_else():
+    from perception.geometry import FLIP, canonical_symmetric_rotation, rotation_error, symmetry_code
+
+    R = _rx(0.3)
+    upside_down = R @ _rx(math.pi)
+    assert symmetry_code(0, True) == FLIP and symmetry_code(2, False) == 2
+    # A can (continuous about z, plus flip): upside down costs nothing; without the flip, 180 deg.
+    assert float(rotation_error(upside_down, R, symmetry_code(0, True))) < 1e-9
+    assert abs(float(rotation_error(upside_down, R, 0)) - math.pi) < 1e-9
+    # A box (2-fold plus flip): a half turn about y is the flip composed with the 2-fold spin.
+    about_y = R @ torch.tensor([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]], dtype=torch.float64)
+    assert float(rotation_error(about_y, R, symmetry_code(2, True))) < 1e-9
+    assert abs(float(rotation_error(about_y, R, 2)) - math.pi) < 1e-9
+    # Other rotations keep their error: a 40 deg tilt stays 40 deg.
+    tilted = R @ _rx(math.radians(40))
+    assert abs(math.degrees(float(rotation_error(tilted, R, symmetry_code(0, True)))) - 40) < 1e-6
+    # Canonicalization picks the member whose z leans toward `up`, in float64.
+    up = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    ref = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    a = canonical_symmetric_rotation(upside_down, ref, symmetry_code(0, True), up)
+    b = canonical_symmetric_rotation(R, ref, symmetry_code(0, True), up)
+    assert torch.allclose(a, b, atol=1e-12) and float(a[2, 2]) > 0
+    # Without `up` the flip is left alone (the nearest-member use passes its own up).
+    c = canonical_symmetric_rotation(upside_down, ref, symmetry_code(0, True))
+    assert float(c[2, 2]) < 0

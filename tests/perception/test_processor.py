@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from perception.config import EncoderConfig
+from perception.geometry import FLIP
 from perception.processor import (check_points, compute_grouping, symmetry_order, prepare_cloud, prepare_dataset,
                                   prepare_targets)
 from sim.geometry import euler_to_matrix
@@ -57,9 +58,9 @@ def test_prepare_cloud_and_targets(samples):
 
 
 def test_symmetry_flags():
-    assert symmetry_order("can", True) == 0 and symmetry_order("bottle", False) == 0
+    assert symmetry_order("can", True) == FLIP and symmetry_order("bottle", False) == 0
     assert symmetry_order("mug", False) == 0 and symmetry_order("mug", True) == 1
-    assert symmetry_order("box", False) == 2 and symmetry_order("laptop") == 1
+    assert symmetry_order("box", False) == 2 + FLIP and symmetry_order("laptop") == 1
 
 
 def test_prepare_dataset_stacks(samples):
