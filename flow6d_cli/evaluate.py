@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="resampled runs pooled per cloud (default: the checkpoint's, 3; 1 = one run, as in the paper)")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N samples only (0: all)")
+    p.add_argument("--perturb", choices=("occluding-edge", "stray-points"), default=None,
+                   help="perturb every cloud first: a straight edge hides 20-40%% of it, or 2%% of its points "
+                        "become strays (seeded by --seed; see perception/perturb.py)")
     p.add_argument("--min-visib", type=float, default=None, metavar="F",
                    help="score only objects whose visible fraction (visib_fract) is at least F, e.g. 0.3")
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
@@ -69,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
         data = VisibleSubset(data, args.min_visib)
         if len(data) == 0:
             raise ValueError(f"no sample of {args.data} has visib_fract >= {args.min_visib}.")
+    if args.perturb is not None:
+        from perception.perturb import PerturbedSamples
+
+        data = PerturbedSamples(data, args.perturb, args.seed)
     kind = "regression" if estimator.model_type == "regression" else args.estimator
     if kind == "regression" and args.estimator == "stage1":
         raise ValueError("--estimator stage1 needs a Flow6D checkpoint; this one is a regression baseline")
@@ -81,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
                           seed=args.seed, progress=True, hypotheses=args.hypotheses)
+        result.report.update(perturbation=args.perturb, min_visib=args.min_visib)
         print(format_table(result.report))
         if args.json:
             write_json(result.report, args.json)

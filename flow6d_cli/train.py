@@ -20,7 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--category", required=True, help=f"one of: {', '.join(CATEGORIES)}")
-    p.add_argument("--data", type=Path, required=True, help="training dataset folder (flow6d generate)")
+    p.add_argument("--data", type=Path, required=True, nargs="+",
+                   help="training dataset folder(s) of the category (flow6d generate); several are trained on "
+                        "together, e.g. single and hard scenes")
     p.add_argument("--out", type=Path, required=True, help="checkpoint path, e.g. assets/checkpoints/mug.pt")
     p.add_argument("--model", choices=("flow6d", "regression"), default="flow6d",
                    help="flow6d (two-stage flow matching) or the regression baseline (default: flow6d)")
@@ -35,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init-from", type=Path, default=None, metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights and model config (same category, "
                         "model and training data); --set then changes what differs, e.g. the loss")
+    p.add_argument("--init-new-bins", action="store_true",
+                   help="with --init-from: take the bins this run's data gives (e.g. hard-scene data spans "
+                        "wider translations) instead of refusing a source with other bins")
     p.add_argument("--debug", action="store_true", help="train 3 steps only (smoke test)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -44,11 +49,15 @@ def run(args: argparse.Namespace) -> int:
     from perception.train import train
 
     spec = get_category(args.category)
-    data_category = read_manifest(args.data)["config"]["category"]
-    if data_category != args.category:
-        raise ValueError(f"--data {args.data} holds {data_category!r} samples, not {args.category!r}")
+    for folder in args.data:
+        data_category = read_manifest(folder)["config"]["category"]
+        if data_category != args.category:
+            raise ValueError(f"--data {folder} holds {data_category!r} samples, not {args.category!r}")
+    if args.init_new_bins and args.init_from is None:
+        raise ValueError("--init-new-bins needs --init-from.")
     base = TrainConfig(
-        data_dir=str(args.data), out=str(args.out), model=args.model, minutes=args.minutes,
+        data_dir=str(args.data[0]), extra_data_dirs=[str(d) for d in args.data[1:]], out=str(args.out),
+        model=args.model, minutes=args.minutes, init_new_bins=args.init_new_bins,
         max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed, device=args.device,
         num_threads=args.threads, debug=args.debug, progress=not args.no_progress,
         init_from=str(args.init_from or ""),

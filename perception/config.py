@@ -366,6 +366,9 @@ class TrainConfig(_Serializable):
     """One training run. `model` picks which of `flow6d` / `regression` is trained."""
 
     data_dir: str = ""
+    # More dataset folders of the same category, trained on together with `data_dir` (mixed
+    # single and hard scenes).
+    extra_data_dirs: list[str] = field(default_factory=list)
     out: str = ""
     model: str = "flow6d"
     flow6d: Flow6DConfig = field(default_factory=Flow6DConfig)
@@ -392,6 +395,9 @@ class TrainConfig(_Serializable):
     # Start from this checkpoint's weights instead of a fresh model (fine-tuning, e.g. with another
     # loss). Its model must be the one this config builds: same category, sizes and bins.
     init_from: str = ""
+    # With `init_from`: take the bins this run's data gives instead of requiring the source's
+    # (new data spans other translation ranges; the translation heads then relearn their bins).
+    init_new_bins: bool = False
     debug: bool = False
     progress: bool = True
 

@@ -88,7 +88,7 @@ def build_model(config: TrainConfig, data: Mapping[str, np.ndarray]) -> nn.Modul
     return model
 
 
-def init_weights(model: nn.Module, path: str) -> dict[str, Any]:
+def init_weights(model: nn.Module, path: str, new_bins: bool = False) -> dict[str, Any]:
     """Copy a checkpoint's weights (and buffers: bins' priors, joint priors) into `model`, which was
     built from this run's config; returns the source's training stats.
 
@@ -100,9 +100,9 @@ def init_weights(model: nn.Module, path: str) -> dict[str, Any]:
         raise ValueError(f"--init-from {path}: a {src.model.config.category} {type(src.model).__name__} "  # type: ignore[union-attr]
                          f"cannot start a {model.config.category} {type(model).__name__} run.")  # type: ignore[union-attr]
     bins_src, bins_new = getattr(src.model, "bins", None), getattr(model, "bins", None)
-    if bins_src is not None and bins_new is not None and bins_src.to_dict() != bins_new.to_dict():
+    if not new_bins and bins_src is not None and bins_new is not None and bins_src.to_dict() != bins_new.to_dict():
         raise ValueError(f"--init-from {path}: its bins differ from the ones this run's data gives "
-                         "(another training set?).")
+                         "(another training set? --init-new-bins takes the new data's bins).")
     theirs, ours = src.model.state_dict(), model.state_dict()
     bad = sorted(k for k in set(theirs) | set(ours) if k not in theirs or k not in ours or theirs[k].shape != ours[k].shape)
     if bad:
@@ -111,14 +111,33 @@ def init_weights(model: nn.Module, path: str) -> dict[str, Any]:
     return dict(src.train_stats)
 
 
+class ConcatSamples(Sequence):
+    """Several datasets read as one, in order."""
+
+    def __init__(self, parts: Sequence[Sequence[Mapping[str, Any]]]):
+        self.parts = list(parts)
+        self.offsets = np.cumsum([0] + [len(p) for p in self.parts])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, i):  # type: ignore[override]
+        k = int(np.searchsorted(self.offsets, i, side="right") - 1)
+        return self.parts[k][i - int(self.offsets[k])]
+
+
 def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:
+    """The run's training samples: `data_dir`, then every `extra_data_dirs` folder."""
     from sim.dataset import load
 
-    ds = load(config.data_dir)
-    cat = ds.category
-    if cat != config.model_config.category:
-        raise ValueError(f"{config.data_dir} holds category '{cat}' but the model is configured for '{config.model_config.category}'.")
-    return ds
+    parts = []
+    for directory in [config.data_dir, *config.extra_data_dirs]:
+        ds = load(directory)
+        if ds.category != config.model_config.category:
+            raise ValueError(f"{directory} holds category '{ds.category}' but the model is configured for "
+                             f"'{config.model_config.category}'.")
+        parts.append(ds)
+    return parts[0] if len(parts) == 1 else ConcatSamples(parts)
 
 
 def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = None) -> TrainResult:
@@ -152,7 +171,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     model = build_model(config, data)
     init_stats: dict[str, Any] = {}
     if config.init_from and not state_path.is_file():
-        src_stats = init_weights(model, config.init_from)
+        src_stats = init_weights(model, config.init_from, config.init_new_bins)
         init_stats = {"init_from": config.init_from, "init_steps": src_stats.get("steps"),
                       "init_elapsed_s": src_stats.get("elapsed_s")}
     model = model.to(device)
