@@ -24,6 +24,7 @@ import trimesh
 import yourdfpy
 
 from sim.categories.cache import cached_build
+from sim.categories.handle import with_handle_features
 from sim.categories.instance import CACHE_VERSION, Instance, instance_from_model
 from sim.categories.model import ObjectModel, Part
 from sim.categories.registry import USER_ID_BASE, get_category
@@ -92,9 +93,12 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
     else:
         raise ValueError(f"unsupported user object format {suffix or '(none)'} for {path.name}; "
                          f"use .urdf, {', '.join(MESH_SUFFIXES)}")
+    if category == "mug":  # the handle region decides when a mug is symmetric (sim.categories.handle)
+        model = with_handle_features(model, Path(path).name)
     model = model.centered()
 
-    digest = hashlib.sha256(repr((CACHE_VERSION, category, frame.round(9).tolist(), float(scale))).encode())
+    # "handle-box": user mugs carry a derived handle box since then; older cached builds do not.
+    digest = hashlib.sha256(repr((CACHE_VERSION, "handle-box", category, frame.round(9).tolist(), float(scale))).encode())
     for source in sources:
         digest.update(source.read_bytes())
     key = digest.hexdigest()
