@@ -80,8 +80,14 @@ class EncoderConfig(_Serializable):
     # Points are in metres; objects are ~0.05-0.3 m. Multiplying by this puts coordinates near 1
     # while keeping metric size (which the size head and translation need).
     point_scale: float = 10.0
+    # Points within this height (m) above the support plane, world z = 0 (the table top, which a
+    # robot knows), are dropped before resampling: a mask that bleeds onto the table brings them
+    # (`sim.masks`). 0 keeps every point; needs T_world_cam. Not the paper's: its masks are exact.
+    support_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.support_margin < 0:
+            raise ValueError(f"support_margin must be >= 0. Got {self.support_margin}.")
         for name in ("num_points", "sa1_centroids", "sa1_neighbors", "sa2_centroids", "sa2_neighbors"):
             _positive(name, getattr(self, name))
         if not self.sa2_centroids <= self.sa1_centroids <= self.num_points:

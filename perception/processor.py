@@ -105,6 +105,14 @@ def compute_grouping(points: np.ndarray, cfg: EncoderConfig) -> Grouping:
     return Grouping(idx1, nbr1.astype(np.int64), idx2, nbr2.astype(np.int64))
 
 
+def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float) -> np.ndarray:
+    """The points of (N, 3) higher than `margin` above the world plane z = 0; all of them when
+    fewer than MIN_POINTS would remain (an object seen edge-on must not vanish)."""
+    z = points_cam @ T_world_cam[2, :3] + T_world_cam[2, 3]
+    keep = z > margin
+    return points_cam[keep] if keep.sum() >= MIN_POINTS else points_cam
+
+
 def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
                   rng: np.random.Generator) -> dict[str, np.ndarray]:
     """One camera-frame cloud -> network input.
@@ -116,6 +124,8 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
         idx1, nbr1, idx2, nbr2: grouping (see `Grouping`).
     """
     p = check_points(points_cam).astype(np.float64)
+    if cfg.support_margin > 0 and T_world_cam is not None:
+        p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
     p = resample(p, cfg.num_points, rng)
     centroid = p.mean(0)
     R_wc = work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))

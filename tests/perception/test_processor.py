@@ -66,3 +66,21 @@ def test_symmetry_flags():
 def test_prepare_dataset_stacks(samples):
     d = prepare_dataset(samples[:4], "gravity", tiny_encoder())
     assert d["points"].shape == (4, 256, 3) and d["R"].shape == (4, 1, 3, 3) and d["symmetry"].shape == (4,)
+
+
+def test_support_margin_drops_table_points_only_when_asked():
+    from perception.processor import above_support
+
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # looking straight down
+    T_world_cam[2, 3] = 1.0  # 1 m above the table
+    rng = np.random.default_rng(0)
+    obj = np.c_[rng.uniform(-0.05, 0.05, (200, 2)), rng.uniform(0.85, 0.99, 200)]  # z_world 0.01..0.15
+    table = np.c_[rng.uniform(-0.1, 0.1, (40, 2)), np.full(40, 0.999)]  # 1 mm above the table
+    kept = above_support(np.r_[obj, table], T_world_cam, 0.006)
+    assert len(kept) == 200 and np.array_equal(kept, obj)
+    assert len(above_support(table, T_world_cam, 0.006)) == 40  # nothing would remain: keep all
+    cfg = EncoderConfig(num_points=128, sa1_centroids=32, sa2_centroids=8, sa1_neighbors=8, sa2_neighbors=4,
+                        support_margin=0.006)
+    cloud = prepare_cloud(np.r_[obj, table], T_world_cam, "gravity", cfg, np.random.default_rng(1))
+    np.testing.assert_allclose(cloud["centroid"][2], obj[:, 2].mean(), atol=0.01)
