@@ -3,6 +3,7 @@
     python -m perception.report [--names can can-regression mug ...] [--runs runs] [--tag .h1]
     python -m perception.report --compare .h1 .h3 .h5      # 5deg2cm and mean errors side by side
     python -m perception.report --tails --tag .test2k      # 99th-percentile and max errors
+    python -m perception.report --hard runs/hard           # hard world (scripts/evaluate_hard.sh)
 
 For each name, reads `assets/checkpoints/NAME.pt` (training steps and time from its stats) and
 `RUNS/NAME{TAG}.eval.json` (written by `scripts/train_shipped.sh` or `scripts/evaluate_shipped.sh`,
@@ -127,6 +128,41 @@ def tail_rows(names: list[str], runs: Path, tag: str = "") -> list[str]:
     return out
 
 
+HARD_HEAD = ("| category | estimator | hard n | hard 5deg2cm | hard 10deg5cm | toppled n | toppled 5deg2cm "
+             "| toppled 10deg5cm | 5deg2cm by visib >=0.9 / 0.6-0.9 / 0.3-0.6 | edge 5deg2cm / 10deg5cm "
+             "| stray 5deg2cm / 10deg5cm |")
+
+
+def hard_rows(runs: Path) -> tuple[list[str], dict[str, dict[str, list[float]]]]:
+    """One row per (category, estimator) from `scripts/evaluate_hard.sh`'s JSONs in `runs`, and per
+    estimator the lists of each column's values over the rigid categories (for the means)."""
+    out, columns = [], {}
+    for path in sorted(runs.glob("*.hard.eval.json")):
+        name = path.name[: -len(".hard.eval.json")]
+        rep = json.loads(path.read_text())
+        est, m = rep["estimator"], rep["metrics"]
+        top = rep.get("by_rest_pose", {}).get("toppled", {})
+        vis = rep.get("by_visibility", {})
+        cells = {"hard 5deg2cm": m["acc_5deg2cm"], "hard 10deg5cm": m["acc_10deg5cm"],
+                 "toppled 5deg2cm": top.get("acc_5deg2cm"), "toppled 10deg5cm": top.get("acc_10deg5cm")}
+        pert = {}
+        for kind in ("edge", "stray"):
+            p = runs / f"{name}.{kind}.eval.json"
+            pm = json.loads(p.read_text())["metrics"] if p.is_file() and not name.endswith("-stage1") else None
+            pert[kind] = "-" if pm is None else f"{_fmt(pm['acc_5deg2cm'])} / {_fmt(pm['acc_10deg5cm'])}"
+            if pm is not None:
+                cells[f"{kind} 5deg2cm"], cells[f"{kind} 10deg5cm"] = pm["acc_5deg2cm"], pm["acc_10deg5cm"]
+        if len(rep.get("parts", [])) <= 1:
+            for k, v in cells.items():
+                if v is not None:
+                    columns.setdefault(est, {}).setdefault(k, []).append(v)
+        buckets = " / ".join(_fmt(vis.get(b, {}).get("acc_5deg2cm")) for b in (">=0.9", "0.6-0.9", "0.3-0.6"))
+        out.append(f"| {rep['category']} | {est} | {rep['num_samples']} | {_fmt(m['acc_5deg2cm'])} "
+                   f"| {_fmt(m['acc_10deg5cm'])} | {top.get('num_samples', 0)} | {_fmt(top.get('acc_5deg2cm'))} "
+                   f"| {_fmt(top.get('acc_10deg5cm'))} | {buckets} | {pert['edge']} | {pert['stray']} |")
+    return out, columns
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--names", nargs="+", default=None, help="checkpoint stems (default: every shipped checkpoint)")
@@ -135,10 +171,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--tag", default="", help="read NAME{TAG}.eval.json, e.g. .h1 (see scripts/evaluate_shipped.sh)")
     ap.add_argument("--compare", nargs="+", default=None, metavar="TAG",
                     help="instead: one rigid table comparing these tags side by side, e.g. .h1 .h3 .h5")
+    ap.add_argument("--hard", type=Path, default=None, metavar="DIR",
+                    help="instead: the hard-world tables of scripts/evaluate_hard.sh's JSONs in DIR")
     ap.add_argument("--tails", action="store_true",
                     help="instead: the rigid error tails (99th percentile, max) of the --tag reports")
     args = ap.parse_args(argv)
     names = args.names or sorted(p.stem for p in CHECKPOINT_DIR.glob("*.pt"))
+    if args.hard is not None:
+        body, columns = hard_rows(args.hard)
+        print("\n".join([HARD_HEAD, "|" + "---|" * (HARD_HEAD.count("|") - 1), *body]), end="\n\n")
+        for est, cols in columns.items():
+            means = ", ".join(f"{k} {sum(v) / len(v):.1f} % (n={len(v)})" for k, v in cols.items())
+            print(f"{est}: rigid means: {means}")
+        return
     if args.tails:
         head = ("| checkpoint | estimator | H | test samples | 5deg2cm | rot err p99 / max (deg) "
                 "| trans err p99 / max (cm) |")

@@ -51,3 +51,20 @@ def test_a_fine_tuned_checkpoint_shows_both_budgets():
 
     assert _budget({"steps": 686, "elapsed_s": 1200.5}) == "686 | 20"
     assert _budget({"steps": 563, "elapsed_s": 481.0, "init_steps": 686, "init_elapsed_s": 1200.5}) == "686 + 563 | 20 + 8"
+
+
+def test_hard_tables_come_from_the_evaluation_jsons(tmp_path):
+    from perception.report import hard_rows
+
+    def rep(cat, est, acc, top):
+        return {"category": cat, "estimator": est, "num_samples": 10, "parts": [{}],
+                "metrics": {"acc_5deg2cm": acc, "acc_10deg5cm": acc + 10},
+                "by_rest_pose": {"toppled": {"num_samples": 4, "acc_5deg2cm": top, "acc_10deg5cm": top + 5}},
+                "by_visibility": {">=0.9": {"acc_5deg2cm": acc + 1}}}
+
+    (tmp_path / "can.hard.eval.json").write_text(json.dumps(rep("can", "flow6d", 60.0, 40.0)))
+    (tmp_path / "box.hard.eval.json").write_text(json.dumps(rep("box", "flow6d", 80.0, 50.0)))
+    (tmp_path / "can.edge.eval.json").write_text(json.dumps({"metrics": {"acc_5deg2cm": 70.0, "acc_10deg5cm": 90.0}}))
+    rows, columns = hard_rows(tmp_path)
+    assert len(rows) == 2 and "| can | flow6d | 10 | 60.0 | 70.0 | 4 | 40.0 | 45.0 | 61.0 / - / - | 70.0 / 90.0 | - |" in rows
+    assert columns["flow6d"]["hard 5deg2cm"] == [80.0, 60.0] and columns["flow6d"]["edge 5deg2cm"] == [70.0]
