@@ -1,13 +1,15 @@
 """Benchmark: dataset generation throughput against the bare renderer on the same scenes.
 
     python -m sim.bench_generate --category mug --num 128 --seed 0
+    python -m sim.bench_generate --category mug --num 128 --seed 0 --scene hard   # no bare replay
 
 Runs `generate` once to warm the instance cache, then, `--repeats` times in alternation, times a
 full generation (one process) and a replay of exactly the same scenes (same instances loaded in
 the same order, same object poses, joint states and camera poses) that calls only the renderer.
 Both CPU time of this process and wall time are reported as the best (minimum) over the
 repeats, the usual estimate of the undisturbed cost when other jobs share the machine;
-`ratio` = bare time / generation time, from CPU time.
+`ratio` = bare time / generation time, from CPU time. Hard scenes (several objects, settling,
+windowed renders and a second render for the visible fraction) report generation alone.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ import numpy as np
 from sim import dataset
 from sim.camera import Camera
 from sim.categories import build_instance
-from sim.generate import GenerationConfig, generate
+from sim.generate import GenerationConfig, generate, hard_config
 from sim.world import World
 
 
@@ -58,9 +60,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--num", type=int, default=128)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--scene", choices=("single", "hard"), default="single")
     parser.add_argument("--json", type=Path, default=None, help="also write the result here")
     args = parser.parse_args(argv)
-    config = GenerationConfig(category=args.category, num=args.num, seed=args.seed)
+    make = hard_config if args.scene == "hard" else GenerationConfig
+    config = make(category=args.category, num=args.num, seed=args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cache = tmp / "objects"
@@ -70,8 +74,17 @@ def main(argv: list[str] | None = None) -> dict:
             cpu, wall = time.process_time(), time.perf_counter()
             generate(config, tmp / f"timed-{r}", cache_dir=cache)
             gen.append((time.process_time() - cpu, time.perf_counter() - wall))
-            bare.append(replay_bare(config, tmp / f"timed-{r}", cache))
+            if args.scene == "single":
+                bare.append(replay_bare(config, tmp / f"timed-{r}", cache))
     gen_cpu, gen_wall = (float(np.min(x)) for x in zip(*gen))
+    if args.scene == "hard":
+        result = {"category": args.category, "scene": "hard", "num": args.num, "seed": args.seed,
+                  "repeats": args.repeats, "generate_samples_per_cpu_s": round(args.num / gen_cpu, 2),
+                  "generate_samples_per_wall_s": round(args.num / gen_wall, 2)}
+        print(json.dumps(result, indent=2))
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2) + "\n")
+        return result
     bare_cpu, bare_wall = (float(np.min(x)) for x in zip(*bare))
     result = {
         "category": args.category,
