@@ -77,11 +77,24 @@ def main(argv: list[str] | None = None) -> dict:
             if args.scene == "single":
                 bare.append(replay_bare(config, tmp / f"timed-{r}", cache))
     gen_cpu, gen_wall = (float(np.min(x)) for x in zip(*gen))
-    if args.scene == "hard":
-        result = {"category": args.category, "scene": "hard", "num": args.num, "seed": args.seed,
-                  "repeats": args.repeats, "generate_samples_per_cpu_s": round(args.num / gen_cpu, 2),
-                  "generate_samples_per_wall_s": round(args.num / gen_wall, 2)}
-        print(json.dumps(result, indent=2))
+    result = {
+        "category": args.category,
+        "scene": args.scene,
+        "num": args.num,
+        "seed": args.seed,
+        "repeats": args.repeats,
+        "generate_samples_per_cpu_s": round(args.num / gen_cpu, 2),
+        "generate_samples_per_wall_s": round(args.num / gen_wall, 2),
+    }
+    if bare:
+        bare_cpu, bare_wall = (float(np.min(x)) for x in zip(*bare))
+        result.update({
+            "bare_render_samples_per_cpu_s": round(args.num / bare_cpu, 2),
+            "bare_render_samples_per_wall_s": round(args.num / bare_wall, 2),
+            "ratio": round(bare_cpu / gen_cpu, 3),
+            "ratio_wall": round(bare_wall / gen_wall, 3),
+        })
+    print(json.dumps(result, indent=2))
         if args.json:
             args.json.write_text(json.dumps(result, indent=2) + "\n")
         return result
