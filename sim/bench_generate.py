@@ -95,23 +95,6 @@ def main(argv: list[str] | None = None) -> dict:
             "ratio_wall": round(bare_wall / gen_wall, 3),
         })
     print(json.dumps(result, indent=2))
-        if args.json:
-            args.json.write_text(json.dumps(result, indent=2) + "\n")
-        return result
-    bare_cpu, bare_wall = (float(np.min(x)) for x in zip(*bare))
-    result = {
-        "category": args.category,
-        "num": args.num,
-        "seed": args.seed,
-        "repeats": args.repeats,
-        "generate_samples_per_cpu_s": round(args.num / gen_cpu, 2),
-        "bare_render_samples_per_cpu_s": round(args.num / bare_cpu, 2),
-        "generate_samples_per_wall_s": round(args.num / gen_wall, 2),
-        "bare_render_samples_per_wall_s": round(args.num / bare_wall, 2),
-        "ratio": round(bare_cpu / gen_cpu, 3),
-        "ratio_wall": round(bare_wall / gen_wall, 3),
-    }
-    print(json.dumps(result, indent=2))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     return result
