@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from grasping.episode import EpisodeConfig, run_episode
 from grasping.estimators import Estimator, make_estimator
+from grasping.planner import PlannerFactory
 from grasping.types import EpisodeResult, Reason
 from sim.categories import CATEGORIES, get_category
 from sim.seeding import derive_seed
@@ -70,12 +71,12 @@ _job: dict[str, Any] = {}
 
 
 def _init(estimator: str | None, factory: EstimatorFactory | None, checkpoint_dir: str | None, disturb: bool,
-          config: EpisodeConfig | None) -> None:
+          config: EpisodeConfig | None, planner: PlannerFactory | None = None) -> None:
     import torch
 
     torch.set_num_threads(1)  # one process per core: intra-op threads would fight over them
     _job.update(estimator=estimator, factory=factory, checkpoint_dir=checkpoint_dir, disturb=disturb,
-                config=config, cache={})
+                config=config, planner=planner, cache={})
 
 
 def _estimator_for(category: str) -> Estimator | str:
@@ -99,7 +100,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     est = _estimator_for(trial.category)
     try:
         result = run_episode(trial.category, trial.seed, est, disturb=_job["disturb"], config=_job["config"],
-                             checkpoint_dir=_job["checkpoint_dir"])
+                             checkpoint_dir=_job["checkpoint_dir"], planner=_job.get("planner"))
     except Exception as exc:  # the benchmark outlives any one episode's bug, and says so
         result = EpisodeResult(False, Reason.BAD_INPUT, trial.seed, detail=f"crashed: {type(exc).__name__}: {exc}")
     line = {"category": trial.category, "index": trial.index, **result.to_dict()}
@@ -111,9 +112,9 @@ def run_trial(trial: Trial) -> dict[str, Any]:
 
 def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory: EstimatorFactory | None = None,
                workers: int = 1, disturb: bool = False, config: EpisodeConfig | None = None,
-               checkpoint_dir: str | None = None) -> Iterator[dict[str, Any]]:
+               checkpoint_dir: str | None = None, planner: PlannerFactory | None = None) -> Iterator[dict[str, Any]]:
     """Yield one log line per trial as trials finish (any order)."""
-    args = (estimator, factory, checkpoint_dir, disturb, config)
+    args = (estimator, factory, checkpoint_dir, disturb, config, planner)
     if workers <= 1 or len(todo) <= 1:
         _init(*args)
         for t in todo:
@@ -157,8 +158,8 @@ def summarize(lines: Iterable[dict[str, Any]], categories: Sequence[str], estima
 def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: str = "oracle",
               factory: EstimatorFactory | None = None, workers: int = 1, disturb: bool = False,
               log_path: str | os.PathLike | None = None, config: EpisodeConfig | None = None,
-              checkpoint_dir: str | None = None, progress: Callable[[dict[str, Any]], None] | None = None
-              ) -> dict[str, Any]:
+              checkpoint_dir: str | None = None, progress: Callable[[dict[str, Any]], None] | None = None,
+              planner: PlannerFactory | None = None) -> dict[str, Any]:
     """Run the benchmark and return its summary; the log (if any) gets one sorted line per trial.
 
     Args:
@@ -172,6 +173,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
         disturb: displace objects mid-episode.
         log_path: JSON-lines file, one trial per line, in (category, index) order.
         progress: called with each finished line.
+        planner: the planner factory every episode uses (default `GraspPlanner`); picklable
+            (a module-level class or function) when workers > 1.
     """
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1. Got {episodes}.")
@@ -179,7 +182,7 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
         raise ValueError(f"--workers must be at least 1. Got {workers}.")
     todo = trials(categories, episodes, seed)
     lines = []
-    for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir):
+    for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, planner):
         lines.append(line)
         if progress is not None:
             progress(line)

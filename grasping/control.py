@@ -122,6 +122,46 @@ class MotionResult:
     info: dict[str, float] = field(default_factory=dict)
 
 
+def plan_line(q_start: np.ndarray, T_world_goal: np.ndarray, fk: Callable[[np.ndarray], np.ndarray],
+              solve_ik: Callable[..., IKResult], config: ControllerConfig
+              ) -> tuple[np.ndarray | None, MotionResult | None]:
+    """IK waypoints (K, 7) along the straight TCP line from `q_start`'s pose to `T_world_goal`.
+
+    Each waypoint's IK starts from the previous solution (no random restarts), so the joint
+    path is continuous or the line is reported as not followable. Pure: `fk` maps (7,) joints to
+    a (4, 4) world TCP pose and `solve_ik(T, q_seed=, num_restarts=)` is world-frame IK, so the
+    planner checks lines without a simulator and the controller follows the same ones.
+
+    Returns:
+        (path, None) on success, (None, failure) otherwise.
+    """
+    cfg = config
+    q_start = np.asarray(q_start, dtype=np.float64)
+    T_start = fk(q_start)
+    T_goal = np.asarray(T_world_goal, dtype=np.float64)
+    dist = float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
+    angle = float(np.radians(rotation_angle_deg(T_start[:3, :3], T_goal[:3, :3])))
+    K = max(2, int(np.ceil(max(dist / cfg.cartesian_step, angle / cfg.cartesian_angle_step))) + 1)
+    targets = slerp_poses(T_start, T_goal, np.linspace(0.0, 1.0, K))
+    path = [q_start]
+    for k in range(1, K):
+        res = solve_ik(targets[k], q_seed=path[-1], num_restarts=0)
+        frac = 100.0 * k / (K - 1)
+        if not res.success[0]:
+            return None, MotionResult(
+                False, Reason.IK_FAILURE,
+                f"straight line leaves the IK solutions at {frac:.0f}% "
+                f"({res.pos_err[0] * 1000:.1f} mm, {res.rot_err_deg[0]:.1f} deg)")
+        jump = float(np.abs(res.q[0] - path[-1]).max())
+        if jump > cfg.max_waypoint_jump:
+            return None, MotionResult(
+                False, Reason.UNREACHABLE,
+                f"straight line needs a joint jump of {jump:.2f} rad at {frac:.0f}% "
+                "(singularity or joint limit)")
+        path.append(res.q[0])
+    return np.stack(path), None
+
+
 class Controller:
     """Executes motions of a `Panda` in its client, one physics step per control step.
 
@@ -237,39 +277,10 @@ class Controller:
 
     def plan_linear(self, T_world_goal: np.ndarray, q_start: np.ndarray | None = None
                     ) -> tuple[np.ndarray | None, MotionResult | None]:
-        """IK waypoints (K, 7) along the straight TCP line from `q_start`'s pose to `T_world_goal`.
-
-        Each waypoint's IK starts from the previous solution (no random restarts), so the joint
-        path is continuous or the line is reported as not followable.
-
-        Returns:
-            (path, None) on success, (None, failure) otherwise.
-        """
-        cfg = self.config
+        """IK waypoints (K, 7) along the straight TCP line from `q_start`'s pose (default: the
+        current joints) to `T_world_goal`; see `plan_line`."""
         q_start = self.robot.joint_positions() if q_start is None else np.asarray(q_start, dtype=np.float64)
-        T_start = self.T_world_tcp_of(q_start)
-        T_goal = np.asarray(T_world_goal, dtype=np.float64)
-        dist = float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
-        angle = float(np.radians(rotation_angle_deg(T_start[:3, :3], T_goal[:3, :3])))
-        K = max(2, int(np.ceil(max(dist / cfg.cartesian_step, angle / cfg.cartesian_angle_step))) + 1)
-        targets = slerp_poses(T_start, T_goal, np.linspace(0.0, 1.0, K))
-        path = [q_start]
-        for k in range(1, K):
-            res = self.solve_ik(targets[k], q_seed=path[-1], num_restarts=0)
-            frac = 100.0 * k / (K - 1)
-            if not res.success[0]:
-                return None, MotionResult(
-                    False, Reason.IK_FAILURE,
-                    f"straight line leaves the IK solutions at {frac:.0f}% "
-                    f"({res.pos_err[0] * 1000:.1f} mm, {res.rot_err_deg[0]:.1f} deg)")
-            jump = float(np.abs(res.q[0] - path[-1]).max())
-            if jump > cfg.max_waypoint_jump:
-                return None, MotionResult(
-                    False, Reason.UNREACHABLE,
-                    f"straight line needs a joint jump of {jump:.2f} rad at {frac:.0f}% "
-                    "(singularity or joint limit)")
-            path.append(res.q[0])
-        return np.stack(path), None
+        return plan_line(q_start, T_world_goal, self.T_world_tcp_of, self.solve_ik, self.config)
 
     def nearest_alternative(self, T_world_goals: np.ndarray) -> np.ndarray:
         """(N, 4, 4) alternatives -> the (4, 4) one whose orientation is nearest the current TCP's.

@@ -5,12 +5,14 @@ the arm is when the target has moved), after the lift, and between the segments 
 motion (each segment follows the latest estimate of the joint). An opening the arm cannot finish
 in one grasp is continued by a regrasp: let go, plan again from where the part now is, with the
 goal still counted from the joint's first estimated state. Success is read from the
-simulator, never from the estimate:
+simulator, never from the estimate, by the rule in `grasping.success` (the one the planner aims at):
 - pick: the object's lowest point stays at least `pick_height` (10 cm) above the table for the
   whole `hold_time` (2 s) after the lift, and both fingers still touch it at the end;
 - open: the target joint's state, after the gripper has let go, exceeds its initial state by
-  max(half the initial remaining range, 30 deg | 10 cm) (capped at the remaining range), and the
-  object stands within `max_tilt_deg` of upright.
+  max(half the initial remaining range, 30 deg | 10 cm) (capped at 98 % of the remaining range),
+  and the object stands within `max_tilt_deg` of upright.
+The plan's phases run in order, each by its kind (`PhaseKind`), with the checks its role asks
+for (`PhaseRole`). The planner is an argument (a factory, `GraspPlanner` by default).
 Bad input ends the episode with `Reason.BAD_INPUT` and a one-line detail, never an exception.
 """
 from __future__ import annotations
@@ -22,13 +24,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
+from grasping.feasibility import ArmModel
+from grasping.gripper import raised, retreat
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
-from grasping.planner import GraspPlan, GraspPlanner, PlanFailure, PlannerConfig, hand_motion, raised, retreat
+from grasping.plan_types import GraspPlan, PlanFailure, PlannerConfig
+from grasping.planner import GraspPlanner, PlannerFactory
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
-from grasping.types import EpisodeResult, Phase, PhaseKind, Reason
+from grasping.success import SuccessConfig, held, opened, required_opening
+from grasping.types import EpisodeResult, Phase, PhaseKind, PhaseRole, Reason
 from sim.bullet import pybullet
 from sim.categories import get_category
 from sim.geometry import axis_angle_to_matrix, rotation_angle_deg
@@ -42,6 +49,7 @@ class EpisodeConfig:
 
     scene: SceneConfig = field(default_factory=SceneConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    success: SuccessConfig = field(default_factory=SuccessConfig)  # what the episode checks, the planner aims at
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     time_budget: float = 60.0  # simulated seconds for the whole episode
@@ -71,12 +79,6 @@ class EpisodeConfig:
     actuation_axis: str = "plan"
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
-    # Success
-    pick_height: float = 0.10
-    hold_time: float = 2.0
-    max_tilt_deg: float = 20.0
-    min_open_revolute: float = float(np.radians(30.0))
-    min_open_prismatic: float = 0.10
     # Disturbance: the object is displaced this far (m) and turned (rad) at the pre-grasp pose.
     disturb_shift: tuple[float, float] = (0.03, 0.06)
     disturb_yaw: float = 0.5
@@ -159,7 +161,7 @@ def _call(observer: Any, hook: str, *args) -> None:
 
 def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle", disturb: bool = False,
                 observer: Any = None, config: EpisodeConfig | None = None,
-                checkpoint_dir: str | None = None) -> EpisodeResult:
+                checkpoint_dir: str | None = None, planner: PlannerFactory | None = None) -> EpisodeResult:
     """Run one headless episode and return its outcome (never raises for bad input).
 
     Args:
@@ -170,6 +172,9 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
         observer: optional hooks (see `EpisodeObserver`).
         config: episode parameters.
         checkpoint_dir: where named estimators find `<category>.pt` (default assets/checkpoints).
+        planner: `(category, kinematics, planner config, success config) -> planner`, called once
+            the arm exists; default `GraspPlanner`. The planner is called as
+            `planner(observation, estimate, joint=, exclude=, start_state=)` (see `grasping.planner.Planner`).
     """
     cfg = config if config is not None else EpisodeConfig()
     t0 = time.perf_counter()
@@ -192,7 +197,11 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
     except (ValueError, RuntimeError, OSError, pybullet.error) as exc:
         return bad(f"cannot build the {category} scene: {str(exc).splitlines()[0]}")
     with scene:
-        result = _Episode(scene, est, int(seed), disturb, observer, cfg).run()
+        try:
+            episode = _Episode(scene, est, int(seed), disturb, observer, cfg, planner or GraspPlanner)
+        except ValueError as exc:  # e.g. a category without a grasp rule
+            return bad(str(exc).splitlines()[0])
+        result = episode.run()
     result.timings["total"] = time.perf_counter() - t0
     _call(observer, "on_outcome", result)
     return result
@@ -200,7 +209,7 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
 
 class _Episode:
     def __init__(self, scene: EpisodeScene, estimator: Estimator, seed: int, disturb: bool, observer: Any,
-                 config: EpisodeConfig):
+                 config: EpisodeConfig, planner: PlannerFactory):
         self.scene = scene
         self.estimator = estimator
         self.seed = seed
@@ -218,7 +227,8 @@ class _Episode:
         self.ctl = Controller(scene.robot, shared_ik(), rng=make_rng("episode-ik", scene.spec.name, seed),
                               config=config.controller, step_callback=step_cb,
                               forbidden_bodies=[scene.world.table_id])
-        self.planner = GraspPlanner(scene.spec.name, self.ctl, config.planner)
+        # The planner sees the arm through a model (same IK and RNG as the controller), not the simulator.
+        self.planner = planner(scene.spec.name, ArmModel.of_controller(self.ctl), config.planner, config.success)
         self.observations = 0
         self.last_estimate: ObjectEstimate | None = None
         self.first_points: int | None = None  # object points in the first view, nothing in the way
@@ -338,39 +348,60 @@ class _Episode:
         return None
 
     def _execute(self, plan: GraspPlan) -> tuple[Reason, str]:
-        phases = {p.name: p for p in plan.plan.phases}
+        """Run the plan's phases in order, each by its kind, then the checks of its role (and,
+        after a close, whether something is held); then, open tasks, the opening motion."""
         table = self.scene.world.table_id
-        for name in [p.name for p in plan.plan.phases if p.name in ("open", "via", "staging", "pregrasp", "approach", "close")]:
+        closed = False  # past the grasp, a motion that fails ends the episode rather than re-plans
+        hold: MotionResult | None = None
+        for phase in plan.plan.phases:
             # Flat objects are pinched with the fingertips brushing the table: allowed from the approach on.
-            if name == "approach" and plan.table_contact:
+            if phase.role is PhaseRole.APPROACH and plan.table_contact:
                 self.ctl.forbidden_bodies.discard(table)
-            phase = phases[name]
-            if phase.kind is PhaseKind.MOVE and plan.q_first is not None:
-                result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
-                if not result.ok:
-                    result.detail = f"phase {name!r}: {result.detail}"
-                _call(self.observer, "on_phase", name, result)
-            else:
-                result = self._phase(phase)
+            result = self._executor(phase.kind)(phase, plan)
             if not result.ok:
-                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and name in ("via", "staging", "pregrasp", "approach"):
+                if result.reason in (Reason.IK_FAILURE, Reason.UNREACHABLE) and not closed and phase.kind in (
+                        PhaseKind.MOVE, PhaseKind.LINEAR):
                     raise _Replan(result.detail, exclude=plan.candidate.label, reason=result.reason)
                 if result.reason in (Reason.STUCK, Reason.COLLISION) and phase.kind is PhaseKind.MOVE:
                     # The free motion is not collision-checked against the object: try another grasp.
                     raise _Replan(result.detail, exclude=plan.candidate.label, reason=result.reason)
                 raise _Stop(result.reason, result.detail)
-            if name == "pregrasp":
-                if self.disturb and not self.disturbed:
-                    self._displace()
-                obs, west = self.perceive_consensus()
-                why = self._moved(west, plan)
-                if why is not None and obs.num_points < self.cfg.occluded_fraction * self.first_points:
-                    # The hand hides much of the object: the re-estimate jumps (4 to 10 cm on
-                    # scissors and laptop lids) though nothing moved, so the plan stands.
-                    self.info["occluded_pregrasp"] = self.info.get("occluded_pregrasp", 0.0) + 1.0
-                    why = None
-                if why is not None:
-                    raise _Replan(f"re-planned at the pre-grasp: {why}")
+            if phase.kind is PhaseKind.CLOSE:
+                closed = True
+                self._check_grasp(plan)
+            elif phase.kind is PhaseKind.HOLD:
+                hold = result
+            if phase.role is PhaseRole.PREGRASP:
+                self._at_pregrasp(plan)
+            elif phase.role is PhaseRole.LIFT:
+                self.perceive()  # closed loop: the lifted object, as the estimator now sees it
+                if not self.scene.robot.grasped(self.scene.body_id):
+                    raise _Stop(Reason.SLIP, "the object left the fingers during the lift")
+        if self.scene.task == "pick":
+            self.ctl.forbidden_bodies.add(table)
+            if hold is None:  # the success window is the episode's, whatever the plan holds
+                hold = self._hold(None, plan)
+            return hold.reason, hold.detail
+        return self._actuate(plan)
+
+    def _executor(self, kind: PhaseKind) -> Callable[[Phase | None, GraspPlan], MotionResult]:
+        """How a phase of this kind runs: the controller, except the checked free motion and the hold."""
+        return {PhaseKind.MOVE: self._move, PhaseKind.HOLD: self._hold}.get(kind, self._controlled)
+
+    def _controlled(self, phase: Phase, plan: GraspPlan) -> MotionResult:
+        return self._phase(phase)
+
+    def _move(self, phase: Phase, plan: GraspPlan) -> MotionResult:
+        if plan.q_first is None:
+            return self._phase(phase)
+        result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
+        if not result.ok:
+            result.detail = f"phase {phase.name!r}: {result.detail}"
+        _call(self.observer, "on_phase", phase.name, result)
+        return result
+
+    def _check_grasp(self, plan: GraspPlan) -> None:
+        """After closing: something must be between the fingers, else another grasp is tried."""
         body = self.scene.body_id
         link = None
         if self.scene.task == "open":
@@ -378,11 +409,20 @@ class _Episode:
         if not plan.push and not self.scene.robot.grasped(body, link):
             raise _Replan(f"grasp {plan.candidate.label} closed on nothing (width {self.scene.robot.width() * 1000:.0f} mm)",
                           exclude=plan.candidate.label, reason=Reason.EMPTY_GRASP)
-        if self.scene.task == "pick":
-            outcome = self._lift_and_hold(phases)
-            self.ctl.forbidden_bodies.add(table)
-            return outcome
-        return self._actuate(plan)
+
+    def _at_pregrasp(self, plan: GraspPlan) -> None:
+        """Look again in front of the grasp (after a push, with `--disturb`); re-plan if the target moved."""
+        if self.disturb and not self.disturbed:
+            self._displace()
+        obs, west = self.perceive_consensus()
+        why = self._moved(west, plan)
+        if why is not None and obs.num_points < self.cfg.occluded_fraction * self.first_points:
+            # The hand hides much of the object: the re-estimate jumps (4 to 10 cm on
+            # scissors and laptop lids) though nothing moved, so the plan stands.
+            self.info["occluded_pregrasp"] = self.info.get("occluded_pregrasp", 0.0) + 1.0
+            why = None
+        if why is not None:
+            raise _Replan(f"re-planned at the pre-grasp: {why}")
 
     def _back_off(self, clear_view: bool = False) -> None:
         """After an abandoned grasp: open, and back off along the approach axis (best effort).
@@ -403,36 +443,36 @@ class _Episode:
 
     # Pick -------------------------------------------------------------------------------------
 
-    def _lift_and_hold(self, phases: dict[str, Phase]) -> tuple[Reason, str]:
-        cfg = self.cfg
-        result = self._phase(phases["lift"])
+    def _hold(self, phase: Phase | None, plan: GraspPlan) -> MotionResult:
+        """The pick's success window: hold for the success rule's `hold_time`, then judge.
+
+        The result is ok only if the object stayed `pick_height` up and in the fingers.
+        """
+        success = self.cfg.success
         robot, body = self.scene.robot, self.scene.body_id
-        if not result.ok:
-            return result.reason, result.detail
-        self.perceive()  # closed loop: the lifted object, as the estimator now sees it
-        if not robot.grasped(body):
-            return Reason.SLIP, "the object left the fingers during the lift"
         lowest = np.inf
-        steps = int(round(cfg.hold_time / 0.1))
+        steps = int(round(success.hold_time / 0.1))
         for _ in range(steps):
             r = self.ctl.wait(0.1)
             if not r.ok:
-                return r.reason, r.detail
+                return r
             lowest = min(lowest, self.scene.object_bottom())
         self.info["hold_min_height"] = float(lowest)
-        _call(self.observer, "on_phase", "hold", MotionResult(True, Reason.SUCCESS, "", cfg.hold_time,
-                                                               width=robot.width()))
+        _call(self.observer, "on_phase", "hold" if phase is None else phase.name,
+              MotionResult(True, Reason.SUCCESS, "", success.hold_time, width=robot.width()))
         if not robot.grasped(body):
-            return Reason.SLIP, f"the object slipped out while held (lowest {lowest * 100:.1f} cm)"
-        if lowest < cfg.pick_height:
-            return Reason.SLIP, f"object only {lowest * 100:.1f} cm above the table (needs {cfg.pick_height * 100:.0f})"
-        return Reason.SUCCESS, f"held {lowest * 100:.1f} cm above the table for {cfg.hold_time:.0f} s"
+            return MotionResult(False, Reason.SLIP, f"the object slipped out while held (lowest {lowest * 100:.1f} cm)")
+        if not held(lowest, success):
+            return MotionResult(False, Reason.SLIP, f"object only {lowest * 100:.1f} cm above the table "
+                                                    f"(needs {success.pick_height * 100:.0f})")
+        return MotionResult(True, Reason.SUCCESS,
+                            f"held {lowest * 100:.1f} cm above the table for {success.hold_time:.0f} s")
 
     # Open -------------------------------------------------------------------------------------
 
     def _actuate(self, plan: GraspPlan) -> tuple[Reason, str]:
         cfg = self.cfg
-        pcfg = self.planner.config
+        pcfg = self.cfg.planner
         j = int(plan.joint)
         scene = self.scene
         robot, body = scene.robot, scene.body_id
@@ -483,7 +523,7 @@ class _Episode:
             # (the hand's arc about the estimated hinge drifts off the door's): let go and grasp
             # the part where it now is.
             _, west = self.perceive()
-            enough = self.planner.sufficient_state(west, j, self.start_state)
+            enough = plan.sufficient_state if plan.sufficient_state is not None else target
             progress = float(west.joint_state[j]) - state0 if state0 is not None else 0.0
             if float(west.joint_state[j]) < enough and progress > 0.25 * step and self.regrasps < cfg.max_regrasps:
                 self.regrasps += 1
@@ -497,27 +537,25 @@ class _Episode:
         """Let go and back off along the approach axis (best effort: a failure here is not the task's)."""
         self.ctl.open_gripper()
         T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
-        self.ctl.move_linear(retreat(T, self.planner.config.retreat_distance))
+        self.ctl.move_linear(retreat(T, self.cfg.planner.retreat_distance))
         self.ctl.wait(0.3)
 
     def _open_success(self, j: int, failure: tuple[Reason, str] | None) -> tuple[Reason, str]:
-        cfg = self.cfg
+        success = self.cfg.success
         spec = self.scene.spec.joints[j]
         q0 = float(self.initial_states[j])
         q1 = float(self.scene.world.joint_states()[j])
-        remaining = spec.upper - q0
-        minimum = cfg.min_open_revolute if spec.type == "revolute" else cfg.min_open_prismatic
-        need = min(max(0.5 * remaining, minimum), remaining * 0.98)
+        need = required_opening(spec.type, spec.upper - q0, success)
         unit, scale = ("deg", np.degrees(1.0)) if spec.type == "revolute" else ("cm", 100.0)
-        opened = f"opened {(q1 - q0) * scale:.1f} {unit} of the {need * scale:.1f} needed"
+        progress = f"opened {(q1 - q0) * scale:.1f} {unit} of the {need * scale:.1f} needed"
         tilt = self.scene.object_tilt_deg()
-        if tilt > cfg.max_tilt_deg:
-            return Reason.COLLISION, f"object knocked over ({tilt:.0f} deg tilt); {opened}"
-        if q1 - q0 >= need:
-            return Reason.SUCCESS, opened
+        if tilt > success.max_tilt_deg:
+            return Reason.COLLISION, f"object knocked over ({tilt:.0f} deg tilt); {progress}"
+        if opened(spec.type, q0, q1, spec.upper, success):
+            return Reason.SUCCESS, progress
         if failure is not None:
-            return failure[0], f"{failure[1]}; {opened}"
-        return Reason.TIMEOUT, f"actuation ended short: {opened}"
+            return failure[0], f"{failure[1]}; {progress}"
+        return Reason.TIMEOUT, f"actuation ended short: {progress}"
 
     # Disturbance ------------------------------------------------------------------------------
 

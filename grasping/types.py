@@ -63,6 +63,15 @@ class PhaseKind(str, enum.Enum):
     HOLD = "hold"  # keep the current command for `duration` seconds
 
 
+class PhaseRole(str, enum.Enum):
+    """What the episode does around a phase besides running it (`PhaseKind` picks how it runs)."""
+
+    MOTION = "motion"  # nothing more
+    PREGRASP = "pregrasp"  # in front of the grasp: look again, re-plan if the target moved
+    APPROACH = "approach"  # into the grasp: the fingertips may brush the table if the plan says so
+    LIFT = "lift"  # up with the object: look again, and it must still be in the fingers
+
+
 @dataclass(frozen=True)
 class Phase:
     """One step of a plan.
@@ -70,6 +79,7 @@ class Phase:
     Attributes:
         name: label for logs and failure reasons, e.g. "pregrasp", "approach", "lift".
         kind: how to execute it.
+        role: what the episode checks around it (see `PhaseRole`).
         T_world_tcp: (4, 4) TCP target for MOVE and LINEAR, else None. Both also take (N, 4, 4)
             equivalent alternatives (e.g. a grasp and its `flipped()` twin): MOVE goes to the
             reachable one nearest the current joints, LINEAR to the one nearest the current
@@ -83,6 +93,7 @@ class Phase:
     T_world_tcp: np.ndarray | None = None
     width: float | None = None
     duration: float | None = None
+    role: PhaseRole = PhaseRole.MOTION
 
     def __post_init__(self) -> None:
         if self.kind in (PhaseKind.MOVE, PhaseKind.LINEAR):

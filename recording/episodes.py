@@ -10,16 +10,16 @@ What goes where (entity paths in `recording.paths`), on the `control_step` and `
 - per estimate: the estimated boxes and joint axes, the root's errors against the simulator's
   truth and, when the estimate carries a trace, the estimator's internals with the true bins
   marked (`log_estimate`; estimate n of the episode is n on the `estimate` timeline);
-- per plan: candidate grasps (grey) and the chosen one (gold, with its frame), the planned TCP path;
-- when planning fails: the reason as a plan line, the rejected candidates (red) in place of the
-  candidates, and no chosen grasp or path;
+- per plan: the candidate grasps the plan carries (grey) and the chosen one (gold, with its frame),
+  the planned TCP path (open tasks: on along the planned opening motion);
+- when planning fails: the reason as a plan line, the rejected candidates the failure carries (red)
+  in place of the candidates, and no chosen grasp or path;
 - per phase: a text line; at the end: the outcome as text and as a 0/1 scalar, and a summary.
 
 The grasping package knows nothing of rerun: the episode loop calls these hooks by name.
 """
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -41,12 +41,10 @@ if TYPE_CHECKING:  # grasping pulls in torch and the IK chain; `import recording
     from grasping.control import Controller, MotionResult
     from grasping.estimators import ObjectEstimate
     from grasping.observation import Observation
-    from grasping.planner import GraspPlan, PlanFailure, PlannerConfig
+    from grasping.plan_types import Candidate, GraspPlan, PlanFailure
     from grasping.scene import EpisodeScene
     from grasping.types import EpisodeResult
     from perception.estimator import PoseEstimate
-
-_logger = logging.getLogger(__name__)
 
 DEFAULT_POSE_EVERY = 8  # control steps (1/30 s at 240 Hz): smooth playback, small files
 # Observed points drawn per frame. Float positions barely compress, and a cabinet that fills the
@@ -69,14 +67,12 @@ class EpisodeRecorder:
             them; 0 draws all).
         robot_meshes: "visual" (pybullet_data's Panda visual meshes, about 100k triangles, logged
             once), "collision" (coarse hulls, 3k triangles) or "none" (transforms only).
-        planner_config: the episode's planner settings, used to recompute the candidate grasps
-            and the actuation path that `on_plan` does not carry; default `PlannerConfig()`.
         name: a title for the summary document, e.g. "can seed 0 [oracle]".
     """
 
     def __init__(self, rec: RecorderLike, *, pose_every: int = DEFAULT_POSE_EVERY,
                  max_points: int = DEFAULT_MAX_POINTS, robot_meshes: str = "visual",
-                 planner_config: PlannerConfig | None = None, name: str | None = None) -> None:
+                 name: str | None = None) -> None:
         if pose_every < 1:
             raise ValueError(f"pose_every must be >= 1. Got {pose_every}.")
         if max_points < 0:
@@ -90,7 +86,6 @@ class EpisodeRecorder:
         self.pose_every = int(pose_every)
         self.max_points = int(max_points)
         self.robot_meshes = robot_meshes
-        self.planner_config = planner_config
         self.name = name
         if not self.enabled:
             # The episode loop installs a step callback only when the observer has an `on_step`.
@@ -102,7 +97,6 @@ class EpisodeRecorder:
         self._T_world_cam: np.ndarray | None = None
         self._observation: Observation | None = None
         self._estimate: ObjectEstimate | None = None
-        self._planner = None
         self._plans = 0
         self._phases = 0
         self._estimates = 0
@@ -179,7 +173,7 @@ class EpisodeRecorder:
         self._stamp()
         self._plans += 1
         c = plan.candidate
-        candidates = self._candidates()
+        candidates = _carried(plan)
         if candidates is not None:
             T = np.stack([k.T_world_tcp for k in candidates]) if candidates else np.zeros((0, 4, 4))
             log_grippers(rec, paths.GRASP_CANDIDATES, T, np.array([k.width for k in candidates]),
@@ -203,7 +197,7 @@ class EpisodeRecorder:
         # The last plan's grasp and path are no longer what the robot is doing.
         for path in (paths.GRASP_CANDIDATES, paths.GRASP_CHOSEN, paths.PLAN_PATH):
             log_clear(rec, path)
-        candidates = self._candidates()
+        candidates = _carried(failure)
         if candidates:
             log_grippers(rec, paths.GRASP_REJECTED, np.stack([k.T_world_tcp for k in candidates]),
                          np.array([k.width for k in candidates]), color=colors.GRASP_REJECTED, radius=0.0015)
@@ -323,31 +317,6 @@ class EpisodeRecorder:
         if len(joints):
             log_scalar(rec, paths.EPISODE_JOINT_STATE, joints)
 
-    def _planner_instance(self):
-        if self._planner is None and self._scene is not None:
-            # The planner's public rules, rebuilt here: on_plan carries only the chosen grasp.
-            from grasping.control import Controller
-            from grasping.episode import shared_ik
-            from grasping.planner import GraspPlanner
-
-            controller = Controller(self._scene.robot, shared_ik(), rng=np.random.default_rng(0))
-            self._planner = GraspPlanner(self._scene.spec.name, controller, self.planner_config)
-        return self._planner
-
-    def _candidates(self) -> list | None:
-        """The planner's candidates for the latest estimate (None when they cannot be rebuilt)."""
-        planner = self._planner_instance()
-        if planner is None or self._observation is None or self._estimate is None:
-            return None
-        joint = None
-        if self._scene.task == "open":
-            joint = 0 if self._scene.target_joint is None else self._scene.target_joint
-        try:
-            return planner.candidates(self._estimate, self._observation.points_world(), joint)
-        except Exception as exc:  # a recording must never end an episode the planner survived
-            _logger.warning("cannot rebuild the grasp candidates for the recording: %s", exc)
-            return None
-
     def _plan_path(self, plan: GraspPlan) -> np.ndarray:
         """(M, 3) TCP positions: now, each phase target, then (open tasks) the actuation waypoints."""
         points = [self._scene.robot.T_world_tcp()[:3, 3]]
@@ -355,16 +324,16 @@ class EpisodeRecorder:
             if phase.T_world_tcp is not None:
                 T = np.asarray(phase.T_world_tcp).reshape(-1, 4, 4)[0]  # twins share the position
                 points.append(T[:3, 3])
-        planner = self._planner_instance()
-        if plan.joint is not None and plan.target_state is not None and self._estimate is not None and planner:
-            try:
-                waypoints = planner.actuation_waypoints(plan.candidate.T_world_tcp, self._estimate, plan.joint,
-                                                        plan.target_state, plan.follow)
-            except Exception as exc:  # as in _candidates
-                _logger.warning("cannot rebuild the actuation path for the recording: %s", exc)
-                waypoints = []
-            points += [T[:3, 3] for T, _ in waypoints]
+        actuation = getattr(plan, "actuation_path", None)
+        if actuation is not None:
+            points += [T[:3, 3] for T in np.asarray(actuation).reshape(-1, 4, 4)]
         return np.asarray(points, dtype=np.float64)
+
+
+def _carried(result: GraspPlan | PlanFailure) -> list[Candidate] | None:
+    """The candidates a plan (or a planning failure) carries; None from a planner that carries none."""
+    candidates = getattr(result, "candidates", None)
+    return None if candidates is None else list(candidates)
 
 
 def part_image(observation: Observation) -> np.ndarray:
@@ -419,7 +388,6 @@ def episode_observer(
     pose_every: int = DEFAULT_POSE_EVERY,
     max_points: int = DEFAULT_MAX_POINTS,
     robot_meshes: str = "visual",
-    planner_config: PlannerConfig | None = None,
     name: str | None = None,
 ) -> EpisodeRecorder:
     """The observer `flow6d episode --record FILE.rrd [--spawn]` passes to `run_episode`.
@@ -430,7 +398,6 @@ def episode_observer(
         pose_every: robot and object poses every this many control steps (default 8, 30 Hz).
         max_points: observed points drawn per frame at most (default 10000; 0: all).
         robot_meshes: "visual", "collision" or "none" (see `EpisodeRecorder`).
-        planner_config: the planner settings the episode runs with, for the candidate grasps.
         name: recording name in the viewer and title of the summary, e.g. "can seed 0 [oracle]".
 
     Returns:
@@ -439,7 +406,7 @@ def episode_observer(
     """
     rec: Recorder | NullRecorder = open_recorder(save, spawn=spawn, name=name, timeline=paths.CONTROL_STEP)
     return EpisodeRecorder(rec, pose_every=pose_every, max_points=max_points, robot_meshes=robot_meshes,
-                           planner_config=planner_config, name=name)
+                           name=name)
 
 
 __all__ = ["EpisodeRecorder", "episode_observer", "part_image", "DEFAULT_MAX_POINTS", "DEFAULT_POSE_EVERY",

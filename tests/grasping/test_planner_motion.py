@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from grasping.planner import hand_motion, joint_motion, tcp_pose
+from grasping.actuation import hand_motion, joint_motion
+from grasping.gripper import tcp_pose
 from sim.geometry import axis_angle_to_matrix, rotation_angle_deg
 
 AXIS = np.array([0.0, 1.0, 0.0])  # a bottom hinge along y, as the dishwasher's

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from grasping.planner import FINGER_HALF_X, GraspPlanner, PlannerConfig, finger_collisions
+from grasping.gripper import FINGER_HALF_X, finger_collisions
+from grasping.plan_types import PlannerConfig
+from grasping.rules import GRASP_RULES, RuleContext
 from grasping.scene import ObjectEstimate
 from sim.geometry import make_transform
 
@@ -23,8 +25,9 @@ def grid(x: tuple[float, float], y: tuple[float, float], z: tuple[float, float],
     return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
 
 
-def planner(category: str) -> GraspPlanner:
-    return GraspPlanner(category, controller=None)  # the rules below never ask the robot
+def rule(category: str, joint: int | None = None):
+    """The registered rule, with the default settings (the rules below never ask the robot)."""
+    return lambda est, points: GRASP_RULES[category](est, points, RuleContext(PlannerConfig(), joint=joint))
 
 
 def test_box_grasp_height_and_centre_come_from_the_observed_top():
@@ -33,7 +36,7 @@ def test_box_grasp_height_and_centre_come_from_the_observed_top():
     points = np.concatenate([grid((0.22, 0.38), (-0.03, 0.03), (top, top)),        # top face
                              grid((0.22, 0.38), (-0.03, -0.03), (0.0, top))])      # a side face
     est = estimate([(np.eye(3), np.array([0.30, 0.005, 0.07]))], [(0.16, 0.05, 0.14)])
-    candidates = planner("box")._rule_box(est, points)
+    candidates = rule("box")(est, points)
     assert candidates
     for c in candidates:
         assert abs(c.T_world_tcp[2, 3] - (top - 0.02)) < 1e-3
@@ -53,7 +56,7 @@ def test_scissors_pinch_the_root_blade_not_the_other_one():
     points = np.concatenate([root, other])
     est = estimate([(np.eye(3), np.array([0.0, 0.0, 0.003])), (np.eye(3), np.array([0.04, 0.041, 0.003]))],
                    [(0.16, 0.012, 0.006), (0.08, 0.012, 0.006)], joints=1)
-    candidates = planner("scissors")._rule_scissors(est, points)
+    candidates = rule("scissors")(est, points)
     assert candidates
     best = max(candidates, key=lambda c: c.score)  # the 0.72 slice: both blades cross it
     assert abs(best.T_world_tcp[1, 3]) < 1e-3 and best.width < 0.03
@@ -71,7 +74,7 @@ def test_laptop_fingers_go_under_the_observed_lid():
     base = (np.eye(3), np.array([0.0, 0.0, 0.02]))
     lid = (np.eye(3), np.array([0.0, 0.0, lid_z + 0.006]))
     est = estimate([base, lid], [(0.3, 0.2, 0.03), (0.3, 0.2, thickness)], joints=1)
-    candidates = planner("laptop")._rule_laptop(est, points, 0)
+    candidates = rule("laptop", 0)(est, points)
     assert len(candidates) == 15
     expected_z = top - thickness - FINGER_HALF_X - 0.002
     for c in candidates:

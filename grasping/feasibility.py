@@ -1,0 +1,308 @@
+"""Path feasibility over a kinematics model, no simulator: reachability of grasps, IK of the whole
+approach, lift and opening motion, and the arm's clearance from the table.
+
+`Kinematics` is what the checks ask of the arm; `ArmModel` is the Panda's, from `PandaIK`
+(pytorch-kinematics FK and Jacobians of the URDF) in a base frame. The episode builds one around
+its controller (`ArmModel.of_controller`: same IK, same RNG, the live joints as the start);
+tests build one from the URDF alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+
+from grasping.actuation import actuation_waypoints
+from grasping.control import ControllerConfig, MotionResult, plan_line
+from grasping.estimators import ObjectEstimate
+from grasping.gripper import flipped, lowest_hand_z, raised, retreat
+from grasping.ik import IKResult, PandaIK
+from grasping.plan_types import Candidate, PlanFailure, PlannerConfig
+from grasping.robot import HOME_Q, MAX_WIDTH
+from grasping.types import Phase, PhaseKind, PhaseRole, Reason
+from sim.geometry import invert_transform
+
+UPPER_ARM = ("panda_link3", "panda_link4", "panda_link5")  # shoulder to wrist: the forearm's centre line
+WRIST = ("panda_link5", "panda_link7", "panda_link8")  # wrist to the hand's flange
+
+
+class Kinematics(Protocol):
+    """The arm as the feasibility checks see it. Poses are world-frame (4, 4), joints (7,)."""
+
+    T_world_base: np.ndarray
+    home_q: np.ndarray  # (7,) the relaxed posture solutions are ranked against
+    lower: np.ndarray  # (7,) joint limits
+    upper: np.ndarray
+
+    def current_q(self) -> np.ndarray: ...
+    def solve_ik(self, T_world_tcp: np.ndarray, q_seed: np.ndarray | None = None,
+                 num_restarts: int | None = None) -> IKResult: ...
+    def plan_linear(self, T_world_goal: np.ndarray, q_start: np.ndarray
+                    ) -> tuple[np.ndarray | None, MotionResult | None]: ...
+    def T_world_tcp_of(self, q: np.ndarray) -> np.ndarray: ...
+    def link_positions(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]: ...
+
+
+class ArmModel:
+    """The Panda's kinematics without a simulator.
+
+    Args:
+        ik: the IK model (its chain gives the link positions too).
+        T_world_base: (4, 4) the robot's mounting; default the world origin.
+        rng: the source of IK restarts (the episode shares its controller's).
+        home_q: (7,) the relaxed posture.
+        line: the step sizes of straight lines (the controller's, so its lines are the checked ones).
+        q_now: the current joints, or a function returning them; default `home_q`.
+    """
+
+    def __init__(self, ik: PandaIK, T_world_base: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                 home_q: np.ndarray | tuple[float, ...] = HOME_Q, line: ControllerConfig | None = None,
+                 q_now: np.ndarray | Callable[[], np.ndarray] | None = None) -> None:
+        self.ik = ik
+        self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, dtype=np.float64)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.home_q = np.asarray(home_q, dtype=np.float64)
+        self.line = line if line is not None else ControllerConfig()
+        self._q_now = q_now
+        self.lower, self.upper = ik.lower, ik.upper
+
+    @classmethod
+    def of_controller(cls, controller) -> ArmModel:
+        """The model a `grasping.control.Controller` moves: its IK, RNG, line steps and live joints."""
+        robot = controller.robot
+        return cls(controller.ik, robot.T_world_base, controller.rng, robot.home_q, controller.config,
+                   q_now=robot.joint_positions)
+
+    def current_q(self) -> np.ndarray:
+        q = self._q_now() if callable(self._q_now) else self._q_now
+        return self.home_q.copy() if q is None else np.asarray(q, dtype=np.float64)
+
+    def solve_ik(self, T_world_tcp: np.ndarray, q_seed: np.ndarray | None = None,
+                 num_restarts: int | None = None) -> IKResult:
+        """IK for (4, 4) or (N, 4, 4) world targets; the seed defaults to the current joints."""
+        T_base_tcp = invert_transform(self.T_world_base) @ np.asarray(T_world_tcp, dtype=np.float64)
+        q_seed = self.current_q() if q_seed is None else q_seed
+        return self.ik.solve(T_base_tcp, q_seed=q_seed, rng=self.rng, num_restarts=num_restarts)
+
+    def plan_linear(self, T_world_goal: np.ndarray, q_start: np.ndarray
+                    ) -> tuple[np.ndarray | None, MotionResult | None]:
+        return plan_line(q_start, T_world_goal, self.T_world_tcp_of, self.solve_ik, self.line)
+
+    def T_world_tcp_of(self, q: np.ndarray) -> np.ndarray:
+        """(..., 7) -> (..., 4, 4)."""
+        return self.T_world_base @ self.ik.fk(q)
+
+    def link_positions(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
+        """(K, 7) joints -> one (K, 3) array of base-frame link origins per name."""
+        qt = torch.as_tensor(np.asarray(q, dtype=np.float64).reshape(-1, 7), dtype=self.ik.dtype)
+        with torch.no_grad():
+            frames = self.ik.chain.forward_kinematics(qt, end_only=False)
+        return [frames[n].get_matrix()[:, :3, 3].numpy() for n in names]
+
+
+# Clearance and posture -------------------------------------------------------------------------
+
+
+def arm_height(kin: Kinematics, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest world z per configuration of a joint path (K, 7): of the upper arm and forearm
+    centre line (shoulder to wrist), and of the wrist to the hand, each (K,)."""
+    q = np.asarray(path, dtype=np.float64).reshape(-1, 7)
+    z0 = float(kin.T_world_base[2, 3])
+
+    def low(names: tuple[str, ...]) -> np.ndarray:
+        pts = kin.link_positions(q, names)
+        out = np.full(q.shape[0], np.inf)
+        for a, b in zip(pts[:-1], pts[1:]):
+            for t in np.linspace(0.0, 1.0, 5):
+                out = np.minimum(out, ((1 - t) * a + t * b)[:, 2])
+        return out + z0
+
+    return low(UPPER_ARM), low(WRIST)
+
+
+def path_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig, wrist_floor: float | None = None) -> bool:
+    """The path (K, 7) keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
+    above it; the wrist never lower than at the path's ends, where a low grasp brings it down,
+    or than `wrist_floor` when given (an opening motion must not lower it below the grasp's)."""
+    arm, wrist = arm_height(kin, path)
+    limit = min(config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
+    limit -= 0.005
+    # The hand itself (20 cm across its closing axis, which stands vertical at a door's bar)
+    # reaches below the wrist line: no lower than the table clearance, or than at the ends.
+    hand = lowest_hand_z(kin.T_world_tcp_of(np.asarray(path).reshape(-1, 7)), MAX_WIDTH)
+    hand_limit = min(config.table_clearance, hand[0], hand[-1]) - 0.005
+    return bool(arm.min() >= config.arm_clearance and wrist.min() >= limit and hand.min() >= hand_limit)
+
+
+def posture_cost(kin: Kinematics, q: np.ndarray) -> np.ndarray:
+    """(..., 7) -> (...): low for relaxed configurations, steep near joint limits.
+
+    The IK returns whichever branch converged; a wrist or elbow at its limit reaches the grasp
+    but cannot follow a line or an arc from it, so solutions are ranked by posture.
+    """
+    mid, half = (kin.upper + kin.lower) / 2, (kin.upper - kin.lower) / 2
+    u = (np.asarray(q) - mid) / half
+    return np.sum(u**8, axis=-1) + 0.3 * np.sum((np.asarray(q) - kin.home_q) ** 2, axis=-1)
+
+
+# Reachability -----------------------------------------------------------------------------------
+
+
+def reachable_grasps(kin: Kinematics, candidates: list[Candidate], config: PlannerConfig
+                     ) -> list[tuple[float, int, int, np.ndarray]] | PlanFailure:
+    """IK of every grasp and its twin (turned by pi about the approach) in one batch, from the
+    relaxed home posture plus `ik_restarts` random restarts; the two best-postured distinct
+    branches of each. Returns (ranking score, candidate index, twin 0 | 1, (7,) joints), unsorted.
+    """
+    poses = []
+    for c in candidates:
+        poses += [c.T_world_tcp, flipped(c.T_world_tcp)]
+    res = kin.solve_ik(np.stack(poses), q_seed=kin.home_q, num_restarts=config.ik_restarts)
+    options = []
+    for i, c in enumerate(candidates):
+        for twin in (0, 1):
+            k = 2 * i + twin
+            qs = res.all_q[k][res.all_success[k]]
+            if len(qs) == 0:
+                continue
+            cost = posture_cost(kin, qs)
+            kept: list[np.ndarray] = []
+            for m in np.argsort(cost):
+                if all(np.abs(qs[m] - q).max() > 0.3 for q in kept):
+                    kept.append(qs[m])
+                    options.append((c.score - 0.05 * float(cost[m]), i, twin, qs[m]))
+                if len(kept) == 2:
+                    break
+    if not options:
+        best = int(np.argmin(res.pos_err))
+        return PlanFailure(Reason.NO_GRASP, f"none of {len(candidates)} candidates is reachable "
+                                            f"(best {res.pos_err[best] * 1000:.0f} mm off)")
+    return options
+
+
+# Paths ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The checked way into a grasp: phases from opening the hand to the end of the approach,
+    q_first (7,) the free motion's goal, q_at (7,) the joints at the grasp."""
+
+    phases: tuple[Phase, ...]
+    q_first: np.ndarray
+    q_at: np.ndarray
+
+
+def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: PlannerConfig,
+                staged: bool) -> Reach | PlanFailure:
+    """Free motion (via a pose above if the arm would sweep the table) to the pre-grasp (from a
+    staging pose `staging_distance` further back if `staged`), then the straight approach."""
+    cfg = config
+    T_pre = retreat(c.T_world_tcp, cfg.pregrasp_distance)
+    T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
+    # An approach from below (a low handle) puts the pre-grasp and staging poses lower still.
+    if lowest_hand_z(np.stack([T_pre, T_first]), c.width).min() < cfg.table_clearance:
+        return PlanFailure(Reason.COLLISION, f"{c.label}: the hand would be in the table before the approach")
+    res = kin.solve_ik(T_first, q_seed=q_grasp, num_restarts=0)
+    if not res.success[0]:
+        return PlanFailure(Reason.IK_FAILURE, f"{c.label}: {'staging' if staged else 'pre-grasp'} pose not reachable")
+    q = res.q[0]
+    q_first = q.copy()
+    q_now = kin.current_q()
+    phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
+    first, role = ("staging", PhaseRole.MOTION) if staged else ("pregrasp", PhaseRole.PREGRASP)
+    if path_clear(kin, np.linspace(q_now, q, 20), cfg):
+        phases.append(Phase(first, PhaseKind.MOVE, T_world_tcp=T_first, role=role))
+    else:  # the free motion would sweep the arm through the table: go via a pose above
+        T_via = raised(T_first, cfg.via_height)
+        rv = kin.solve_ik(T_via, q_seed=q, num_restarts=0)
+        if not rv.success[0] or not path_clear(kin, np.linspace(q_now, rv.q[0], 20), cfg):
+            return PlanFailure(Reason.COLLISION, f"{c.label}: the free motion to it would hit the table")
+        path, failure = kin.plan_linear(T_first, q_start=rv.q[0])
+        if failure is not None or not path_clear(kin, path, cfg):
+            return PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
+        q_first = rv.q[0]
+        q = path[-1]
+        phases += [Phase("via", PhaseKind.MOVE, T_world_tcp=T_via),
+                   Phase(first, PhaseKind.LINEAR, T_world_tcp=T_first, role=role)]
+    if staged:
+        path, failure = kin.plan_linear(T_pre, q_start=q)
+        if failure is not None:
+            return PlanFailure(failure.reason, f"{c.label} to the pre-grasp: {failure.detail}")
+        if not path_clear(kin, np.concatenate([[q], path]), cfg):
+            return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the way to the pre-grasp")
+        q = path[-1]
+        phases.append(Phase("pregrasp", PhaseKind.LINEAR, T_world_tcp=T_pre, role=PhaseRole.PREGRASP))
+    path, failure = kin.plan_linear(c.T_world_tcp, q_start=q)
+    if failure is not None:
+        return PlanFailure(failure.reason, f"{c.label} approach: {failure.detail}")
+    if not path_clear(kin, np.concatenate([[q_first], path]), cfg):
+        return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the approach")
+    phases.append(Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp, role=PhaseRole.APPROACH))
+    return Reach(tuple(phases), q_first, path[-1])
+
+
+def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerConfig) -> np.ndarray | PlanFailure:
+    """The (4, 4) pose `lift_height` straight above the grasp, if a straight line gets there."""
+    T_lift = raised(c.T_world_tcp, config.lift_height)
+    _, failure = kin.plan_linear(T_lift, q_start=q_at)
+    if failure is not None:
+        return PlanFailure(failure.reason, f"{c.label} lift: {failure.detail}")
+    return T_lift
+
+
+def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int,
+              target: float, enough: float, follows: tuple[float, ...], config: PlannerConfig
+              ) -> tuple[float | PlanFailure, float, bool]:
+    """The joint state to drive to, the hand's follow fraction and whether the arc falls short
+    of the goal (a regrasp must finish it), from IK along the whole opening motion.
+
+    Each follow fraction is tried in order towards `target`; an arc that stops being followable
+    is accepted up to its last reachable waypoint when that still reaches `enough`, and the
+    longest such arc wins. Failing that, an arc that gets at least `min_regrasp_progress` of the
+    way is returned as partial.
+    """
+    cfg = config
+    revolute = estimate.joint_type[joint] == "revolute"
+    step = cfg.arc_step if revolute else cfg.line_step
+    state = float(estimate.joint_state[joint])
+    best: tuple[float, float] | None = None
+    longest: tuple[float, float] = (state, 1.0)
+    first_failure: PlanFailure | None = None
+    wrist_floor = min(cfg.actuation_wrist_clearance, float(arm_height(kin, q_at[None])[1][0]))
+    for follow in follows:
+        goal = target
+        if (1.0 - follow) * (target - state) > cfg.max_relative_turn + 1e-9:
+            goal = state + cfg.max_relative_turn / (1.0 - follow)
+        waypoints = actuation_waypoints(c.T_world_tcp, estimate, joint, goal, step, follow)
+        reached, q = state, q_at
+        failure: PlanFailure | None = None
+        for k, (T, s_k) in enumerate(waypoints):
+            path, fail = kin.plan_linear(T, q_start=q)
+            if fail is not None:
+                failure = PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
+                break
+            if not path_clear(kin, path, cfg, wrist_floor):
+                failure = PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
+                break
+            q, reached = path[-1], s_k
+        if failure is None and reached >= enough:
+            return reached, follow, False
+        first_failure = first_failure or failure
+        if reached >= enough and (best is None or reached > best[0]):
+            best = (reached, follow)
+        if reached > longest[0]:
+            longest = (reached, follow)
+    if best is not None:
+        return best[0], best[1], False
+    if longest[0] - state >= (cfg.min_regrasp_progress_revolute if revolute else cfg.min_regrasp_progress_prismatic):
+        return longest[0], longest[1], True
+    if first_failure is None:
+        first_failure = PlanFailure(Reason.NO_GRASP, f"{c.label}: the joint cannot turn enough before its limit")
+    return first_failure, 1.0, False
+
+
+__all__ = ["Kinematics", "ArmModel", "arm_height", "path_clear", "posture_cost", "reachable_grasps", "Reach",
+           "check_reach", "check_lift", "check_arc"]

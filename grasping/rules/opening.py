@@ -1,0 +1,133 @@
+"""Grasp rules of the open tasks (world frame); the joint to open is `RuleContext.joint`.
+
+- drawer, dishwasher: horizontal grasp of the handle (points standing out of the part's front),
+  fingers closing vertically;
+- laptop: closed fingers slid flat under the lid's front edge, which they then push up.
+The opening motion itself (an arc about the hinge or a line along the slide) is the
+feasibility checks' (`grasping.feasibility.check_arc`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from grasping.estimators import ObjectEstimate
+from grasping.gripper import FINGER_HALF_X, finger_collisions, lowest_finger_z, tcp_pose
+from grasping.plan_types import Candidate
+from grasping.rules import RuleContext, part_points, register_rule, root
+from sim.categories import get_category
+from sim.geometry import axis_angle_to_matrix, invert_transform, transform_points
+
+
+def _joint(ctx: RuleContext) -> int:
+    return 0 if ctx.joint is None else int(ctx.joint)
+
+
+def _handle(estimate: ObjectEstimate, points: np.ndarray, part: int) -> tuple[np.ndarray, float] | None:
+    """Handle centre in the part's frame from points standing out of its front (+x), and its y spread."""
+    owner = part_points(estimate, points, margin=0.01)
+    own = points[owner == part]
+    if len(own) < 10:
+        return None
+    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+    x_max = float(local[:, 0].max())
+    front = local[local[:, 0] > x_max - 0.012]
+    if len(front) < 3:
+        return None
+    spread = float(np.percentile(front[:, 1], 95) - np.percentile(front[:, 1], 5))
+    return np.array([x_max, float(np.median(front[:, 1])), float(np.median(front[:, 2]))]), spread
+
+
+def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int, fallback_z: float,
+                        label: str) -> list[Candidate]:
+    """Grasps of a handle on the part's front, centred across it (drawer and door handles are).
+
+    The fingers close across the handle's horizontal bar (or knob), so the approach may pitch
+    about the bar's axis; the arm reaches low handles best level and handles near its
+    shoulder height from above or below.
+    """
+    R, c, e = root(estimate, part)
+    found = _handle(estimate, points, part)
+    if found is not None:
+        h, spread = found
+        knob = spread < 0.045
+        h = np.array([h[0] - (0.0045 if knob else 0.0065), 0.0, h[2]])
+        width = 0.06 if knob else 0.045
+    else:  # no points on the front: the category's typical handle place
+        h = np.array([e[0] / 2 - 0.007, 0.0, fallback_z])
+        width = 0.06
+    pos = transform_points(estimate.T_world_part[part], h[None])[0]
+    out = []
+    for k, deg in enumerate((0.0, 20.0, -20.0, 40.0, -40.0)):
+        Rp = axis_angle_to_matrix(R[:, 1], np.radians(deg))
+        T = tcp_pose(pos, Rp @ -R[:, 0], Rp @ R[:, 2])
+        out.append(Candidate(T, width, 1.0 - 0.003 * abs(deg), f"{label}{k}", part))
+    return out
+
+
+@register_rule("drawer")
+def drawer(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    part = get_category("drawer").joints[_joint(ctx)].child
+    e = estimate.extents[part]
+    return front_handle_grasps(estimate, points, part, -e[2] / 2 + 0.575 * e[2], "handle")
+
+
+@register_rule("dishwasher")
+def dishwasher(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    part = get_category("dishwasher").joints[_joint(ctx)].child
+    e = estimate.extents[part]
+    return front_handle_grasps(estimate, points, part, e[2] / 2 - 0.05, "handle")
+
+
+def _lid_surface(local: np.ndarray, e: np.ndarray, y: float) -> tuple[float, float] | None:
+    """The lid's observed front edge x and outer-surface z near `y`, or None.
+
+    Args:
+        local: (N, 3) the lid's observed points in its estimated frame. e: (3,) its extents.
+
+    The camera sees the lid's outer face (+z) and its front edge; the fingers' place comes from
+    them, so a lid estimated a few millimetres off does not put the fingers into the lid.
+    """
+    near = local[(np.abs(local[:, 1] - y) < 0.03) & (local[:, 0] > e[0] / 2 - 0.05)]
+    if len(near) < 10:
+        return None
+    x_front = float(np.percentile(near[:, 0], 98))
+    edge = near[near[:, 0] > x_front - 0.03]
+    return x_front, float(np.percentile(edge[:, 2], 75))
+
+
+@register_rule("laptop")
+def laptop(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    """Lift the lid from below: closed fingers slid flat under its front edge, then the arc.
+
+    A pinch of the edge would need the hand's 20 cm along the closing axis to stand across
+    the lid, below the table for a lid a few centimetres up; the fingertips fit under it.
+    The TCP frame's x is the lid's normal, so the fingers' top faces sit just under the lid:
+    its observed outer face less the estimated thickness. Where the fingers would still touch
+    observed points, they slide in up to `lid_drop_steps` x 2 mm lower (the table permitting).
+    """
+    part = get_category("laptop").joints[_joint(ctx)].child
+    R, c, e = root(estimate, part)
+    cfg = ctx.config
+    own = points[part_points(estimate, points, margin=0.01) == part]
+    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+    out = []
+    k = 0
+    for y in (0.0, 0.06, -0.06):
+        x, z = e[0] / 2 - 0.012, -e[2] / 2 - FINGER_HALF_X - 0.002
+        seen = _lid_surface(local, e, y)
+        if seen is not None:
+            x, z = seen[0] - 0.012, seen[1] - e[2] - FINGER_HALF_X - 0.002
+        # The fingers may slide in obliquely (turned about the lid's normal): the arm reaches
+        # the lid's arc far better from the side than straight on.
+        for deg in (0.0, 30.0, -30.0, 55.0, -55.0):
+            Ry = axis_angle_to_matrix(R[:, 2], np.radians(deg))
+            for drop in range(cfg.lid_drop_steps + 1):
+                pos = transform_points(estimate.T_world_part[part], np.array([[x, y, z - 0.002 * drop]]))[0]
+                T = tcp_pose(pos, Ry @ -R[:, 0], Ry @ R[:, 1])
+                if lowest_finger_z(T, 0.0) < cfg.table_clearance:
+                    break
+                if finger_collisions(T, 0.0, points, cfg.pregrasp_distance) <= 2:
+                    break
+            out.append(Candidate(T, 0.0, 1.0 - abs(y) - 0.002 * abs(deg), f"lift{k}", part))
+            k += 1
+    return out

@@ -1,0 +1,195 @@
+"""Grasp rules of the pick categories (world frame).
+
+- can: top-down around the top of the body, any yaw; side grasps around the middle.
+- bottle: side grasps around the lower body; top-down on the cap.
+- can or bottle lying down: top-down across the body.
+- box: top-down across the narrow horizontal side.
+- bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially.
+- mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle.
+- scissors: top-down across the lower (root) blade, where the observed points of that part lie,
+  fingers clear of every other observed point.
+- eyeglasses: top-down across the bridge of the front frame (the root part), clear of the temples.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from grasping.estimators import ObjectEstimate
+from grasping.gripper import FINGER_TIP, UP, horizontal, tcp_pose
+from grasping.plan_types import Candidate
+from grasping.rules import (RuleContext, observed_top, part_points, register_rule, root, side_grasps,
+                            top_down_ring, upright)
+from sim.geometry import invert_transform, transform_points
+
+
+def _cylinder(estimate: ObjectEstimate) -> tuple[np.ndarray, float, float, float]:
+    """Axis point at the bottom, diameter, height, bottom z of an upright solid of revolution."""
+    R, c, e = root(estimate)
+    diameter = float(max(e[0], e[1]))
+    bottom = c - R[:, 2] * e[2] / 2
+    return bottom, diameter, float(e[2]), float(bottom[2])
+
+
+def _lying_cylinder(estimate: ObjectEstimate, ctx: RuleContext) -> list[Candidate]:
+    """A can or bottle on its side: top-down across the body, fingers perpendicular to its axis."""
+    R, c, e = root(estimate)
+    axis = horizontal(R[:, 2])
+    dia = float(max(e[0], e[1]))
+    closing = np.cross(UP, axis)
+    out = []
+    for k, s in enumerate((0.0, -0.2, 0.2)):
+        pos = c + axis * s * e[2]
+        pos[2] = max(pos[2] + 0.3 * dia - 0.01, 0.013)
+        out.append(Candidate(tcp_pose(pos, -UP, closing), min(ctx.config.max_width, dia + 0.02), 0.6 - abs(s),
+                             f"lying{k}"))
+    return out
+
+
+@register_rule("can")
+def can(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    if not upright(R):
+        return _lying_cylinder(estimate, ctx)
+    bottom, dia, h, _ = _cylinder(estimate)
+    top = observed_top(estimate, points)
+    width = min(ctx.config.max_width, dia + 0.02)
+    out = top_down_ring(c, max(top - 0.016, 0.012), width, "top", 1.0)
+    out += side_grasps(c, float(np.clip(bottom[2] + 0.5 * h, ctx.config.min_side_height, top - 0.015)),
+                       width, "side", 0.8, ctx.base)
+    return out
+
+
+@register_rule("bottle")
+def bottle(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    if not upright(R):
+        return _lying_cylinder(estimate, ctx)
+    bottom, dia, h, _ = _cylinder(estimate)
+    width = min(ctx.config.max_width, dia + 0.02)
+    out = side_grasps(c, float(np.clip(bottom[2] + 0.3 * h, ctx.config.min_side_height, bottom[2] + 0.5 * h)),
+                      width, "side", 1.0, ctx.base)
+    out += top_down_ring(c, observed_top(estimate, points) - 0.011, 0.06, "cap", 0.7)
+    return out
+
+
+@register_rule("box")
+def box(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    max_width = ctx.config.max_width
+    # The box's vertical axis is the one most aligned with world z; grasp across the narrower other.
+    up = int(np.argmax(np.abs(R[2])))
+    others = [a for a in range(3) if a != up]
+    narrow, long = sorted(others, key=lambda a: e[a])
+    top = observed_top(estimate, points)
+    z = max(top - 0.02, 0.013)
+    width = min(max_width, e[narrow] + 0.025)
+    # The top face, seen from above, centres the fingers across the box and bounds their opening.
+    face = points[points[:, 2] > top - 0.015] if len(points) else points
+    if len(face) >= 20:
+        lo, hi = np.percentile((face - c) @ R[:, narrow], [2, 98])
+        if abs(lo + hi) / 2 < 0.02:
+            c = c + R[:, narrow] * (lo + hi) / 2
+            width = min(max_width, max(width, hi - lo + 0.02))
+    out = []
+    for k, s in enumerate((0.0, -0.25, 0.25)):
+        pos = c + R[:, long] * s * e[long]
+        pos[2] = z
+        out.append(Candidate(tcp_pose(pos, -UP, R[:, narrow]), width, 1.0 - abs(s), f"narrow{k}"))
+    if e[long] + 0.025 <= max_width:  # a cube-like box: the other side too
+        pos = c.copy()
+        pos[2] = z
+        out.append(Candidate(tcp_pose(pos, -UP, R[:, long]), min(max_width, e[long] + 0.025), 0.7, "long"))
+    return out
+
+
+def _rim(center: np.ndarray, radius: float, top: float, forbidden: np.ndarray | None, base: np.ndarray,
+         n: int = 16) -> list[Candidate]:
+    """Top-down pinches of a rim of `radius` around `center` at height `top`, closing radially."""
+    toward_robot = horizontal(base - center)
+    out = []
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        d = np.array([np.cos(a), np.sin(a), 0.0])
+        if forbidden is not None and np.dot(d, forbidden) > np.cos(np.radians(60)):
+            continue
+        pos = center + radius * d
+        pos[2] = top - 0.012
+        score = 1.0 + 0.3 * float(np.dot(d, toward_robot))
+        out.append(Candidate(tcp_pose(pos, -UP, d), 0.036, score, f"rim{k}"))
+    return out
+
+
+@register_rule("bowl")
+def bowl(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    top = c[2] + e[2] / 2
+    return _rim(c, max(e[0], e[1]) / 2 - 0.003, top, None, ctx.base)
+
+
+@register_rule("mug")
+def mug(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    radius = e[1] / 2
+    handle_reach = max(e[0] - e[1], 0.0)
+    body = c - R[:, 0] * handle_reach / 2
+    top = c[2] + e[2] / 2
+    return _rim(body, radius - 0.0025, top, horizontal(R[:, 0]), ctx.base)
+
+
+def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: tuple[float, ...], label: str,
+                      ctx: RuleContext) -> list[Candidate]:
+    """Top-down pinches across a flat root part's y axis at fractions of its x length (scissors).
+
+    In a 1 cm slice across the part the observed points fall into runs along y (one per blade
+    where open scissors' blades part); each pinch closes on the run nearest the root's own
+    points, opening to its spread plus a margin (at most 3.2 cm), so that the fingers stay
+    off the other blade. The estimate places the slices; the observed points place the pinch.
+    """
+    R, c, e = root(estimate)
+    if len(points) == 0:
+        return []
+    local = transform_points(invert_transform(estimate.T_world_part[0]), points)
+    owner = part_points(estimate, points, margin=0.006)
+    out = []
+    for k, f in enumerate(fractions):
+        x = -e[0] / 2 + f * e[0]
+        in_slice = (np.abs(local[:, 0] - x) < 0.005) & (np.abs(local[:, 2]) < 0.02)
+        if in_slice.sum() < 3:
+            continue
+        own = in_slice & (owner == 0)
+        ref = float(np.median(local[own, 1])) if own.sum() >= 3 else 0.0
+        ys = np.sort(local[in_slice, 1])
+        runs = np.split(ys, np.nonzero(np.diff(ys) > 0.004)[0] + 1)
+        run = min(runs, key=lambda r: max(r[0] - ref, ref - r[-1], 0.0))
+        if len(run) < 3:
+            continue
+        lo, hi = float(run[0]), float(run[-1])
+        width = float(np.clip(hi - lo + 0.012, 0.016, 0.032))
+        pos = transform_points(estimate.T_world_part[0], np.array([[x, (lo + hi) / 2, 0.0]]))[0]
+        pos[2] = FINGER_TIP + ctx.config.flat_clearance
+        T = tcp_pose(pos, -UP, R[:, 1])
+        out.append(Candidate(T, width, 1.0 - abs(f - 0.72), f"{label}{k}"))
+    return out
+
+
+@register_rule("scissors")
+def scissors(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    # The blades run along the part's +x; the rings and shank fill its -x end.
+    return _flat_part_grasps(estimate, points, (0.72, 0.65, 0.8, 0.58, 0.86, 0.5, 0.92, 0.44), "blade", ctx)
+
+
+@register_rule("eyeglasses")
+def eyeglasses(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
+    R, c, e = root(estimate)
+    owner = part_points(estimate, points, margin=0.004)
+    local = transform_points(invert_transform(estimate.T_world_part[0]), points[owner == 0])
+    out = []
+    for k, y in enumerate((0.0, 0.02, -0.02, 0.04, -0.04)):
+        sl = local[np.abs(local[:, 1] - y) < 0.006]
+        # The lenses' plane: the frame's front, whatever the hinge blocks add behind it.
+        x = float(np.median(sl[:, 0])) if len(sl) >= 3 else e[0] / 2 - 0.003
+        top = float(sl[:, 2].max()) if len(sl) >= 3 else e[2] / 2
+        pos = transform_points(estimate.T_world_part[0], np.array([[x, y, top - 0.011]]))[0]
+        pos[2] = max(pos[2], FINGER_TIP + ctx.config.table_clearance + 0.002)
+        out.append(Candidate(tcp_pose(pos, -UP, R[:, 0]), 0.04, 1.0 - 5 * abs(y), f"frame{k}"))
+    return out

@@ -1,0 +1,188 @@
+"""Every category's grasp rule on a synthetic estimate and point cloud, no simulator: the registry,
+and geometric properties of the candidates (inside the estimated box, openings the hand has)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasping.estimators import ObjectEstimate
+from grasping.gripper import UP
+from grasping.plan_types import PlannerConfig
+from grasping.planner import GraspPlanner
+from grasping.rules import GRASP_RULES, RuleContext, register_rule, rule_for
+from sim.categories import CATEGORIES, get_category
+from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
+
+CONFIG = PlannerConfig()
+FACING_ROBOT = axis_angle_to_matrix(UP, np.pi)  # part +x (its front) towards the robot at the origin
+
+
+def grid(x: tuple[float, float], y: tuple[float, float], z: tuple[float, float], step: float = 0.005) -> np.ndarray:
+    axes = [np.arange(lo, hi + 1e-9, step) if hi > lo else np.array([lo]) for lo, hi in (x, y, z)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def estimate(parts: list[tuple[np.ndarray, np.ndarray, tuple[float, float, float]]], joints: int = 0,
+             joint_type: str = "revolute") -> ObjectEstimate:
+    return ObjectEstimate(
+        T_world_part=np.stack([make_transform(R, np.asarray(t, float)) for R, t, _ in parts]),
+        extents=np.asarray([e for _, _, e in parts], dtype=np.float64), joint_type=(joint_type,) * joints,
+        joint_axis=np.tile([0.0, 1.0, 0.0], (joints, 1)), joint_origin=np.zeros((joints, 3)),
+        joint_state=np.zeros(joints))
+
+
+def box_surface(est: ObjectEstimate, p: int, faces: str = "+z", step: float = 0.005) -> np.ndarray:
+    """(N, 3) world points on the named faces of part p's box ("+z": top, "+x": front, ...)."""
+    e = est.extents[p] / 2
+    out = []
+    for face in faces.split(","):
+        axis, sign = "xyz".index(face[1]), 1.0 if face[0] == "+" else -1.0
+        ranges = [(-e[a], e[a]) for a in range(3)]
+        ranges[axis] = (sign * e[axis], sign * e[axis])
+        out.append(grid(*ranges, step=step))
+    return transform_points(est.T_world_part[p], np.concatenate(out))
+
+
+def scene(category: str) -> tuple[ObjectEstimate, np.ndarray]:
+    """A plausible estimate of one object 45 to 60 cm in front of the robot and the points seen of it."""
+    I3 = np.eye(3)
+    if category in ("can", "bottle"):
+        h, d = (0.12, 0.066) if category == "can" else (0.22, 0.07)
+        est = estimate([(I3, (0.45, 0.10, h / 2), (d, d, h))])
+        return est, box_surface(est, 0, "+z,-x")
+    if category == "box":
+        est = estimate([(axis_angle_to_matrix(UP, 0.3), (0.45, -0.05, 0.07), (0.16, 0.06, 0.14))])
+        return est, box_surface(est, 0, "+z,-y")
+    if category == "bowl":
+        est = estimate([(I3, (0.45, 0.0, 0.03), (0.16, 0.16, 0.06))])
+        return est, box_surface(est, 0, "+z")
+    if category == "mug":  # the handle's reach (e_x - e_y = 3.5 cm) at +x
+        est = estimate([(I3, (0.45, 0.05, 0.05), (0.12, 0.085, 0.10))])
+        return est, box_surface(est, 0, "+z")
+    if category == "scissors":
+        est = estimate([(I3, (0.45, 0.0, 0.003), (0.16, 0.012, 0.006)), (I3, (0.49, 0.041, 0.003), (0.08, 0.012, 0.006))],
+                       joints=1)
+        return est, np.concatenate([box_surface(est, 0, "+z", 0.002), box_surface(est, 1, "+z", 0.002)])
+    if category == "eyeglasses":  # the frame 14 cm wide, the temples folded behind it
+        frame = (FACING_ROBOT, (0.45, 0.0, 0.0225), (0.02, 0.14, 0.045))
+        temples = [(FACING_ROBOT, (0.50, y, 0.01), (0.08, 0.01, 0.02)) for y in (0.06, -0.06)]
+        est = estimate([frame, *temples], joints=2)
+        return est, np.concatenate([box_surface(est, 0, "+x,+z"), box_surface(est, 1, "+z"), box_surface(est, 2, "+z")])
+    if category == "drawer":  # the top drawer's front with a 10 cm bar standing 2.5 cm out of it
+        cabinet = (FACING_ROBOT, (0.65, 0.0, 0.2), (0.3, 0.4, 0.4))
+        drawers = [(FACING_ROBOT, (0.64, 0.0, z), (0.28, 0.36, 0.1)) for z in (0.33, 0.2, 0.07)]
+        est = estimate([cabinet, *drawers], joints=3, joint_type="prismatic")
+        front = transform_points(est.T_world_part[1], grid((0.12, 0.12), (-0.17, 0.17), (-0.04, 0.04)))
+        bar = transform_points(est.T_world_part[1], grid((0.145, 0.145), (-0.05, 0.05), (-0.005, 0.005), 0.0025))
+        return est, np.concatenate([front, bar])
+    if category == "dishwasher":  # nothing seen of the door: the typical handle place
+        est = estimate([(FACING_ROBOT, (0.7, 0.0, 0.3), (0.5, 0.55, 0.6)), (FACING_ROBOT, (0.44, 0.0, 0.3), (0.03, 0.55, 0.58))],
+                       joints=1)
+        return est, np.zeros((0, 3))
+    if category == "laptop":
+        est = estimate([(I3, (0.45, 0.0, 0.01), (0.3, 0.2, 0.02)), (I3, (0.45, 0.0, 0.025), (0.3, 0.2, 0.01))], joints=1)
+        return est, box_surface(est, 1, "+z,+x")
+    raise AssertionError(f"no synthetic scene for {category}")
+
+
+def inside(est: ObjectEstimate, part: int, point: np.ndarray, margin: float) -> bool:
+    local = transform_points(invert_transform(est.T_world_part[part]), point[None])[0]
+    return bool(np.all(np.abs(local) <= est.extents[part] / 2 + margin))
+
+
+def test_every_category_has_exactly_one_registered_rule():
+    assert sorted(GRASP_RULES) == sorted(CATEGORIES)
+    for category in CATEGORIES:
+        assert rule_for(category) is GRASP_RULES[category]
+
+
+def test_unknown_category_is_a_one_line_error():
+    with pytest.raises(ValueError, match=r"no grasp rule for category 'teapot' \(rules exist for: bottle, ") as info:
+        rule_for("teapot")
+    assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="already has a grasp rule"):
+        register_rule("can")(lambda estimate, points, ctx: [])
+
+
+def test_a_registered_rule_is_what_the_planner_calls():
+    calls = []
+
+    @register_rule("test-category")
+    def rule(estimate, points, ctx):
+        calls.append(ctx)
+        return []
+
+    try:
+        assert rule_for("test-category") is rule
+        planner = GraspPlanner("can", None)
+        planner.rule = rule_for("test-category")  # a category needs a sim spec too; the rule is all that is swapped
+        est, points = scene("can")
+        assert planner.candidates(est, points) == [] and calls[0].config is planner.config
+    finally:
+        GRASP_RULES.pop("test-category")
+
+
+@pytest.mark.parametrize("category", sorted(CATEGORIES))
+def test_rule_candidates_lie_in_the_estimated_box_with_an_opening_the_hand_has(category):
+    est, points = scene(category)
+    task = get_category(category).task
+    candidates = GRASP_RULES[category](est, points, RuleContext(CONFIG, joint=0 if task == "open" else None))
+    assert candidates, category
+    assert len({c.label for c in candidates}) == len(candidates)  # labels name candidates in an episode
+    for c in candidates:
+        R, p = c.T_world_tcp[:3, :3], c.T_world_tcp[:3, 3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert 0.0 <= c.width <= CONFIG.max_width + 1e-9, (c.label, c.width)
+        if category == "laptop":  # closed fingers slid under the lid's front edge, not into it
+            local = transform_points(invert_transform(est.T_world_part[1]), p[None])[0]
+            assert abs(local[0]) < est.extents[1][0] / 2 and local[2] < -est.extents[1][2] / 2, c.label
+        else:
+            assert inside(est, c.part, p, 0.005 if category != "drawer" else 0.03), (c.label, p)
+
+
+@pytest.mark.parametrize("category", ["can", "bottle"])
+def test_upright_cylinders_close_horizontally_around_the_body(category):
+    est, points = scene(category)
+    diameter = est.extents[0][0]
+    for c in GRASP_RULES[category](est, points, RuleContext(CONFIG)):
+        closing, approach = c.T_world_tcp[:3, 1], c.T_world_tcp[:3, 2]
+        assert abs(closing[2]) < 1e-9  # the pads meet the upright body along vertical lines
+        assert approach[2] < 0  # from above or pitched down, never from below
+        if c.label.startswith(("top", "side")):
+            assert c.width >= min(diameter + 0.02, CONFIG.max_width) - 1e-9
+        np.testing.assert_allclose(c.T_world_tcp[:2, 3], est.T_world_part[0][:2, 3], atol=1e-9)
+
+
+def test_lying_can_is_grasped_across_its_axis_from_above():
+    R = axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), np.pi / 2)  # body axis along world x
+    est = estimate([(R, (0.45, 0.0, 0.033), (0.066, 0.066, 0.12))])
+    candidates = GRASP_RULES["can"](est, np.zeros((0, 3)), RuleContext(CONFIG))
+    assert [c.label for c in candidates] == ["lying0", "lying1", "lying2"]
+    for c in candidates:
+        assert c.T_world_tcp[:3, 2] @ -UP == pytest.approx(1.0)
+        assert abs(c.T_world_tcp[:3, 1] @ R[:, 2]) < 1e-9  # closing across the body
+
+
+def test_rim_pinches_close_radially_and_keep_off_the_mug_handle():
+    for category in ("bowl", "mug"):
+        est, points = scene(category)
+        centre = est.T_world_part[0][:3, 3]
+        for c in GRASP_RULES[category](est, points, RuleContext(CONFIG)):
+            radial = c.T_world_tcp[:3, 3] - centre
+            radial[2] = 0.0
+            if category == "bowl":
+                assert np.linalg.norm(radial) == pytest.approx(0.08 - 0.003)
+                np.testing.assert_allclose(c.T_world_tcp[:3, 1], radial / np.linalg.norm(radial), atol=1e-9)
+            else:  # the handle sits at the box's +x
+                assert c.T_world_tcp[:3, 1] @ est.T_world_part[0][:3, 0] <= np.cos(np.radians(60)) + 1e-9
+
+
+def test_drawer_handle_grasp_is_on_the_bar_and_closes_vertically():
+    est, points = scene("drawer")
+    (level,) = [c for c in GRASP_RULES["drawer"](est, points, RuleContext(CONFIG, joint=0)) if c.label == "handle0"]
+    local = transform_points(invert_transform(est.T_world_part[1]), level.T_world_tcp[:3, 3][None])[0]
+    np.testing.assert_allclose(local, [0.145 - 0.0065, 0.0, 0.0], atol=1e-6)  # centred across the bar
+    assert level.part == 1 and level.width == pytest.approx(0.045)
+    np.testing.assert_allclose(level.T_world_tcp[:3, 2], -est.T_world_part[1][:3, 0], atol=1e-9)  # into the front
+    np.testing.assert_allclose(level.T_world_tcp[:3, 1], est.T_world_part[1][:3, 2], atol=1e-9)  # closing vertically
