@@ -1,4 +1,4 @@
-"""Grasp planning from a pose estimate: the category's rule proposes, clearance and feasibility filter, a ranking chooses.
+"""Grasp planning from a pose estimate: the category rule proposes, clearance and reach filter, a ranking chooses.
 
 The planner is a callable `(observation, estimate) -> GraspPlan | PlanFailure`. It never reads the
 simulator: everything comes from the estimate (part poses, box sizes, joints, world frame), the
@@ -18,7 +18,8 @@ import numpy as np
 
 from grasping.actuation import actuation_waypoints
 from grasping.estimators import ObjectEstimate
-from grasping.feasibility import Kinematics, check_arc, check_lift, check_reach, reachable_grasps
+from grasping.control import Controller
+from grasping.feasibility import ArmModel, Kinematics, check_arc, check_lift, check_reach, reachable_grasps
 from grasping.gripper import finger_collisions, flipped, lowest_finger_z
 from grasping.observation import Observation
 from grasping.plan_types import Candidate, GraspPlan, PlanFailure, PlannerConfig
@@ -51,7 +52,8 @@ class GraspPlanner:
 
     Args:
         category: the object category (its task and rule); a one-line ValueError if it has no rule.
-        kinematics: the arm (`grasping.feasibility.ArmModel`); only reachability checks use it.
+        kinematics: the arm (`grasping.feasibility.ArmModel`; a `Controller` stands for the model it
+            moves); only the reachability checks and the side and rim rules use it.
         config: distances and limits.
         success: the success rule the opening goals count from and the hold lasts for.
     """
@@ -61,6 +63,8 @@ class GraspPlanner:
         self.spec = get_category(category)
         self.category = category
         self.rule = rule_for(category)
+        if isinstance(kinematics, Controller):
+            kinematics = ArmModel.of_controller(kinematics)
         self.kinematics = kinematics
         self.config = config if config is not None else PlannerConfig()
         self.success = success if success is not None else SuccessConfig()
