@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
-                   help="one JSON line per trial (default: OUT with .jsonl)")
+                   help="one JSON line per trial, appended as trials finish; rerunning the same command "
+                        "resumes from it (default: OUT with .jsonl)")
     p.add_argument("--workers", type=int, default=1, help="episode processes (default: 1)")
     p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR",
@@ -60,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
         summary = benchmark(categories, args.episodes, args.seed, args.estimator, workers=args.workers,
                             disturb=args.disturb, log_path=log, progress=progress, config=config,
                             checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
-    args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    tmp = args.json.with_name(f".{args.json.name}.tmp")
+    tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    tmp.replace(args.json)  # a kill while writing leaves the old JSON (or none), never half of one
     for c, row in summary["per_category"].items():
         fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
         print(f"{c:11s} {row['successes']:3d}/{row['episodes']:<3d} {row['success_rate']:5.1f}%  "

@@ -3,24 +3,40 @@
 Episode `i` of category `c` under benchmark seed `S` runs with episode seed
 `derive_seed("benchmark", S, c, i) % 2**31`, so a trial's outcome depends only on (S, c, i) and
 the estimator, never on the worker that ran it or the order trials finished in.
+
+Faults: a worker process that dies (the OOM killer, a crash, kill -9) costs its trial one
+attempt; the trial is retried in a fresh process and recorded as `worker_died` after
+`MAX_ATTEMPTS` deaths, so the benchmark always finishes. Trials are appended to the log as they
+finish; rerunning the same benchmark resumes from it, and a log of another configuration is
+refused (docs/faults.md).
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 import multiprocessing
 import os
+import time
+from collections import deque
 from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from multiprocessing.process import BaseProcess
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
-from grasping.episode import EpisodeConfig, run_episode
-from grasping.estimators import Estimator, make_estimator
 from grasping.types import EpisodeResult, Reason
-from sim.categories import CATEGORIES, get_category
+from sim.lifetime import exit_with_parent
 from sim.seeding import derive_seed
 
-EstimatorFactory = Callable[[str], Estimator]
+# The episode machinery (torch, pybullet, the planner) is imported where it is used: a worker
+# process spends seconds importing it, which a worker given a stand-in episode need not.
+if TYPE_CHECKING:
+    from grasping.episode import EpisodeConfig
+    from grasping.estimators import Estimator
+
+EstimatorFactory = Callable[[str], "Estimator"]
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -43,6 +59,8 @@ def episode_seed(seed: int, category: str, index: int) -> int:
 
 def parse_categories(text: str) -> list[str]:
     """"all" or a comma-separated list; raises ValueError naming unknown categories."""
+    from sim.categories import CATEGORIES, get_category
+
     if text.strip() == "all":
         return list(CATEGORIES)
     names = [c.strip() for c in text.split(",") if c.strip()]
@@ -66,22 +84,39 @@ def trials(categories: Sequence[str], episodes: int, seed: int) -> list[Trial]:
 
 # Worker side ----------------------------------------------------------------------------------
 
+# `run_episode`'s signature: (category, seed, estimator, disturb=..., config=..., checkpoint_dir=...).
+EpisodeFn = Callable[..., EpisodeResult]
+
 _job: dict[str, Any] = {}
+
+# A trial whose worker process dies this many times is recorded as `worker_died`.
+MAX_ATTEMPTS = 2
 
 
 def _init(estimator: str | None, factory: EstimatorFactory | None, checkpoint_dir: str | None, disturb: bool,
-          config: EpisodeConfig | None) -> None:
-    import torch
+          config: EpisodeConfig | None, episode_fn: EpisodeFn | None = None) -> None:
+    if episode_fn is None:
+        import torch
 
-    torch.set_num_threads(1)  # one process per core: intra-op threads would fight over them
+        from grasping.episode import run_episode
+
+        torch.set_num_threads(1)  # one process per core: intra-op threads would fight over them
     _job.update(estimator=estimator, factory=factory, checkpoint_dir=checkpoint_dir, disturb=disturb,
-                config=config, cache={})
+                config=config, cache={}, episode_fn=episode_fn or run_episode, custom=episode_fn is not None)
 
 
 def _estimator_for(category: str) -> Estimator | str:
-    """One estimator per category per worker (loading a checkpoint once); the name if it fails."""
+    """One estimator per category per worker (loading a checkpoint once); the name if it fails.
+
+    A stand-in episode function without a factory gets the estimator's name.
+    """
     cache = _job["cache"]
+    if _job["custom"] and _job["factory"] is None:
+        return _job["estimator"] or "oracle"
     if category not in cache:
+        from grasping.estimators import make_estimator
+
+
         try:
             if _job["factory"] is not None:
                 cache[category] = _job["factory"](category)
@@ -94,38 +129,170 @@ def _estimator_for(category: str) -> Estimator | str:
     return cache[category]
 
 
+def _line(trial: Trial, result: EpisodeResult) -> dict[str, Any]:
+    return {"category": trial.category, "index": trial.index, **result.to_dict()}
+
+
 def run_trial(trial: Trial) -> dict[str, Any]:
     """One episode as a JSON-ready log line."""
     est = _estimator_for(trial.category)
     try:
-        result = run_episode(trial.category, trial.seed, est, disturb=_job["disturb"], config=_job["config"],
-                             checkpoint_dir=_job["checkpoint_dir"])
+        result = _job["episode_fn"](trial.category, trial.seed, est, disturb=_job["disturb"], config=_job["config"],
+                                    checkpoint_dir=_job["checkpoint_dir"])
     except Exception as exc:  # the benchmark outlives any one episode's bug, and says so
         result = EpisodeResult(False, Reason.BAD_INPUT, trial.seed, detail=f"crashed: {type(exc).__name__}: {exc}")
-    line = {"category": trial.category, "index": trial.index, **result.to_dict()}
-    return line
+    return _line(trial, result)
+
+
+def _worker_main(conn: Connection, initargs: tuple, parent_pid: int) -> None:
+    """A worker's life: trials in over `conn`, log lines out, until None or the driver is gone."""
+    exit_with_parent(parent_pid)
+    _init(*initargs)
+    while True:
+        try:
+            trial = conn.recv()
+        except (EOFError, OSError):
+            return
+        if trial is None:
+            return
+        try:
+            conn.send(run_trial(trial))
+        except (BrokenPipeError, OSError):
+            return
 
 
 # Driver ---------------------------------------------------------------------------------------
 
 
+@dataclass
+class _Worker:
+    proc: BaseProcess
+    conn: Connection
+    trial: Trial | None = None
+
+
+class _WorkerSet:
+    """Worker processes, one trial in flight each, replaced when they die.
+
+    Why not `multiprocessing.Pool` or `concurrent.futures.ProcessPoolExecutor`: a Pool whose
+    worker is killed waits forever for the lost task, and an executor marks itself broken and
+    fails every pending future at once, so it cannot say *which* trial was running in the process
+    that died. Here each worker has its own pipe and holds one trial at a time, so a death
+    (seen as its process sentinel becoming ready without a result on the pipe) is charged to
+    exactly that trial, which is retried in a fresh worker until `MAX_ATTEMPTS` deaths, and the
+    other workers' trials carry on undisturbed.
+    """
+
+    def __init__(self, count: int, initargs: tuple):
+        self._ctx = multiprocessing.get_context("spawn")
+        self._initargs = initargs
+        self.workers = [self._start() for _ in range(count)]
+
+    def _start(self) -> _Worker:
+        ours, theirs = self._ctx.Pipe()
+        proc = self._ctx.Process(target=_worker_main, args=(theirs, self._initargs, os.getpid()), daemon=True)
+        proc.start()
+        theirs.close()
+        return _Worker(proc, ours)
+
+    def replace(self, w: _Worker) -> _Worker:
+        w.conn.close()
+        w.proc.join(timeout=5)
+        fresh = self._start()
+        self.workers[self.workers.index(w)] = fresh
+        return fresh
+
+    def close(self) -> None:
+        for w in self.workers:
+            try:
+                w.conn.send(None)
+            except OSError:
+                pass
+        deadline = time.monotonic() + 5
+        for w in self.workers:
+            w.proc.join(timeout=max(0.0, deadline - time.monotonic()))
+            if w.proc.is_alive():  # interrupted mid-episode: nobody wants its result any more
+                w.proc.kill()
+                w.proc.join()
+            w.conn.close()
+
+
+def _in_workers(todo: Sequence[Trial], workers: int, initargs: tuple) -> Iterator[dict[str, Any]]:
+    queue = deque(todo)
+    deaths: dict[Trial, int] = {}
+    pool = _WorkerSet(min(workers, len(todo)), initargs)
+
+    def assign(w: _Worker) -> None:
+        w.trial = queue.popleft() if queue else None
+        if w.trial is not None:
+            try:
+                w.conn.send(w.trial)
+            except OSError:  # died already: its sentinel reports it on the next wait
+                pass
+
+    try:
+        for w in pool.workers:
+            assign(w)
+        while True:
+            busy = [w for w in pool.workers if w.trial is not None]
+            if not busy:
+                return
+            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            for w in busy:
+                if w.conn not in ready and w.proc.sentinel not in ready:
+                    continue
+                trial, line = w.trial, None
+                assert trial is not None
+                try:
+                    if w.conn.poll():
+                        line = w.conn.recv()
+                except (EOFError, OSError):
+                    line = None
+                if line is not None:
+                    yield line
+                    if not w.proc.is_alive():  # died right after answering: not the next trial's fault
+                        w = pool.replace(w)
+                    assign(w)
+                    continue
+                # No result and the process ended (or the pipe broke): the worker died on `trial`.
+                dead = w.proc
+                deaths[trial] = deaths.get(trial, 0) + 1
+                w = pool.replace(w)  # joins the dead one, so its exit code is known
+                code = dead.exitcode
+                if deaths[trial] < MAX_ATTEMPTS:
+                    queue.appendleft(trial)
+                else:
+                    how = f"signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+                    yield _line(trial, EpisodeResult(
+                        False, Reason.WORKER_DIED, trial.seed,
+                        detail=f"the worker process died {deaths[trial]} times running this trial (last: {how})"))
+                assign(w)
+    finally:
+        pool.close()
+
+
 def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory: EstimatorFactory | None = None,
                workers: int = 1, disturb: bool = False, config: EpisodeConfig | None = None,
-               checkpoint_dir: str | None = None) -> Iterator[dict[str, Any]]:
-    """Yield one log line per trial as trials finish (any order)."""
-    args = (estimator, factory, checkpoint_dir, disturb, config)
+               checkpoint_dir: str | None = None, episode_fn: EpisodeFn | None = None) -> Iterator[dict[str, Any]]:
+    """Yield one log line per trial as trials finish (any order).
+
+    With `workers` > 1 every trial yields a line even when the process running it dies (see
+    `_WorkerSet`); with one worker the trials run in this process, so a crash of the process
+    ends the benchmark, and rerunning it resumes from the log.
+    """
+    args = (estimator, factory, checkpoint_dir, disturb, config, episode_fn)
     if workers <= 1 or len(todo) <= 1:
         _init(*args)
         for t in todo:
             yield run_trial(t)
         return
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(todo)), initializer=_init, initargs=args) as pool:
-        yield from pool.imap_unordered(run_trial, todo)
+    yield from _in_workers(todo, workers, args)
 
 
 def summarize(lines: Iterable[dict[str, Any]], categories: Sequence[str], estimator: str) -> dict[str, Any]:
     """The benchmark JSON: per-category counts, rates (percent), Wilson 95% intervals, failures."""
+    from sim.categories import get_category
+
     per: dict[str, dict[str, Any]] = {}
     by_cat: dict[str, list[dict[str, Any]]] = {c: [] for c in categories}
     for line in lines:
@@ -154,12 +321,85 @@ def summarize(lines: Iterable[dict[str, Any]], categories: Sequence[str], estima
     return {"estimator": estimator, "per_category": per, "overall": overall}
 
 
+def run_identity(categories: Sequence[str], episodes: int, seed: int, estimator: str, disturb: bool,
+                 config: EpisodeConfig | None, checkpoint_dir: str | None) -> dict[str, Any]:
+    """What a log line must match to be reused on resume: everything that decides the trials' set
+    and outcomes (the episode config as a digest: it is large and only equality matters; None
+    for the defaults, so that a driver given none need not import the episode machinery)."""
+    digest = None
+    if config is not None:
+        text = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)
+        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return {"categories": list(categories), "episodes": int(episodes), "seed": int(seed), "estimator": estimator,
+            "disturb": bool(disturb), "checkpoints": checkpoint_dir,
+            "episode_config": digest}
+
+
+def read_log(path: str | os.PathLike, identity: dict[str, Any]) -> dict[tuple[str, int], dict[str, Any]]:
+    """Finished trials of a benchmark log, keyed by (category, index); {} when there is no log.
+
+    A last line cut short by a kill (no newline at its end) is dropped from the file, so that the
+    resumed run appends after whole lines only.
+
+    Raises:
+        ValueError: a line that is not JSON, or one written by a run of another configuration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        with open(path, "r+b") as f:
+            f.truncate(end)
+    done: dict[tuple[str, int], dict[str, Any]] = {}
+    for n, raw in enumerate(data[:end].splitlines(), 1):
+        if not raw.strip():
+            continue
+        try:
+            line = json.loads(raw)
+        except json.JSONDecodeError:
+            raise ValueError(f"{path} line {n} is not JSON; delete the log to start over.") from None
+        theirs = line.get("run") if isinstance(line, dict) else None
+        if theirs != identity:
+            diff = ("no run identity (an older log)" if not isinstance(theirs, dict) else ", ".join(
+                f"{k} {theirs.get(k)!r} vs {v!r}" for k, v in identity.items() if theirs.get(k) != v))
+            raise ValueError(f"{path} holds trials of another benchmark configuration ({diff}); "
+                             "use another --log or delete it.")
+        done.setdefault((line["category"], int(line["index"])), line)
+    return done
+
+
+def _append(f: IO[str], line: dict[str, Any]) -> None:
+    f.write(json.dumps(line, sort_keys=True) + "\n")
+    f.flush()
+    os.fsync(f.fileno())  # a finished trial survives a crash (of the machine, too) once it is logged
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: str = "oracle",
               factory: EstimatorFactory | None = None, workers: int = 1, disturb: bool = False,
               log_path: str | os.PathLike | None = None, config: EpisodeConfig | None = None,
-              checkpoint_dir: str | None = None, progress: Callable[[dict[str, Any]], None] | None = None
-              ) -> dict[str, Any]:
-    """Run the benchmark and return its summary; the log (if any) gets one sorted line per trial.
+              checkpoint_dir: str | None = None, progress: Callable[[dict[str, Any]], None] | None = None,
+              episode_fn: EpisodeFn | None = None) -> dict[str, Any]:
+    """Run (or resume) the benchmark and return its summary.
+
+    Each trial is appended to the log as it finishes (flushed and fsynced); a rerun with the same
+    arguments and log reads the finished trials back and runs only the others, and returns the
+    summary an uninterrupted run returns (it holds counts only, no times). When all trials are
+    in, the log is rewritten in (category, index) order.
 
     Args:
         categories: category names.
@@ -170,31 +410,51 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
             must be picklable (a module-level function) when workers > 1.
         workers: processes.
         disturb: displace objects mid-episode.
-        log_path: JSON-lines file, one trial per line, in (category, index) order.
-        progress: called with each finished line.
+        log_path: JSON-lines file, one trial per line; resumed from when it exists.
+        progress: called with each finished line (read-back ones first).
+        episode_fn: replaces `run_episode` (same signature; picklable when workers > 1), e.g. a
+            cheap stand-in in tests; without a factory it gets the estimator's name.
+
+    Raises:
+        ValueError: bad counts, or a log written by a benchmark of another configuration.
     """
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1. Got {episodes}.")
     if workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {workers}.")
-    todo = trials(categories, episodes, seed)
-    lines = []
-    for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir):
-        lines.append(line)
-        if progress is not None:
+    planned = trials(categories, episodes, seed)
+    identity = run_identity(categories, episodes, seed, estimator, disturb, config, checkpoint_dir)
+    path = None if log_path is None else Path(log_path)
+    done = {} if path is None else read_log(path, identity)
+    lines = [done[(t.category, t.index)] for t in planned if (t.category, t.index) in done]
+    if progress is not None:
+        for line in lines:
             progress(line)
+    todo = [t for t in planned if (t.category, t.index) not in done]
+    log: IO[str] | None = None
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        log = open(path, "a")
+    try:
+        for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn):
+            line = {"estimator": estimator, "run": identity, **line}
+            if log is not None:
+                _append(log, line)
+            lines.append(line)
+            if progress is not None:
+                progress(line)
+    finally:
+        if log is not None:
+            log.close()
     order = {c: k for k, c in enumerate(categories)}
     lines.sort(key=lambda r: (order[r["category"]], r["index"]))
-    if log_path is not None:
-        path = Path(log_path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w") as f:
-            for line in lines:
-                f.write(json.dumps({"estimator": estimator, **line}, sort_keys=True) + "\n")
+    if path is not None:
+        _write_atomic(path, "".join(json.dumps(line, sort_keys=True) + "\n" for line in lines))
     summary = summarize(lines, categories, estimator)
     summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories),
                          "hypotheses": None if config is None else config.hypotheses}
     return summary
 
 
-__all__ = ["benchmark", "summarize", "wilson_interval", "episode_seed", "parse_categories", "trials", "run_trials"]
+__all__ = ["benchmark", "summarize", "wilson_interval", "episode_seed", "parse_categories", "trials", "run_trials",
+           "read_log", "run_identity", "MAX_ATTEMPTS"]

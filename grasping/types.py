@@ -21,6 +21,7 @@ class Reason(str, enum.Enum):
     EMPTY_GRASP = "empty_grasp"  # the fingers closed on nothing
     ESTIMATOR_ERROR = "estimator_error"  # the pose estimator raised or returned nothing usable
     BAD_INPUT = "bad_input"  # unknown category, missing checkpoint, ...
+    WORKER_DIED = "worker_died"  # the benchmark worker running the episode died twice (OOM killer, crash)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,35 @@
+"""Stand-ins for the expensive parts, with faults switched on from the file system.
+
+The benchmark's workers are separate processes, so the switches are files in the folder named by
+`FLOW6D_FAULT_DIR` (inherited by spawned workers through the environment):
+    block-<seed>        the episode of that seed waits while the file exists
+    kill-always-<seed>  the process running that episode kills itself with SIGKILL, every time
+    pid-<seed>          written by the episode of that seed: the pid of the process running it
+"""
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+from grasping.types import EpisodeResult, Reason
+
+FAULT_DIR = "FLOW6D_FAULT_DIR"
+SLEEP = "FLOW6D_FAULT_SLEEP"
+
+
+def fake_episode(category: str, seed: int, estimator, disturb: bool = False, config=None,
+                 checkpoint_dir=None) -> EpisodeResult:
+    """An episode in milliseconds: the outcome is a fixed function of (category, seed)."""
+    folder = Path(os.environ.get(FAULT_DIR, "/nonexistent"))
+    if folder.is_dir():
+        (folder / f"pid-{seed}").write_text(str(os.getpid()))
+        if (folder / f"kill-always-{seed}").exists():
+            os.kill(os.getpid(), signal.SIGKILL)
+        while (folder / f"block-{seed}").exists():
+            time.sleep(0.02)
+    time.sleep(float(os.environ.get(SLEEP, "0")))
+    ok = (seed + len(category)) % 3 != 0
+    return EpisodeResult(ok, Reason.SUCCESS if ok else Reason.SLIP, seed, timings={"sim": 0.001},
+                         detail="" if ok else "fake slip")
