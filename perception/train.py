@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +63,27 @@ def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
     # Inference-only settings (pooled hypotheses) may be edited between sessions, too.
     out[model] = {k: v for k, v in dict(d.get(model, {})).items() if k != "hypotheses"}
     return out
+
+
+def truncate_loss_log(path: Path, step: int) -> bool:
+    """Keep the loss CSV's header and its rows up to `step` (the resumed checkpoint's), dropping
+    the rows a killed run logged after its last checkpoint and a half-written last line, so the
+    resumed run appends without repeating steps. False when no header survives (start afresh).
+    """
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines or not lines[0].startswith("step,"):
+        return False
+    keep = [lines[0]]
+    for line in lines[1:]:
+        head = line.split(",", 1)[0]
+        if not line.endswith("\n") or not head.isdigit() or int(head) > step:
+            break
+        keep.append(line)
+    if len(keep) < len(lines):
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        tmp.write_text("".join(keep))
+        os.replace(tmp, path)
+    return True
 
 
 def cosine_lr(progress: float, lr: float, min_factor: float) -> float:
@@ -160,8 +182,14 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     rng = np.random.default_rng(config.seed)
     step, elapsed = 0, 0.0
     prev_s_per_step = None
+    state: dict[str, Any] = {}
     if state_path.is_file():
-        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # truncated, foreign or pickled-code files: torch raises many types, many lines
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ValueError(f"{state_path} is not a readable training state ({type(exc).__name__}: {first}); "
+                             "delete it to start the run over") from None
         # Round trip the stored config so fields added to the code since (with defaults) compare equal.
         stored = ckpt_io.upgrade_train_config(state["train_config"])
         if _run_identity(TrainConfig.from_dict(stored).to_dict()) != _run_identity(config.to_dict()):
@@ -180,9 +208,14 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
 
     budget_s = config.minutes * 60.0 if config.minutes > 0 else float("inf")
     B = min(config.batch_size, n)
-    perm, pos = rng.permutation(n), 0
+    if "batch_perm" in state:
+        # The epoch's order and place in it: redrawing the order on resume (as before these were
+        # saved) fed the resumed run other batches than the uninterrupted run's.
+        perm, pos = np.asarray(state["batch_perm"], dtype=np.int64), int(state["batch_pos"])
+    else:
+        perm, pos = rng.permutation(n), 0
     csv_path.parent.mkdir(parents=True, exist_ok=True)
-    new_csv = not csv_path.is_file() or step == 0
+    new_csv = not csv_path.is_file() or step == 0 or not truncate_loss_log(csv_path, step)
     csv_file = open(csv_path, "w" if new_csv else "a", newline="")
     writer: csv.DictWriter | None = None
     bar = None
@@ -211,6 +244,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             "train_config": config.to_dict(), "model": ckpt_io.checkpoint_dict(model, stats),
             "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
+            "batch_perm": perm.tolist(), "batch_pos": pos,
         }, state_path)
 
     try:
