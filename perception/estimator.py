@@ -20,7 +20,7 @@ from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig
 from perception.hypotheses import pool_hypotheses
-from perception.processor import check_points, prepare_cloud, to_torch
+from perception.processor import check_extent, check_points, prepare_cloud, to_torch
 from sim.categories import get_category
 
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
@@ -153,10 +153,14 @@ class Flow6DEstimator:
             hypotheses: resampled runs pooled per cloud (default: the checkpoint's
                 `hypotheses.num`; 1 is one run, as in the paper).
         Raises:
-            ValueError: empty, too small or non-finite clouds, bad shapes, missing T_world_cam.
+            ValueError: empty, too small, non-finite or degenerate (one point, one line) clouds,
+                clouds whose size is off by an order of magnitude for the category (millimetres,
+                centimetres), bad shapes, missing T_world_cam.
         """
         t0 = time.perf_counter()
         clouds = _as_clouds(points)
+        for cloud in clouds:
+            check_extent(cloud, self.config.category)
         B = len(clouds)
         Tw = None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64)
         if Tw is not None:

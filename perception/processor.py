@@ -20,6 +20,7 @@ from perception.frames import symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation
 from perception.joints import KinematicTree, joint_targets
 from sim.categories import get_category
+from sim.categories.spec import unit_hint
 
 MIN_POINTS = 32
 
@@ -43,8 +44,45 @@ def check_points(points: np.ndarray) -> np.ndarray:
     if p.shape[0] < MIN_POINTS:
         raise ValueError(f"the point cloud has {p.shape[0]} points; at least {MIN_POINTS} are needed.")
     if not np.all(np.isfinite(p)):
-        raise ValueError("the point cloud contains NaN or infinite coordinates.")
+        bad = int((~np.isfinite(p)).any(axis=-1).sum())
+        raise ValueError(f"the point cloud contains NaN or infinite coordinates ({bad} of {p.shape[0]} points).")
+    # Degenerate clouds: every pose explains them equally, so an estimate would be noise. Planar
+    # clouds (one face of a box) are fine; a point or a line is not.
+    q = p.astype(np.float64)
+    s = np.linalg.svd(q - q.mean(0), compute_uv=False)
+    scale = max(float(np.abs(q).max()), 1e-12)
+    if s[0] <= 1e-9 * scale * np.sqrt(len(q)):
+        raise ValueError(f"the point cloud is degenerate: all {p.shape[0]} points are the same point.")
+    if s[1] <= 1e-6 * s[0]:
+        raise ValueError(f"the point cloud is degenerate: all {p.shape[0]} points lie on one line.")
     return p
+
+
+# A cloud's extent this far outside the category's size range is in the wrong unit (a partial
+# view spans less than the whole object, and stray mask pixels more, hence the wide margins).
+EXTENT_TOO_LARGE = 10.0
+EXTENT_TOO_SMALL = 1.0 / 20.0
+
+
+def cloud_extent(points: np.ndarray) -> float:
+    """Diagonal (metres, if the points are) of the box of the 1st to 99th percentile per axis of
+    a (N, 3) cloud: its size, robust to a few stray points."""
+    lo, hi = np.percentile(np.asarray(points, dtype=np.float64), [1.0, 99.0], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def check_extent(points: np.ndarray, category: str) -> None:
+    """Raise a one-line ValueError with a unit hint when the size of a (N, 3) cloud is off by an
+    order of magnitude or more for `category` (its `size_m` in `sim.categories`)."""
+    spec = get_category(category)
+    lo, hi = spec.size_m
+    extent = cloud_extent(points)
+    if lo <= extent * (1 / EXTENT_TOO_SMALL) and extent <= hi * EXTENT_TOO_LARGE:
+        return
+    unit = unit_hint(extent, lo, hi, EXTENT_TOO_SMALL)
+    guess = f"; it looks like {unit}" if unit else ""
+    raise ValueError(f"the point cloud spans {extent:.4g} m but a {category} spans {lo:g} to {hi:g} m{guess}: "
+                     "points must be in metres (camera frame).")
 
 
 def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -37,33 +37,37 @@ def _rigid(name: str, **kwargs) -> CategorySpec:
     return CategorySpec(name, ("body",), num_points=RIGID_POINTS, task="pick", tags=("rigid",), **kwargs)
 
 
-def _articulated(name: str, parts: tuple[str, ...], joints: tuple[JointSpec, ...], task: str) -> CategorySpec:
-    return CategorySpec(name, parts, joints, num_points=ARTICULATED_POINTS, task=task, tags=("articulated",))
+def _articulated(name: str, parts: tuple[str, ...], joints: tuple[JointSpec, ...], task: str,
+                 size_m: tuple[float, float] = (0.0, float("inf"))) -> CategorySpec:
+    return CategorySpec(name, parts, joints, num_points=ARTICULATED_POINTS, task=task, tags=("articulated",),
+                        size_m=size_m)
 
 
 CATEGORIES: dict[str, CategorySpec] = {
-    "bottle": _rigid("bottle", symmetric=True),
-    "bowl": _rigid("bowl", symmetric=True),
-    "can": _rigid("can", symmetric=True),
-    "mug": _rigid("mug", symmetric_when_hidden=True),
-    "box": _rigid("box", discrete_symmetry=2),
-    "laptop": _articulated("laptop", ("base", "lid"), (JointSpec("lid_hinge", 0, 1, "revolute", 0.0, 2.0),), "open"),
+    "bottle": _rigid("bottle", symmetric=True, size_m=(0.15, 0.30)),
+    "bowl": _rigid("bowl", symmetric=True, size_m=(0.17, 0.30)),
+    "can": _rigid("can", symmetric=True, size_m=(0.09, 0.20)),
+    "mug": _rigid("mug", symmetric_when_hidden=True, size_m=(0.13, 0.21)),
+    "box": _rigid("box", discrete_symmetry=2, size_m=(0.12, 0.30)),
+    "laptop": _articulated("laptop", ("base", "lid"), (JointSpec("lid_hinge", 0, 1, "revolute", 0.0, 2.0),), "open",
+                           (0.30, 0.45)),
     "eyeglasses": _articulated(
         "eyeglasses",
         ("frame", "left_temple", "right_temple"),
         (JointSpec("left_hinge", 0, 1, "revolute", 0.0, 1.65), JointSpec("right_hinge", 0, 2, "revolute", 0.0, 1.65)),
-        "pick",
+        "pick", (0.12, 0.17),
     ),
     "scissors": _articulated(
-        "scissors", ("lower_blade", "upper_blade"), (JointSpec("pivot", 0, 1, "revolute", 0.0, 1.0),), "pick"
-    ),
-    "dishwasher": _articulated("dishwasher", ("body", "door"), (JointSpec("door_hinge", 0, 1, "revolute", 0.0, 1.4),), "open"),
+        "scissors", ("lower_blade", "upper_blade"), (JointSpec("pivot", 0, 1, "revolute", 0.0, 1.0),), "pick",
+        (0.12, 0.23)),
+    "dishwasher": _articulated("dishwasher", ("body", "door"), (JointSpec("door_hinge", 0, 1, "revolute", 0.0, 1.4),),
+                                 "open", (0.55, 0.70)),
     "drawer": _articulated(
         "drawer",
         ("cabinet", "top_drawer", "middle_drawer", "bottom_drawer"),
         tuple(JointSpec(f"{level}_slide", 0, k + 1, "prismatic", 0.0, 0.16)
               for k, level in enumerate(("top", "middle", "bottom"))),
-        "open",
+        "open", (0.50, 0.70),
     ),
 }
 

@@ -12,11 +12,28 @@ prismatic states metres; state 0 is the rest (closed) state.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 JointType = Literal["revolute", "prismatic"]
 JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic")
+
+
+# Units a length may have been given in instead of metres: (metres per unit, name).
+_UNITS: tuple[tuple[float, str], ...] = ((0.001, "millimetres"), (0.01, "centimetres"), (0.0254, "inches"))
+
+
+def unit_hint(size: float, low: float, high: float, slack: float = 0.05) -> str:
+    """The units in which `size` would fall in a plausible range, the likeliest first, e.g.
+    "centimetres or millimetres".
+
+    `size` was read as metres; unit u fits when `size` u-units (size * metres-per-u) lies in
+    [low * slack, high * 1.5] (slack: a partial view may show little of the object). "" if none fits.
+    """
+    mid = (max(low, 1e-9) * high) ** 0.5
+    fits = sorted((abs(math.log(size * m / mid)), name) for m, name in _UNITS if low * slack <= size * m <= high * 1.5)
+    return " or ".join(name for _, name in fits)
 
 
 @dataclass(frozen=True)
@@ -56,8 +73,14 @@ class CategorySpec:
     # The task the grasping package runs on this category.
     task: Literal["pick", "open"] = "pick"
     tags: tuple[str, ...] = field(default=())
+    # Range of the diagonal of an instance's rest-state box, metres, over the procedural
+    # generator's instances (measured on 20 ids per category, rounded outward). Input checks use
+    # it to tell a cloud or mesh in millimetres or centimetres from one in metres.
+    size_m: tuple[float, float] = (0.0, float("inf"))
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.size_m[0] < self.size_m[1]:
+            raise ValueError(f"{self.name}: size_m must be (low, high) with 0 <= low < high. Got {self.size_m}.")
         if self.discrete_symmetry < 1:
             raise ValueError(f"{self.name}: discrete_symmetry must be >= 1. Got {self.discrete_symmetry}.")
         for j in self.joints:
