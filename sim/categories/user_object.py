@@ -27,7 +27,7 @@ from sim.categories.cache import cached_build
 from sim.categories.instance import CACHE_VERSION, Instance, instance_from_model
 from sim.categories.model import ObjectModel, Part
 from sim.categories.registry import USER_ID_BASE, get_category
-from sim.categories.spec import CategorySpec
+from sim.categories.spec import CategorySpec, unit_hint
 from sim.categories.urdf import write_urdf
 from sim.geometry import euler_to_matrix, invert_transform, make_transform, transform_points, transform_vectors
 
@@ -92,6 +92,7 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
     else:
         raise ValueError(f"unsupported user object format {suffix or '(none)'} for {path.name}; "
                          f"use .urdf, {', '.join(MESH_SUFFIXES)}")
+    _check_geometry(spec, model, path, scale)
     model = model.centered()
 
     digest = hashlib.sha256(repr((CACHE_VERSION, category, frame.round(9).tolist(), float(scale))).encode())
@@ -105,6 +106,35 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
         instance_from_model(spec, model, instance_id, urdf_path, mass).save(tmp)
 
     return cached_build(Path(cache_dir) / category / f"user-{key[:16]}", build)
+
+
+# A user's object may well differ from the procedural instances' sizes, but not by this factor:
+# beyond it the file is in other units (or the scale is wrong), and the camera would not frame it.
+USER_SIZE_FACTOR = 5.0
+
+
+def _check_geometry(spec: CategorySpec, model: ObjectModel, path: Path, scale: float) -> None:
+    """Refuse non-finite geometry, and sizes far outside the category's, with a scale hint."""
+    for p, part in enumerate(model.parts):
+        for mesh in part.pieces + ((part.visual,) if part.visual is not None else ()):
+            if not np.all(np.isfinite(mesh.vertices)):
+                raise ValueError(f"user object {path.name}: part {p} has NaN or infinite vertex coordinates")
+    lo, hi = model.bounds()
+    size = float(np.linalg.norm(hi - lo))
+    low, high = spec.size_m
+    if low / USER_SIZE_FACTOR <= size <= high * USER_SIZE_FACTOR:
+        return
+    file_size = size / scale  # in file units
+    unit = unit_hint(file_size, low, high)
+    if low / USER_SIZE_FACTOR <= file_size <= high * USER_SIZE_FACTOR:
+        fix = "the file looks like metres: try --object-scale 1"
+    elif unit:
+        metres = {"millimetres": 0.001, "centimetres": 0.01, "inches": 0.0254}[unit.split(" or ")[0]]
+        fix = f"the file looks like {unit}: try --object-scale {metres:g}"
+    else:
+        fix = f"try --object-scale {scale * (low * high) ** 0.5 / size:.3g}"
+    raise ValueError(f"user object {path.name} is {size:.4g} m across at --object-scale {scale:g}, but a "
+                     f"{spec.name} is {low:g} to {high:g} m; {fix} (metres per file unit)")
 
 
 def convex_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
@@ -129,9 +159,14 @@ def convex_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
 
 def _load_mesh(path: Path) -> trimesh.Trimesh:
     try:
+        # Unprocessed first: processing drops NaN vertices and their faces without a word.
+        raw = trimesh.load(str(path), force="mesh", process=False)
         mesh = trimesh.load(str(path), force="mesh")
     except Exception as exc:  # trimesh raises many types for broken files
         raise ValueError(f"cannot read mesh {path}: {exc}") from None
+    if isinstance(raw, trimesh.Trimesh) and not np.all(np.isfinite(raw.vertices)):
+        bad = int((~np.isfinite(raw.vertices)).any(axis=1).sum())
+        raise ValueError(f"mesh {path} has {bad} vertices with NaN or infinite coordinates")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh {path} has no triangles")
     return mesh
@@ -211,6 +246,8 @@ def _model_from_urdf(spec: CategorySpec, path: Path, T_canon_file: np.ndarray) -
     J = spec.num_joints
     axes_c = transform_vectors(T_canon_file, np.array([axes[k] for k in range(J)]).reshape(J, 3)) if J else np.zeros((0, 3))
     origins_c = transform_points(T_canon_file, np.array([origins[k] for k in range(J)]).reshape(J, 3)) if J else np.zeros((0, 3))
+    if not (np.all(np.isfinite(axes_c)) and np.all(np.isfinite(origins_c))):
+        raise ValueError(f"URDF {path.name}: a joint axis or origin has NaN or infinite coordinates")
     return ObjectModel(tuple(parts), joint_axes=axes_c, joint_origins=origins_c), sources
 
 
@@ -220,6 +257,8 @@ def _add_link_geometry(link: yourdfpy.Link, T_file_link: np.ndarray, urdf_dir: P
             mesh = _geometry_mesh(element.geometry, urdf_dir, sources)
             T = T_file_link @ (np.eye(4) if element.origin is None else np.asarray(element.origin, dtype=np.float64))
             mesh.apply_transform(T)
+            if not np.all(np.isfinite(mesh.vertices)):  # a NaN in an origin, a size or a scale
+                raise ValueError(f"URDF link {link.name} has NaN or infinite coordinates (an origin, size or scale)")
             out.append(mesh)
 
 
