@@ -36,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flow6d: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
-    except (CommandError, ValueError, FileNotFoundError, PermissionError, RuntimeError) as exc:
+    # OSError: a full disk, a missing or unwritable path; the writers name the file in the message.
+    except (CommandError, ValueError, OSError, RuntimeError) as exc:
         if os.environ.get("FLOW6D_TRACEBACK"):
             raise
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -370,10 +370,13 @@ def read_log(path: str | os.PathLike, identity: dict[str, Any]) -> dict[tuple[st
     return done
 
 
-def _append(f: IO[str], line: dict[str, Any]) -> None:
-    f.write(json.dumps(line, sort_keys=True) + "\n")
-    f.flush()
-    os.fsync(f.fileno())  # a finished trial survives a crash (of the machine, too) once it is logged
+def _append(f: IO[str], line: dict[str, Any], path: Path) -> None:
+    try:
+        f.write(json.dumps(line, sort_keys=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())  # a finished trial survives a crash (of the machine, too) once it is logged
+    except OSError as exc:  # a full disk: the trials logged so far resume; say which file
+        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -384,8 +387,10 @@ def _write_atomic(path: Path, text: str) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 
@@ -439,7 +444,7 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
         for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn):
             line = {"estimator": estimator, "run": identity, **line}
             if log is not None:
-                _append(log, line)
+                _append(log, line, path)
             lines.append(line)
             if progress is not None:
                 progress(line)

@@ -40,8 +40,12 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
     try:
         torch.save(obj, tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):  # a full disk: say which file, in one line
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
+        if isinstance(exc, RuntimeError) and "write" in str(exc).lower():  # torch's zip writer wraps OSErrors
+            raise OSError(None, f"cannot write {path}: {str(exc).splitlines()[0]}") from None
         raise
 
 

@@ -28,6 +28,7 @@ gives byte-identical files.
 """
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -47,29 +48,72 @@ def shard_name(index: int) -> str:
     return f"shard-{index:05d}.npz"
 
 
-def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write `arrays` as an uncompressed .npz at `path` atomically and byte-reproducibly."""
-    path = Path(path)
+def _write_bytes_atomic(path: Path, data: bytes) -> None:
+    """`data` to `path` via a temp file beside it (fsynced, then renamed): readers see the old
+    file or the whole new one. An OSError (a full disk) names `path` and leaves no temp file."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
-            for key in sorted(arrays):
-                buffer = io.BytesIO()
-                np.lib.format.write_array(buffer, np.ascontiguousarray(arrays[key]), allow_pickle=False)
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                info.external_attr = 0o644 << 16
-                zf.writestr(info, buffer.getvalue())
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 
+def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> str:
+    """Write `arrays` as an uncompressed .npz at `path` atomically and byte-reproducibly.
+
+    Returns:
+        The file's sha256 (hex), as the manifest records it.
+    """
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as zf:
+        for key in sorted(arrays):
+            array = io.BytesIO()
+            np.lib.format.write_array(array, np.ascontiguousarray(arrays[key]), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, array.getvalue())
+    data = buffer.getvalue()
+    _write_bytes_atomic(Path(path), data)
+    return hashlib.sha256(data).hexdigest()
+
+
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    _write_bytes_atomic(Path(path), (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def shard_problem(path: Path, count: int, sha256: str | None = None) -> str | None:
+    """Why the shard at `path` is not a whole shard of `count` samples, or None when it is.
+
+    With `sha256` (the manifest's) the file must match it; without (a shard the manifest does not
+    list yet, or an older manifest) every member's zip CRC and the sample count are checked.
+    """
+    try:
+        if sha256 is not None:
+            return None if file_sha256(path) == sha256 else "its checksum differs from the manifest's"
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            if bad is not None:
+                return f"member {bad} fails its CRC check"
+        with np.load(path, allow_pickle=False) as npz:
+            n = npz["points"].shape[0] if "points" in npz.files else -1
+        return None if n == count else f"it holds {n} samples, not {count}"
+    except (OSError, zipfile.BadZipFile, ValueError, EOFError, KeyError) as exc:
+        return f"it is not a readable shard ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
 
 
 def stack_samples(samples: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -119,7 +163,7 @@ class ShardedDataset(Sequence):
         if k in self._cache:
             self._cache.move_to_end(k)
             return self._cache[k]
-        with np.load(self._files[k], allow_pickle=False) as npz:
+        with _open_shard(self._files[k]) as npz:
             arrays = {key: npz[key] for key in npz.files}
         self._cache[k] = arrays
         while len(self._cache) > self._cache_shards:
@@ -150,11 +194,51 @@ class ShardedDataset(Sequence):
         """One field for all samples, concatenated in dataset order: (M, ...)."""
         parts = []
         for f in self._files:
-            with np.load(f, allow_pickle=False) as npz:
+            with _open_shard(f) as npz:
                 if key not in npz.files:
                     raise KeyError(f"{f.name} has no field {key!r}; fields: {sorted(npz.files)}")
                 parts.append(npz[key])
         return np.concatenate(parts)
+
+
+class _open_shard:
+    """`np.load` of a shard whose failures (truncated, corrupt, missing) are one line naming it."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.npz: Any = None
+
+    def __enter__(self) -> _LazyShard:
+        try:
+            self.npz = np.load(self.path, allow_pickle=False)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"dataset shard {self.path} is missing; rerun the same `flow6d generate` "
+                                    "to write it") from None
+        except (OSError, zipfile.BadZipFile, ValueError, EOFError) as exc:
+            raise _bad_shard(self.path, exc) from None
+        return _LazyShard(self.npz, self.path)
+
+    def __exit__(self, *exc: Any) -> None:
+        self.npz.close()
+
+
+class _LazyShard:
+    """The open npz; reading a member that turns out damaged raises the same one-line error."""
+
+    def __init__(self, npz: Any, path: Path):
+        self._npz, self._path, self.files = npz, path, npz.files
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        try:
+            return self._npz[key]
+        except (OSError, zipfile.BadZipFile, ValueError, EOFError) as exc:
+            raise _bad_shard(self._path, exc) from None
+
+
+def _bad_shard(path: Path, exc: BaseException) -> ValueError:
+    detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return ValueError(f"dataset shard {path} is corrupt or truncated ({detail}); rerun the same "
+                      "`flow6d generate` command to rewrite it")
 
 
 def load(directory: str | os.PathLike) -> ShardedDataset:

@@ -275,29 +275,69 @@ def shard_samples(
 _worker_sampler: SceneSampler | None = None
 
 
-def _worker_init(config: GenerationConfig) -> None:
+def _worker_init(config: GenerationConfig, parent_pid: int | None = None) -> None:
     global _worker_sampler
+    if parent_pid is not None:
+        from sim.lifetime import exit_with_parent
+
+        exit_with_parent(parent_pid)  # orphans would render on and write shards no manifest lists
     _worker_sampler = SceneSampler(config)
 
 
-def _worker_run(job: tuple[GenerationConfig, int, str, str, bool]) -> tuple[int, int, list[RenderedSample]]:
+def _worker_run(job: tuple[GenerationConfig, int, str, str, bool]) -> tuple[int, int, str, list[RenderedSample]]:
+    """Render and write shard k; returns (k, samples, the file's sha256, samples with images)."""
     config, k, out_dir, cache_dir, keep_images = job
     assert _worker_sampler is not None
     rendered = shard_samples(_worker_sampler, config, k, Path(cache_dir), keep_images)
-    dataset.write_npz_atomic(Path(out_dir) / dataset.shard_name(k), dataset.stack_samples([r.sample for r in rendered]))
-    return k, len(rendered), rendered if keep_images else []
+    digest = dataset.write_npz_atomic(Path(out_dir) / dataset.shard_name(k),
+                                      dataset.stack_samples([r.sample for r in rendered]))
+    return k, len(rendered), digest, rendered if keep_images else []
 
 
-def _manifest(config: GenerationConfig, shards: dict[int, int], complete: bool) -> dict[str, Any]:
+# Output folder --------------------------------------------------------------------------------
+
+# More shards than this is a typo, not a dataset (10^7 shards of 64 samples is tens of TB): refused
+# up front rather than discovered after hours, or in a loop over the shard indices.
+MAX_SHARDS = 10_000_000
+
+
+@dataclass(frozen=True)
+class ShardRecord:
+    count: int
+    sha256: str
+
+
+def _manifest(config: GenerationConfig, shards: dict[int, ShardRecord], complete: bool) -> dict[str, Any]:
     return {
         "format_version": dataset.FORMAT_VERSION,
         "generator_version": GENERATOR_VERSION,
         "config": config.to_json(),
         "seed": config.seed,
-        "num_samples": int(sum(shards.values())),
+        "num_samples": int(sum(r.count for r in shards.values())),
         "complete": complete,
-        "shards": [{"index": k, "file": dataset.shard_name(k), "count": c} for k, c in sorted(shards.items())],
+        "shards": [{"index": k, "file": dataset.shard_name(k), "count": r.count, "sha256": r.sha256}
+                   for k, r in sorted(shards.items())],
     }
+
+
+def _shard_files(out_dir: Path) -> dict[int, Path]:
+    """Shard files on disk by index, from one directory listing (never a loop over `num`)."""
+    found = {}
+    for path in out_dir.glob("shard-*.npz"):
+        stem = path.name[len("shard-"):-len(".npz")]
+        if stem.isdigit():
+            found[int(stem)] = path
+    return found
+
+
+def _read_old_manifest(out_dir: Path) -> dict[str, Any] | None:
+    if not (out_dir / dataset.MANIFEST).exists():
+        return None
+    try:
+        return dataset.read_manifest(out_dir)
+    except json.JSONDecodeError:
+        raise ValueError(f"{out_dir / dataset.MANIFEST} is not valid JSON; delete it (the shards are "
+                         "verified and kept) or use another --out") from None
 
 
 def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
@@ -307,9 +347,10 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
         probe.close()
     except OSError as exc:
         raise ValueError(f"cannot write to --out {out_dir}: {exc.strerror or exc}") from None
-    manifest_path = out_dir / dataset.MANIFEST
-    if manifest_path.exists():
-        old = dataset.read_manifest(out_dir)
+    old = _read_old_manifest(out_dir)
+    # A manifest of a run that wrote nothing (it failed on a bad user object, say) holds nothing
+    # to protect, so it must not block the corrected command.
+    if old is not None and (old.get("shards") or _shard_files(out_dir)):
         # Fields added since a dataset was made compare at their defaults.
         defaults = GenerationConfig(category=config.category).to_json()
         if {**defaults, **old["config"]} != config.to_json():
@@ -319,26 +360,64 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
             )
 
 
+def _check_size(config: GenerationConfig, out_dir: Path) -> None:
+    if config.num_shards > MAX_SHARDS:
+        raise ValueError(f"--num {config.num} would make {config.num_shards} shards of {config.shard_size}; "
+                         f"at most {MAX_SHARDS} are allowed")
+    import shutil
+
+    # A lower bound (the points and labels alone), so that it never refuses a dataset that fits.
+    need = config.num * config.num_points * 13
+    free = shutil.disk_usage(out_dir).free
+    if need > free:
+        raise ValueError(f"--num {config.num} needs at least {need / 1e9:.3g} GB but {out_dir} has "
+                         f"{free / 1e9:.3g} GB free")
+
+
 def prepare_output(config: GenerationConfig, out_dir: Path, cache_dir: str | os.PathLike | None = None) -> Path:
     """Check `out_dir` and the instances before any work starts; returns the instance cache folder.
 
-    Raises ValueError (one line) for an unwritable or mismatched `out_dir` or a bad user object.
+    Also removes the temp files of killed runs (in `out_dir` and the instance cache).
+
+    Raises ValueError (one line) for an unwritable or mismatched `out_dir`, an absurd size or a
+    bad user object.
     """
+    from sim.lifetime import remove_stale_temps
+
     out = Path(out_dir)
     _check_out_dir(out, config)
+    _check_size(config, out)
     remove_partial(out)
     cache = Path(cache_dir) if cache_dir is not None else out / "objects"
     cache.mkdir(parents=True, exist_ok=True)
+    for folder in [cache, *(p for p in cache.iterdir() if p.is_dir() and not p.name.startswith("."))]:
+        remove_stale_temps(folder)  # `<cache>/<category>/.<id>.tmp-<pid>-*` of killed builds
     resolve_instances(config, cache)  # a bad user object fails here, before any worker starts
     return cache
 
 
-def existing_shards(out_dir: Path, config: GenerationConfig) -> dict[int, int]:
-    """Shards already complete on disk (atomic writes: a present file is a whole file)."""
+def existing_shards(out_dir: Path, config: GenerationConfig) -> dict[int, ShardRecord]:
+    """Shards already complete on disk, verified; any that fail are deleted, to be written again.
+
+    A shard the manifest lists must match its sha256; one it does not list (the run died between
+    writing it and the manifest), or one from a manifest without checksums, must pass the zip
+    CRCs and hold the right number of samples.
+    """
+    import warnings
+
+    old = _read_old_manifest(out_dir) or {}
+    listed = {int(r["index"]): r.get("sha256") for r in old.get("shards", [])}
     done = {}
-    for k in range(config.num_shards):
-        if (out_dir / dataset.shard_name(k)).is_file():
-            done[k] = config.shard_count(k)
+    for k, path in sorted(_shard_files(out_dir).items()):
+        if k >= config.num_shards:
+            continue
+        count = config.shard_count(k)
+        problem = dataset.shard_problem(path, count, listed.get(k))
+        if problem is not None:
+            warnings.warn(f"{path}: {problem}; writing it again", stacklevel=2)
+            path.unlink()
+            continue
+        done[k] = ShardRecord(count, listed.get(k) or dataset.file_sha256(path))
     return done
 
 
@@ -354,26 +433,31 @@ def generate(
 
     Args:
         config: what to generate.
-        out_dir: dataset folder; rerunning with the same config resumes.
-        workers: processes rendering shards in parallel.
+        out_dir: dataset folder; rerunning with the same config resumes, after verifying the
+            shards already there against the manifest's checksums.
+        workers: processes rendering shards in parallel; they exit when this process dies.
         cache_dir: where instance URDFs and meshes are cached (default `<out_dir>/objects`).
         on_sample: called in this process with (dataset index, sample with images) for every
             newly generated sample, e.g. to write a recording. Images are only kept when set.
         progress: called with the number of samples just completed.
+
+    Raises:
+        ValueError: bad input (see `prepare_output`).
+        OSError: a write failed (a full disk); the message names the file.
     """
     out = Path(out_dir)
     cache = prepare_output(config, out, cache_dir)
     done = existing_shards(out, config)
     if progress and done:
-        progress(sum(done.values()))
+        progress(sum(r.count for r in done.values()))
     dataset.write_json_atomic(out / dataset.MANIFEST, _manifest(config, done, complete=False))
     todo = [k for k in range(config.num_shards) if k not in done]
     keep = on_sample is not None
     jobs = [(config, k, str(out), str(cache), keep) for k in todo]
 
-    def finished(results: Iterator[tuple[int, int, list[RenderedSample]]]) -> None:
-        for k, count, rendered in results:
-            done[k] = count
+    def finished(results: Iterator[tuple[int, int, str, list[RenderedSample]]]) -> None:
+        for k, count, digest, rendered in results:
+            done[k] = ShardRecord(count, digest)
             dataset.write_json_atomic(out / dataset.MANIFEST, _manifest(config, done, complete=False))
             if on_sample is not None:
                 for i, r in enumerate(rendered):
@@ -389,7 +473,7 @@ def generate(
             _close_worker()
     else:
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init, initargs=(config,)) as pool:
+        with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init, initargs=(config, os.getpid())) as pool:
             finished(pool.imap_unordered(_worker_run, jobs))
     manifest = _manifest(config, done, complete=True)
     dataset.write_json_atomic(out / dataset.MANIFEST, manifest)
@@ -404,9 +488,10 @@ def _close_worker() -> None:
 
 
 def remove_partial(out_dir: Path) -> None:
-    """Delete stray temp files a killed run may have left (shards themselves are never partial)."""
-    for tmp in Path(out_dir).glob(".*.tmp-*"):
-        tmp.unlink(missing_ok=True)
+    """Delete the temp files killed runs left (shards themselves are never partial)."""
+    from sim.lifetime import remove_stale_temps
+
+    remove_stale_temps(out_dir)
 
 
 __all__ = [
@@ -422,4 +507,5 @@ __all__ = [
     "existing_shards",
     "prepare_output",
     "remove_partial",
+    "MAX_SHARDS",
 ]

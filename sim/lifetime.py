@@ -1,12 +1,15 @@
-"""Worker processes that do not outlive their parent: a killed parent leaves no orphans working on."""
+"""Process lifetimes: workers that do not outlive their parent, and the temp files of dead ones removed."""
 from __future__ import annotations
 
 import ctypes
 import os
+import re
+import shutil
 import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1
 
@@ -43,4 +46,51 @@ def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-__all__ = ["exit_with_parent"]
+# `.<name>.tmp-<pid>` (files) and `.<name>.tmp-<pid>-<random>` (folders); older folders have no pid.
+_TEMP_PID = re.compile(r"\.tmp-(\d+)(?:-|$)")
+# A temp entry without a pid is only removed once this old (seconds): its writer may be alive.
+UNOWNED_TEMP_AGE_S = 3600.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_temps(folder: str | os.PathLike, pattern: str = ".*.tmp-*") -> list[Path]:
+    """Delete the temp files and folders in `folder` matching `pattern` whose writer is dead.
+
+    Atomic writers name their temp entries after their pid; an entry whose pid is alive belongs
+    to a run in progress (another generate sharing an object cache) and is kept. Returns what
+    was removed.
+    """
+    removed = []
+    folder = Path(folder)
+    if not folder.is_dir():
+        return removed
+    for entry in folder.glob(pattern):
+        m = _TEMP_PID.search(entry.name)
+        if m is not None:
+            pid = int(m.group(1))
+            if pid == os.getpid() or _alive(pid):
+                continue
+        else:
+            try:
+                if time.time() - entry.lstat().st_mtime < UNOWNED_TEMP_AGE_S:
+                    continue
+            except FileNotFoundError:
+                continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+        removed.append(entry)
+    return removed
+
+
+__all__ = ["exit_with_parent", "remove_stale_temps"]

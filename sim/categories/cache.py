@@ -35,13 +35,14 @@ def cached_build(directory: Path, build: Callable[[Path], None]) -> Instance:
     if found is not None:
         return found
     directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.tmp-", dir=directory.parent))
+    # The pid in the name tells a later run whether the writer is still alive (sim.lifetime).
+    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.tmp-{os.getpid()}-", dir=directory.parent))
     try:
         build(tmp)
         os.chmod(tmp, 0o755)  # mkdtemp's 0700 would hide the cache from other users
         if directory.exists() and _try_load(directory) is None:
             # A stale or damaged instance from another version: move it aside, then replace it.
-            trash = Path(tempfile.mkdtemp(prefix=f".{directory.name}.old-", dir=directory.parent))
+            trash = Path(tempfile.mkdtemp(prefix=f".{directory.name}.tmp-{os.getpid()}-old-", dir=directory.parent))
             os.replace(directory, trash / "old")
             shutil.rmtree(trash, ignore_errors=True)
         try:
