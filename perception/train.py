@@ -8,6 +8,12 @@ Files, for `out = runs/mug.pt`:
     runs/mug.pt            the model checkpoint (what `flow6d evaluate` reads; small)
     runs/mug.pt.state      training state for resuming (model + optimizer + RNG)
     runs/mug.loss.csv      one row every `log_every` steps
+
+Resume: the state holds the model, optimizer, step, the torch (and CUDA) and numpy RNG states and
+the epoch's batch order with the place in it; the loss CSV is cut back to the state's step. With
+`max_steps` on CPU a resumed run's losses equal an uninterrupted run's bit for bit. With a time
+budget alone the learning rate follows elapsed wall time, so no two runs match; on CUDA some
+kernels are nondeterministic (docs/faults.md).
 """
 from __future__ import annotations
 
@@ -29,6 +35,7 @@ from perception.config import Flow6DConfig, TrainConfig
 from perception.model import Flow6D
 from perception.processor import index_batch, prepare_dataset, to_torch
 from perception.regression import RegressionModel
+from sim.lifetime import remove_stale_temps
 from sim.seeding import set_seed
 
 STATE_SUFFIX = ".state"
@@ -158,6 +165,8 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {config.device!r} was asked for but CUDA is not available.")
     ckpt_path, state_path, csv_path = paths_for(config.out)
+    for path in (ckpt_path, state_path, csv_path):  # temp files of a run killed while saving
+        remove_stale_temps(path.parent, f".{path.name}.tmp-*")
     set_seed(config.seed)
     if samples is None:
         samples = load_samples(config)
@@ -203,6 +212,8 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         prev_s_per_step = state["model"].get("train_stats", {}).get("s_per_step")
         init_stats = {k: v for k, v in state["model"].get("train_stats", {}).items() if k.startswith("init_")}
         torch.set_rng_state(state["torch_rng"])
+        if device.type == "cuda" and state.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state(state["cuda_rng"], device)  # randn_like on CUDA tensors draws from it
         rng.bit_generator.state = state["numpy_rng"]
     model.train()
 
@@ -245,6 +256,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
             "batch_perm": perm.tolist(), "batch_pos": pos,
+            "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
         }, state_path)
 
     try:
