@@ -195,18 +195,20 @@ def _running(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
-@pytest.mark.slow  # ~25 s: two spawned workers import the simulator before the first shard
+@pytest.mark.slow  # ~20 s: two spawned workers import the simulator before they render
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
 def test_workers_exit_when_generate_parent_is_killed(tmp_path):
     """The issue's row: workers went on for about 60 s after `kill -9` of the parent, writing shards."""
     out = tmp_path / "d"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    # Long shards: a worker is still rendering its first one when the parent dies.
     proc = subprocess.Popen([sys.executable, "-m", "flow6d_cli.main", "generate", "--category", "box", "--num", "400",
-                             "--shard-size", "2", "--instances", "2", "--noise", "off", "--points", "256",
+                             "--shard-size", "200", "--instances", "4", "--noise", "off", "--points", "256",
                              "--workers", "2", "--out", str(out)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(out.glob("shard-*.npz"))) < 2:
+    # Instance folders appear in the cache once a worker has begun its shard.
+    while time.monotonic() < deadline and not any((out / "objects" / "box").glob("[0-9]*")):
         time.sleep(0.05)
     workers = _descendants(proc.pid)
     assert len(workers) >= 2 and proc.poll() is None
@@ -219,7 +221,4 @@ def test_workers_exit_when_generate_parent_is_killed(tmp_path):
     for w in alive:  # do not leave them behind if the test fails
         os.kill(w, signal.SIGKILL)
     assert not alive, "workers outlived their parent"
-    listed = {s["file"] for s in json.loads((out / dataset.MANIFEST).read_text())["shards"]}
-    time.sleep(0.5)
-    on_disk = {p.name for p in out.glob("shard-*.npz")}
-    assert len(on_disk - listed) <= 2  # at most the shards in flight at the kill
+    assert not list(out.glob("shard-*.npz"))  # nothing written after the parent died

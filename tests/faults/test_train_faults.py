@@ -77,3 +77,16 @@ def test_unreadable_state_file_is_one_line_naming_it(samples, tmp_path, content)
     with pytest.raises(ValueError, match="is not a readable training state") as err:
         train(tiny_train(out, max_steps=2), samples=samples)
     assert str(state) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_temp_files_of_a_run_killed_while_saving_are_removed(samples, tmp_path):
+    import subprocess
+    import sys
+
+    pid = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                             text=True).stdout)  # a process that has exited: a killed writer
+    out = tmp_path / "mug.pt"
+    for name in (f".mug.pt.tmp-{pid}", f".mug.pt.state.tmp-{pid}"):
+        (tmp_path / name).write_bytes(b"half a checkpoint")
+    train(tiny_train(out, max_steps=1), samples=samples)
+    assert not list(tmp_path.glob(".*.tmp-*"))
