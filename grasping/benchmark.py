@@ -95,14 +95,16 @@ MAX_ATTEMPTS = 2
 
 def _init(estimator: str | None, factory: EstimatorFactory | None, checkpoint_dir: str | None, disturb: bool,
           config: EpisodeConfig | None, episode_fn: EpisodeFn | None = None) -> None:
+    custom = episode_fn is not None
     if episode_fn is None:
         import torch
 
         from grasping.episode import run_episode
 
         torch.set_num_threads(1)  # one process per core: intra-op threads would fight over them
+        episode_fn = run_episode
     _job.update(estimator=estimator, factory=factory, checkpoint_dir=checkpoint_dir, disturb=disturb,
-                config=config, cache={}, episode_fn=episode_fn or run_episode, custom=episode_fn is not None)
+                config=config, cache={}, episode_fn=episode_fn, custom=custom)
 
 
 def _estimator_for(category: str) -> Estimator | str:
@@ -115,7 +117,6 @@ def _estimator_for(category: str) -> Estimator | str:
         return _job["estimator"] or "oracle"
     if category not in cache:
         from grasping.estimators import make_estimator
-
 
         try:
             if _job["factory"] is not None:
