@@ -2,6 +2,7 @@
 
 Layout of DIR:
     manifest.json         format version, generator version, full config, seed, shard list
+                          (index, file, count, sha256 of each shard)
     shard-00000.npz       arrays stacked over the shard's samples (first axis), no pickles
     shard-00001.npz ...
 
@@ -23,8 +24,8 @@ Each sample (one item of `load(DIR)`) is a dict:
     extents       (3,)   float32  whole-object rest-state box
     num_visible   int             object pixels with valid depth before resampling to N
 
-Shards are written atomically (temp file + rename) with fixed zip timestamps, so the same seed
-gives byte-identical files.
+Shards are written atomically (temp file + fsync + rename) with fixed zip timestamps, so the same
+seed gives byte-identical files. A damaged shard is reported in one line naming it.
 """
 from __future__ import annotations
 
