@@ -219,7 +219,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
 
     budget_s = config.minutes * 60.0 if config.minutes > 0 else float("inf")
     B = min(config.batch_size, n)
-    if "batch_perm" in state:
+    if "batch_perm" in state and len(state["batch_perm"]) == n:
         # The epoch's order and place in it: redrawing the order on resume (as before these were
         # saved) fed the resumed run other batches than the uninterrupted run's.
         perm, pos = np.asarray(state["batch_perm"], dtype=np.int64), int(state["batch_pos"])
@@ -255,7 +255,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             "train_config": config.to_dict(), "model": ckpt_io.checkpoint_dict(model, stats),
             "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
-            "batch_perm": perm.tolist(), "batch_pos": pos,
+            "batch_perm": torch.from_numpy(np.asarray(perm, dtype=np.int64)), "batch_pos": pos,
             "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
         }, state_path)
 
