@@ -96,6 +96,16 @@ def test_absurd_num_is_refused_at_once(tmp_path):
     assert not list((tmp_path / "x").glob("shard-*"))
 
 
+def test_dataset_larger_than_the_free_space_is_refused_up_front(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 10**6, 10**6))  # 1 MB free
+    with pytest.raises(ValueError, match=r"--num 1000 needs at least 0\.0133 GB but .* has 0\.001 GB free"):
+        generate(GenerationConfig(category="can", num=1000), tmp_path / "x")
+
+
 def test_full_disk_is_one_line_naming_the_file_and_leaves_no_temp(tmp_path, cache, monkeypatch, capsys):
     import errno
 
