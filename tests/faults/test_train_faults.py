@@ -69,6 +69,7 @@ def test_resumed_training_matches_uninterrupted_run(samples, tmp_path, monkeypat
     assert _losses(rows) == _losses(_rows(clean))  # bit for bit, as CSV text
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")  # torch, on the pickle payload
 @pytest.mark.parametrize("content", [b"", b"PK\x03\x04 truncated", b"\x80\x04cos\nsystem\n(S'true'\ntR."])
 def test_unreadable_state_file_is_one_line_naming_it(samples, tmp_path, content):
     out = tmp_path / "mug.pt"

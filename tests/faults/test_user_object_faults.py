@@ -20,6 +20,7 @@ def test_nan_vertex_is_refused_not_repaired(tmp_path):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # numpy, on the NaN transform
 def test_nan_in_a_urdf_primitive_is_refused(tmp_path):
     (tmp_path / "nan.urdf").write_text(
         "<robot name='x'><link name='a'><visual><origin xyz='0 nan 0'/><geometry><box size='0.1 0.1 0.1'/>"
