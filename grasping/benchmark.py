@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
 from grasping.types import EpisodeResult, Reason
+from sim.dataset import write_bytes_atomic
 from sim.lifetime import exit_with_parent
 from sim.seeding import derive_seed
 
@@ -385,21 +386,6 @@ def _append(f: IO[str], line: dict[str, Any], path: Path) -> None:
         raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-        raise
-
-
 def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: str = "oracle",
               factory: EstimatorFactory | None = None, workers: int = 1, disturb: bool = False,
               log_path: str | os.PathLike | None = None, config: EpisodeConfig | None = None,
@@ -463,7 +449,7 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
     order = {c: k for k, c in enumerate(categories)}
     lines.sort(key=lambda r: (order[r["category"]], r["index"]))
     if path is not None:
-        _write_atomic(path, "".join(json.dumps(line, sort_keys=True) + "\n" for line in lines))
+        write_bytes_atomic(path, "".join(json.dumps(line, sort_keys=True) + "\n" for line in lines).encode())
     summary = summarize(lines, categories, estimator)
     summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories),
                          "hypotheses": None if config is None else config.hypotheses}

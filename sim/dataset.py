@@ -49,7 +49,7 @@ def shard_name(index: int) -> str:
     return f"shard-{index:05d}.npz"
 
 
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
+def write_bytes_atomic(path: Path, data: bytes) -> None:
     """`data` to `path` via a temp file beside it (fsynced, then renamed): readers see the old
     file or the whole new one. An OSError (a full disk) names `path` and leaves no temp file."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
@@ -81,12 +81,12 @@ def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> str:
             info.external_attr = 0o644 << 16
             zf.writestr(info, array.getvalue())
     data = buffer.getvalue()
-    _write_bytes_atomic(Path(path), data)
+    write_bytes_atomic(Path(path), data)
     return hashlib.sha256(data).hexdigest()
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    _write_bytes_atomic(Path(path), (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+    write_bytes_atomic(Path(path), (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
 
 
 def file_sha256(path: Path) -> str:
