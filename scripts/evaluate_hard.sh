@@ -28,7 +28,7 @@ for category in "$@"; do
     flow6d evaluate --checkpoint "$ckpt" --data "data/$category-hard-test" --min-visib 0.3 \
         --json "$out/$name.hard.eval.json" --threads 1 | quiet
     for kind in occluding-edge stray-points; do
-      tag=${kind%%-*}; [ "$kind" = "stray-points" ] && tag=stray
+      case $kind in occluding-edge) tag=edge ;; *) tag=stray ;; esac
       flow6d evaluate --checkpoint "$ckpt" --data "data/$category-test" --perturb "$kind" \
           --json "$out/$name.$tag.eval.json" --threads 1 | quiet
     done
