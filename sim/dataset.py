@@ -8,7 +8,7 @@ Layout of DIR:
 
 Each sample (one item of `load(DIR)`) is a dict:
     points        (N, 3) float32  camera frame (OpenCV), metres
-    part_labels   (N,)   int8     part index of each point (0 = root part)
+    part_labels   (N,)   int8     part index of each point (0 = root part; -1 off the object)
     T_cam_part    (P, 4, 4) float64 pose of each part's box frame
     part_extents  (P, 3) float32  part box sizes (rest state, part frame)
     joint_type    (J,)   str      "revolute" | "prismatic"
@@ -23,6 +23,12 @@ Each sample (one item of `load(DIR)`) is a dict:
     T_cam_obj     (4, 4) float64  pose of the whole object's canonical frame
     extents       (3,)   float32  whole-object rest-state box
     num_visible   int             object pixels with valid depth before resampling to N
+    visib_fract   float32         visible pixels / pixels of the object rendered alone (BOP)
+    foreign_fraction float32      fraction of the points not on the object (mask errors)
+    scene_id      int             the sample's scene, unique in the dataset
+    object_index  int             the object's index in its scene (0: the target)
+    num_objects   int             objects on the table
+    rest_pose     str             "upright" | "tilted" | "side" | "upside_down"
 
 Shards are written atomically (temp file + fsync + rename) with fixed zip timestamps, so the same
 seed gives byte-identical files. A damaged shard is reported in one line naming it.
