@@ -268,7 +268,7 @@ class EpisodeRecorder:
         scene, obs = self._scene, self._observation
         if scene is None or obs is None or obs.truth is None or self._T_world_cam is None:
             return None
-        from sim.generate import handle_visible
+        from sim.sampling import handle_visible
 
         T_cam_world = invert_transform(self._T_world_cam)
         # Nothing moved since the observation: the estimate follows it without a physics step.

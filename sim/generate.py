@@ -20,8 +20,7 @@ from typing import Any, Callable, Iterator
 from sim import dataset
 from sim.categories import build_instance, instance_ids, load_user_object
 from sim.categories.instance import Instance
-from sim.observe import mask_roi, part_segmentation
-from sim.sampling import GenerationConfig, RenderedSample, SceneSampler, UserObject, handle_visible, hard_config
+from sim.sampling import GenerationConfig, RenderedSample, SceneSampler, UserObject, hard_config
 from sim.seeding import make_rng
 
 # 1.1: samples record their scene (visib_fract, foreign_fraction, scene_id, object_index,
@@ -290,9 +289,6 @@ __all__ = [
     "SceneSampler",
     "generate",
     "shard_samples",
-    "handle_visible",
-    "part_segmentation",
-    "mask_roi",
     "existing_shards",
     "prepare_output",
     "remove_partial",

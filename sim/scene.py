@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.categories import Instance, get_category
-from sim.geometry import make_transform
+from sim.geometry import make_transform, quat_to_matrix
 from sim.world import ObjectBody, World
 
 REST_POSES: tuple[str, ...] = ("upright", "tilted", "side", "upside_down")
@@ -80,13 +80,7 @@ class SceneObject:
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """(3, 3) uniformly random rotation (a normalized Gaussian quaternion)."""
-    q = rng.standard_normal(4)
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return quat_to_matrix(rng.standard_normal(4))
 
 
 def rest_pose_of(T_world_obj: np.ndarray) -> str:
