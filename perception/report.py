@@ -130,7 +130,9 @@ def tail_rows(names: list[str], runs: Path, tag: str = "") -> list[str]:
 
 HARD_HEAD = ("| category | estimator | hard n | hard 5deg2cm | hard 10deg5cm | toppled n | toppled 5deg2cm "
              "| toppled 10deg5cm | 5deg2cm by visib >=0.9 / 0.6-0.9 / 0.3-0.6 | edge 5deg2cm / 10deg5cm "
-             "| stray 5deg2cm / 10deg5cm |")
+             "| stray 5deg2cm / 10deg5cm | single 5deg2cm |")
+PARTS_HEAD = ("| category | estimator | test set | root 5deg2cm / 10deg5cm | rot err mean per part (deg) "
+              "| joint state err mean |")
 
 
 def hard_rows(runs: Path) -> tuple[list[str], dict[str, dict[str, list[float]]]]:
@@ -146,6 +148,10 @@ def hard_rows(runs: Path) -> tuple[list[str], dict[str, dict[str, list[float]]]]
         cells = {"hard 5deg2cm": m["acc_5deg2cm"], "hard 10deg5cm": m["acc_10deg5cm"],
                  "toppled 5deg2cm": top.get("acc_5deg2cm"), "toppled 10deg5cm": top.get("acc_10deg5cm")}
         pert = {}
+        single = runs / f"{name}.single.eval.json"
+        sm = json.loads(single.read_text())["metrics"] if single.is_file() else None
+        if sm is not None:
+            cells["single 5deg2cm"] = sm["acc_5deg2cm"]
         for kind in ("edge", "stray"):
             p = runs / f"{name}.{kind}.eval.json"
             pm = json.loads(p.read_text())["metrics"] if p.is_file() and not name.endswith("-stage1") else None
@@ -159,8 +165,30 @@ def hard_rows(runs: Path) -> tuple[list[str], dict[str, dict[str, list[float]]]]
         buckets = " / ".join(_fmt(vis.get(b, {}).get("acc_5deg2cm")) for b in (">=0.9", "0.6-0.9", "0.3-0.6"))
         out.append(f"| {rep['category']} | {est} | {rep['num_samples']} | {_fmt(m['acc_5deg2cm'])} "
                    f"| {_fmt(m['acc_10deg5cm'])} | {top.get('num_samples', 0)} | {_fmt(top.get('acc_5deg2cm'))} "
-                   f"| {_fmt(top.get('acc_10deg5cm'))} | {buckets} | {pert['edge']} | {pert['stray']} |")
+                   f"| {_fmt(top.get('acc_10deg5cm'))} | {buckets} | {pert['edge']} | {pert['stray']} "
+                   f"| {_fmt(None if sm is None else sm['acc_5deg2cm'])} |")
     return out, columns
+
+
+def part_rows(runs: Path) -> list[str]:
+    """Per articulated checkpoint and test set (hard, edge, stray, single): the root part's accuracy,
+    every part's mean rotation error and every joint's mean state error."""
+    out = []
+    for path in sorted(runs.glob("*.hard.eval.json")):
+        name = path.name[: -len(".hard.eval.json")]
+        for kind in ("hard", "single", "edge", "stray"):
+            p = runs / f"{name}.{kind}.eval.json"
+            if not p.is_file():
+                continue
+            rep = json.loads(p.read_text())
+            if len(rep.get("parts", [])) <= 1:
+                break
+            m = rep["metrics"]
+            parts = ", ".join(f"{q['name']} {q['rot_err_deg_mean']:.1f}" for q in rep["parts"])
+            joints = ", ".join(f"{j['name']} {j['state_err_mean']:.3f} {j['state_unit']}" for j in rep.get("joints", []))
+            out.append(f"| {rep['category']} | {rep['estimator']} | {kind} | {_fmt(m['acc_5deg2cm'])} / "
+                       f"{_fmt(m['acc_10deg5cm'])} | {parts} | {joints or '-'} |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -180,6 +208,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.hard is not None:
         body, columns = hard_rows(args.hard)
         print("\n".join([HARD_HEAD, "|" + "---|" * (HARD_HEAD.count("|") - 1), *body]), end="\n\n")
+        parts = part_rows(args.hard)
+        if parts:
+            print("\n".join([PARTS_HEAD, "|" + "---|" * (PARTS_HEAD.count("|") - 1), *parts]), end="\n\n")
         for est, cols in columns.items():
             means = ", ".join(f"{k} {sum(v) / len(v):.1f} % (n={len(v)})" for k, v in cols.items())
             print(f"{est}: rigid means: {means}")

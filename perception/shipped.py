@@ -1,12 +1,16 @@
 """Accuracy floors of the shipped checkpoints, checked in CI on freshly generated test data.
 
-    python -m perception.shipped measure [--categories mug,box] [--margin 5]
+    python -m perception.shipped measure [--categories mug,box] [--margin 5] [--scene single|hard]
 
 For every checkpoint in `assets/checkpoints/`, generates the CI test set (test split, seed
 `CI_SEED`, `CI_SAMPLES` samples; the same every time), evaluates it, and writes
 `assets/checkpoints/floors.json`: per checkpoint the measured metrics and floors `margin`
 points under them (or above, for errors). `tests/perception/test_shipped_checkpoints.py`
 re-measures and fails below a floor, so a change that silently breaks a model cannot land.
+
+`--scene hard` does the same on a hard-world CI set (`sim.sampling.hard_config`, same seed,
+`CI_HARD_SAMPLES` samples, objects with `visib_fract` >= `CI_MIN_VISIB` scored) and stores it
+under the checkpoint's `"hard"` key; checkpoints without one are not held to the hard world.
 """
 from __future__ import annotations
 
@@ -20,6 +24,9 @@ from assets import CHECKPOINT_DIR
 FLOORS_FILE = CHECKPOINT_DIR / "floors.json"
 CI_SEED = 7
 CI_SAMPLES = 48
+CI_HARD_SAMPLES = 64
+CI_MIN_VISIB = 0.3
+SCENES = ("single", "hard")
 # Accuracies that must not drop below the floor (percent) and errors that must not rise above it.
 ACCURACIES = ("acc_10deg5cm", "acc_5deg2cm")
 ERRORS = ("rot_err_deg_median", "trans_err_cm_mean")
@@ -29,25 +36,45 @@ PART_ERRORS = {"rot_err_deg_mean": 0.5, "trans_err_norm_mean": 0.005}
 JOINT_ERRORS = {"state_err_mean": {"rad": 0.02, "m": 0.003}}
 
 
-def ci_dataset(category: str, out_dir: Path) -> Path:
-    """Generate (or reuse) the CI test set of `category` in `out_dir`; returns its folder."""
+def ci_dataset(category: str, out_dir: Path, scene: str = "single") -> Path:
+    """Generate (or reuse) the CI test set of `category` and `scene` in `out_dir`; returns its folder."""
     from sim.generate import GenerationConfig, generate
+    from sim.sampling import hard_config
 
-    folder = Path(out_dir) / f"{category}-ci"
-    config = GenerationConfig(category=category, split="test", num=CI_SAMPLES, seed=CI_SEED, num_instances=24)
+    if scene not in SCENES:
+        raise ValueError(f"scene must be one of {SCENES}, got {scene!r}.")
+    if scene == "single":
+        folder = Path(out_dir) / f"{category}-ci"
+        config = GenerationConfig(category=category, split="test", num=CI_SAMPLES, seed=CI_SEED, num_instances=24)
+    else:
+        folder = Path(out_dir) / f"{category}-hard-ci"
+        config = hard_config(category, split="test", num=CI_HARD_SAMPLES, seed=CI_SEED, num_instances=24)
     generate(config, folder, cache_dir=Path(out_dir) / "objects")
     return folder
 
 
-def measure(checkpoint: Path, data_dir: Path) -> dict[str, Any]:
-    """The evaluation report of `checkpoint` on `data_dir` (seed 0, as `flow6d evaluate`)."""
+def measure(checkpoint: Path, data_dir: Path, min_visib: float | None = None) -> dict[str, Any]:
+    """The evaluation report of `checkpoint` on `data_dir` (seed 0, as `flow6d evaluate`).
+
+    `min_visib` scores only the samples with at least that `visib_fract` (hard-world sets).
+    """
     from perception.estimator import Flow6DEstimator
-    from perception.evaluate import evaluate
+    from perception.evaluate import VisibleSubset, evaluate
     from sim.dataset import load
 
     estimator = Flow6DEstimator.from_checkpoint(checkpoint)
     kind = "regression" if estimator.model_type == "regression" else "flow6d"
-    return evaluate(estimator, load(data_dir), kind=kind, latency_samples=1, seed=0).report
+    data = load(data_dir)
+    if min_visib is not None:
+        data = VisibleSubset(data, min_visib)
+    return evaluate(estimator, data, kind=kind, latency_samples=1, seed=0).report
+
+
+def floors_of(entry: dict[str, Any], scene: str) -> dict[str, float] | None:
+    """The floors a `floors.json` entry sets for `scene`, or None when it sets none."""
+    if scene == "single":
+        return entry["floor"]
+    return entry.get("hard", {}).get("floor")
 
 
 def tracked(report: dict[str, Any]) -> dict[str, tuple[float, str, float]]:
@@ -106,6 +133,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("command", choices=("measure",))
     ap.add_argument("--categories", default="", help="comma-separated subset (default: every shipped checkpoint)")
     ap.add_argument("--margin", type=float, default=5.0, help="points under the measured accuracy (default: 5)")
+    ap.add_argument("--scene", choices=SCENES, default="single",
+                    help="the CI set to measure on: single (the entry's floors) or hard (its 'hard' floors)")
     args = ap.parse_args(argv)
     wanted = set(filter(None, args.categories.split(",")))
     floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
@@ -114,11 +143,21 @@ def main(argv: list[str] | None = None) -> None:
             category = category_of(ckpt)
             if wanted and category not in wanted:
                 continue
-            report = measure(ckpt, ci_dataset(category, Path(tmp)))
-            floors[ckpt.name] = {"measured": {k: v for k, (v, _, _) in tracked(report).items()},
-                                 "floor": floors_from(report, args.margin),
-                                 "ci_seed": CI_SEED, "ci_samples": CI_SAMPLES}
-            print(ckpt.name, json.dumps(floors[ckpt.name]))
+            hard = args.scene == "hard"
+            report = measure(ckpt, ci_dataset(category, Path(tmp), args.scene), CI_MIN_VISIB if hard else None)
+            entry = {"measured": {k: v for k, (v, _, _) in tracked(report).items()},
+                     "floor": floors_from(report, args.margin), "ci_seed": CI_SEED}
+            if hard:
+                if ckpt.name not in floors:
+                    raise SystemExit(f"{ckpt.name} has no single-scene floors yet; measure those first.")
+                entry.update(ci_samples=CI_HARD_SAMPLES, min_visib=CI_MIN_VISIB, scored=report["num_samples"])
+                floors[ckpt.name]["hard"] = entry
+            else:
+                entry["ci_samples"] = CI_SAMPLES
+                if "hard" in floors.get(ckpt.name, {}):
+                    entry["hard"] = floors[ckpt.name]["hard"]
+                floors[ckpt.name] = entry
+            print(ckpt.name, args.scene, json.dumps(entry))
     FLOORS_FILE.write_text(json.dumps(floors, indent=2, sort_keys=True) + "\n")
 
 

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Hard-world evaluation of checkpoints: the hard test split (objects with visib_fract >= 0.3) and the
-# single-object test set under the two cloud perturbations; Flow6D, its stage 1, and the regression
-# baseline where one exists. Needs data/C-hard-test (scripts/generate_hard_data.sh) and data/C-test
+# Hard-world evaluation of checkpoints: the hard test split (objects with visib_fract >= 0.3), the
+# single-object test set as it is (the no-regression check) and under the two cloud perturbations;
+# Flow6D, its stage 1, and the regression baseline where one exists. Needs data/C-hard-test (scripts/generate_hard_data.sh) and data/C-test
 # (scripts/generate_training_data.sh).
 # Usage: scripts/evaluate_hard.sh [-d CKPT_DIR] [-o OUT_DIR] CATEGORY ...
 #   -d: where the checkpoints are (default assets/checkpoints); -o: where the JSONs go (default runs/hard)
-# Writes OUT_DIR/NAME.{hard,edge,stray}.eval.json and OUT_DIR/C-stage1.hard.eval.json;
+# Writes OUT_DIR/NAME.{hard,single,edge,stray}.eval.json and OUT_DIR/C-stage1.hard.eval.json;
 # `python -m perception.report --hard OUT_DIR` prints the tables.
 set -euo pipefail
 ckpts=assets/checkpoints
@@ -27,6 +27,8 @@ for category in "$@"; do
     ckpt="$ckpts/$name.pt"
     flow6d evaluate --checkpoint "$ckpt" --data "data/$category-hard-test" --min-visib 0.3 \
         --json "$out/$name.hard.eval.json" --threads 1 | quiet
+    flow6d evaluate --checkpoint "$ckpt" --data "data/$category-test" --json "$out/$name.single.eval.json" \
+        --threads 1 | quiet
     for kind in occluding-edge stray-points; do
       case $kind in occluding-edge) tag=edge ;; *) tag=stray ;; esac
       flow6d evaluate --checkpoint "$ckpt" --data "data/$category-test" --perturb "$kind" \

@@ -66,5 +66,25 @@ def test_hard_tables_come_from_the_evaluation_jsons(tmp_path):
     (tmp_path / "box.hard.eval.json").write_text(json.dumps(rep("box", "flow6d", 80.0, 50.0)))
     (tmp_path / "can.edge.eval.json").write_text(json.dumps({"metrics": {"acc_5deg2cm": 70.0, "acc_10deg5cm": 90.0}}))
     rows, columns = hard_rows(tmp_path)
-    assert len(rows) == 2 and "| can | flow6d | 10 | 60.0 | 70.0 | 4 | 40.0 | 45.0 | 61.0 / - / - | 70.0 / 90.0 | - |" in rows
+    (tmp_path / "box.single.eval.json").write_text(json.dumps({"metrics": {"acc_5deg2cm": 99.0, "acc_10deg5cm": 100.0}}))
+    rows, columns = hard_rows(tmp_path)
+    assert len(rows) == 2 and "| can | flow6d | 10 | 60.0 | 70.0 | 4 | 40.0 | 45.0 | 61.0 / - / - | 70.0 / 90.0 | - | - |" in rows
+    assert rows[0].endswith("| - | - | 99.0 |")  # box: no perturbation runs, its single-object test set
     assert columns["flow6d"]["hard 5deg2cm"] == [80.0, 60.0] and columns["flow6d"]["edge 5deg2cm"] == [70.0]
+    assert columns["flow6d"]["single 5deg2cm"] == [99.0]
+
+
+def test_part_tables_list_every_part_and_joint_of_articulated_reports(tmp_path):
+    from perception.report import part_rows
+
+    def rep(acc, lid_err):
+        return {"category": "laptop", "estimator": "flow6d", "metrics": {"acc_5deg2cm": acc, "acc_10deg5cm": acc + 5},
+                "parts": [{"name": "base", "rot_err_deg_mean": 2.0}, {"name": "lid", "rot_err_deg_mean": lid_err}],
+                "joints": [{"name": "hinge", "state_err_mean": 0.05, "state_unit": "rad"}]}
+
+    (tmp_path / "laptop.hard.eval.json").write_text(json.dumps(rep(50.0, 6.5)))
+    (tmp_path / "laptop.stray.eval.json").write_text(json.dumps(rep(80.0, 3.0)))
+    (tmp_path / "can.hard.eval.json").write_text(json.dumps({"category": "can", "parts": [{}], "metrics": {}}))
+    assert part_rows(tmp_path) == [
+        "| laptop | flow6d | hard | 50.0 / 55.0 | base 2.0, lid 6.5 | hinge 0.050 rad |",
+        "| laptop | flow6d | stray | 80.0 / 85.0 | base 2.0, lid 3.0 | hinge 0.050 rad |"]

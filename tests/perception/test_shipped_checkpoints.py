@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from perception.shipped import FLOORS_FILE, category_of, ci_dataset, floors_from, measure, shipped_checkpoints, violations
+from perception.shipped import (CI_MIN_VISIB, FLOORS_FILE, category_of, ci_dataset, floors_from, floors_of, measure,
+                                shipped_checkpoints, violations)
 
 CHECKPOINTS = shipped_checkpoints()
 
@@ -20,6 +21,14 @@ def ci_root(tmp_path_factory):
     return tmp_path_factory.mktemp("ci")  # one CI test set per category, shared by its checkpoints
 
 
+def _hard_floored() -> list:
+    floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
+    return [c for c in CHECKPOINTS if floors_of(floors.get(c.name, {"floor": {}}), "hard")]
+
+
+HARD = _hard_floored()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("checkpoint", CHECKPOINTS, ids=[c.name for c in CHECKPOINTS])
 def test_shipped_checkpoint_meets_its_floor(checkpoint, ci_root):
@@ -27,6 +36,24 @@ def test_shipped_checkpoint_meets_its_floor(checkpoint, ci_root):
     data = ci_dataset(category_of(checkpoint), ci_root)
     missed = violations(measure(checkpoint, data), floor)
     assert not missed, f"{checkpoint.name}: " + "; ".join(missed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("checkpoint", HARD, ids=[c.name for c in HARD])
+def test_shipped_checkpoint_meets_its_hard_world_floor(checkpoint, ci_root):
+    floor = floors_of(json.loads(FLOORS_FILE.read_text())[checkpoint.name], "hard")
+    data = ci_dataset(category_of(checkpoint), ci_root, scene="hard")
+    missed = violations(measure(checkpoint, data, min_visib=CI_MIN_VISIB), floor)
+    assert not missed, f"{checkpoint.name} (hard world): " + "; ".join(missed)
+
+
+def test_hard_floors_are_optional_and_kept_apart():
+    entry = {"floor": {"acc_5deg2cm": 95.0}}
+    assert floors_of(entry, "single") == {"acc_5deg2cm": 95.0} and floors_of(entry, "hard") is None
+    entry["hard"] = {"floor": {"acc_5deg2cm": 60.0}}
+    assert floors_of(entry, "hard") == {"acc_5deg2cm": 60.0}
+    with pytest.raises(ValueError, match="scene must be one of"):
+        ci_dataset("mug", ".", scene="cluttered")
 
 
 def test_floors_track_child_parts_and_joints_and_catch_a_regression():
