@@ -47,12 +47,14 @@ class RenderResult:
         seg_body: (H, W) int32 PyBullet body id per pixel, -1 for background.
         seg_link: (H, W) int32 link index per pixel (-1 = base link), -1 for background.
         T_world_cam: (4, 4) camera pose used for the render.
+        rgb: (H, W, 3) uint8 colour image, when the render was asked for it (`rgb=True`).
     """
 
     depth: np.ndarray
     seg_body: np.ndarray
     seg_link: np.ndarray
     T_world_cam: np.ndarray
+    rgb: np.ndarray | None = None
 
 
 def projection_matrix(intr: Intrinsics, near: float, far: float) -> np.ndarray:
@@ -152,31 +154,38 @@ class Camera:
         # Column-major flattening, as PyBullet expects.
         self._proj = projection_matrix(config.intrinsics, config.near, config.far).T.reshape(-1).tolist()
 
-    def render(self, client, T_world_cam: np.ndarray, window: tuple[slice, slice] | None = None) -> RenderResult:
+    def render(self, client, T_world_cam: np.ndarray, window: tuple[slice, slice] | None = None,
+               rgb: bool = False) -> RenderResult:
         """Render (H, W) depth and segmentation from `T_world_cam` (4, 4) with the tiny renderer.
 
         `window` (row and column slices) renders only that part of the frame: the tiny renderer's
         cost grows with the pixels it fills, and a sample needs only its object's surroundings.
         The window is rendered through the sub-window's own intrinsics, so its pixels are the
-        full frame's; outside it the result is empty (depth 0, ids -1).
+        full frame's; outside it the result is empty (depth 0, ids -1, black). `rgb` keeps the
+        colour image the renderer makes anyway (the BOP export writes it).
         """
         intr = self.intrinsics
         if window is None:
-            return self._render(client, T_world_cam, intr, self._proj)
+            return self._render(client, T_world_cam, intr, self._proj, rgb)
         rows, cols = window
         sub = Intrinsics(width=cols.stop - cols.start, height=rows.stop - rows.start, fx=intr.fx, fy=intr.fy,
                          cx=intr.cx - cols.start, cy=intr.cy - rows.start)
         proj = projection_matrix(sub, self.config.near, self.config.far).T.reshape(-1).tolist()
-        part = self._render(client, T_world_cam, sub, proj)
+        part = self._render(client, T_world_cam, sub, proj, rgb)
         depth = np.zeros((intr.height, intr.width), dtype=np.float32)
         seg_body = np.full((intr.height, intr.width), -1, dtype=np.int32)
         seg_link = seg_body.copy()
         depth[window], seg_body[window], seg_link[window] = part.depth, part.seg_body, part.seg_link
-        return RenderResult(depth, seg_body, seg_link, part.T_world_cam)
+        colour = None
+        if part.rgb is not None:
+            colour = np.zeros((intr.height, intr.width, 3), dtype=np.uint8)
+            colour[window] = part.rgb
+        return RenderResult(depth, seg_body, seg_link, part.T_world_cam, colour)
 
-    def _render(self, client, T_world_cam: np.ndarray, intr: Intrinsics, proj: list[float]) -> RenderResult:
+    def _render(self, client, T_world_cam: np.ndarray, intr: Intrinsics, proj: list[float],
+                rgb: bool = False) -> RenderResult:
         view = gl_view_matrix(T_world_cam).T.reshape(-1).tolist()
-        _, _, _, buffer, seg = client.getCameraImage(
+        _, _, rgba, buffer, seg = client.getCameraImage(
             intr.width,
             intr.height,
             viewMatrix=view,
@@ -190,7 +199,8 @@ class Camera:
         seg_body = np.where(background, -1, seg & _BODY_BITS).astype(np.int32)
         seg_link = np.where(background, -1, (seg >> 24) - 1).astype(np.int32)
         depth = buffer_to_depth(buffer, self.config.near, self.config.far)
-        return RenderResult(depth, seg_body, seg_link, np.asarray(T_world_cam, dtype=np.float64))
+        colour = np.asarray(rgba, dtype=np.uint8).reshape(intr.height, intr.width, 4)[..., :3].copy() if rgb else None
+        return RenderResult(depth, seg_body, seg_link, np.asarray(T_world_cam, dtype=np.float64), colour)
 
     def window_around(self, T_world_cam: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: int
                       ) -> tuple[slice, slice] | None:

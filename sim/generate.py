@@ -37,9 +37,15 @@ def resolve_instances(config: GenerationConfig, cache_dir: Path) -> list[int] | 
 
 
 def shard_samples(
-    sampler: SceneSampler, config: GenerationConfig, k: int, cache_dir: Path, keep_images: bool = False
+    sampler: SceneSampler, config: GenerationConfig, k: int, cache_dir: Path, keep_images: bool = False,
+    on_view: Callable[[SceneSampler, RenderedSample], None] | None = None,
 ) -> list[RenderedSample]:
-    """All samples of shard `k`, deterministic in (seed, split, category, k)."""
+    """All samples of shard `k`, deterministic in (seed, split, category, k).
+
+    `on_view(sampler, sample)` is called after each sample while the sampler's world still holds
+    that view's scene (the BOP export renders it whole, `sim.bop`); it must not draw from the
+    shard's generator, so the samples are the same with or without it.
+    """
     rng = make_rng(config.seed, config.split, config.category, k)
     pool = resolve_instances(config, cache_dir)
     # Scene ids count from the shard's first sample index: unique in the dataset, any worker.
@@ -54,6 +60,8 @@ def shard_samples(
         sampler.load(instance)
         for _ in range(min(config.views_per_instance, count - len(out))):
             out.append(sampler.sample(rng, keep_images))
+            if on_view is not None:
+                on_view(sampler, out[-1])
     return out
 
 
