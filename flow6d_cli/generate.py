@@ -69,6 +69,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--object-frame", type=_frame, default=(0.0,) * 6, metavar='"X Y Z ROLL PITCH YAW"',
                    help="pose of the category's canonical frame in the file's coordinates (m, rad)")
     p.add_argument("--object-scale", type=float, default=1.0, help="scale applied to the user object (default: 1)")
+    p.add_argument("--format", choices=("npz", "bop"), default="npz",
+                   help="npz: labelled point-cloud shards (training data); bop: the same scenes as BOP "
+                        "scenes (RGB, 16-bit depth, masks, NOCS maps, poses of every object part, models in mm; "
+                        "docs/bop.md) (default: npz)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="also write a rerun recording of the generated samples")
     p.add_argument("--spawn", action="store_true", help="stream the recording to a rerun viewer (needs a display)")
@@ -108,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
         user_object=user,
         **extra,
     )
+    if args.format == "bop":
+        return _run_bop(args, config)
     cache_dir = prepare_output(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     recorder = None
     on_sample: Callable[[int, RenderedSample], None] | None = None
@@ -132,4 +138,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {manifest['num_samples']} samples in {len(manifest['shards'])} shards to {args.out}")
     if args.record is not None:
         print(f"recording: {args.record}")
+    return 0
+
+
+def _run_bop(args: argparse.Namespace, config: GenerationConfig) -> int:
+    from sim.bop import export_bop, prepare_bop
+
+    if args.record is not None or args.spawn:
+        raise ValueError("--record and --spawn apply to --format npz only.")
+    prepare_bop(config, args.out, args.cache_dir)  # bad input fails before the progress bar
+    with tqdm(total=config.num, unit="image", desc=f"generate {config.category}/{config.split} (BOP)") as bar:
+        manifest = export_bop(config, args.out, workers=args.workers, cache_dir=args.cache_dir, progress=bar.update)
+    print(f"wrote {config.num} images in {len(manifest['scenes'])} BOP scenes to {args.out}")
     return 0

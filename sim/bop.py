@@ -487,6 +487,23 @@ def _write_models_index(out: Path, config: GenerationConfig, cache: Path, scenes
     return len(used)
 
 
+def prepare_bop(config: GenerationConfig, out: Path, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Check `out` and the instances before any work starts, remove dead runs' temp files; returns
+    the instance cache folder. Raises ValueError (one line) on bad input."""
+    from sim.lifetime import remove_stale_temps
+
+    out = Path(out)
+    check_bop_out(out, config)
+    cache = Path(cache_dir) if cache_dir is not None else out / "objects"
+    cache.mkdir(parents=True, exist_ok=True)
+    _object_ids(config, cache)  # a bad user object or too many ids fail here
+    base = _scene_dirs(out, config)
+    base.mkdir(exist_ok=True)
+    remove_stale_temps(base)
+    remove_stale_temps(out / MODELS_DIR)
+    return cache
+
+
 def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: int = 1,
                cache_dir: str | os.PathLike | None = None, progress: Callable[[int], None] | None = None,
                ) -> dict[str, Any]:
@@ -503,17 +520,8 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
         ValueError: bad input (a non-empty folder that is no BOP export, a different configuration,
             an unwritable folder, a bad user object).
     """
-    from sim.lifetime import remove_stale_temps
-
     out = Path(out_dir)
-    check_bop_out(out, config)
-    cache = Path(cache_dir) if cache_dir is not None else out / "objects"
-    cache.mkdir(parents=True, exist_ok=True)
-    _object_ids(config, cache)  # a bad user object or too many ids fail before any work
-    base = _scene_dirs(out, config)
-    base.mkdir(exist_ok=True)
-    remove_stale_temps(base)
-    remove_stale_temps(out / MODELS_DIR)
+    cache = prepare_bop(config, out, cache_dir)
     intr = config.camera.intrinsics
     write_bytes_atomic(out / "camera.json", _dumps({"cx": intr.cx, "cy": intr.cy, "depth_scale": DEPTH_SCALE,
                                                     "fx": intr.fx, "fy": intr.fy, "height": intr.height,
@@ -548,5 +556,5 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
 
 
 __all__ = ["BOP_MANIFEST", "DEPTH_SCALE", "BopObject", "ObjectIds", "PartModel", "SceneWriter", "SilhouetteRenderer",
-           "export_bop", "part_model", "part_visuals", "model_info", "encode_ply", "nocs_encode", "check_bop_out",
+           "export_bop", "prepare_bop", "part_model", "part_visuals", "model_info", "encode_ply", "nocs_encode", "check_bop_out",
            "finished_scenes"]

@@ -142,6 +142,8 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
         probe.close()
     except OSError as exc:
         raise ValueError(f"cannot write to --out {out_dir}: {exc.strerror or exc}") from None
+    if (out_dir / "flow6d_bop.json").exists():  # sim.bop.BOP_MANIFEST
+        raise ValueError(f"{out_dir} holds a BOP export; use another --out, or --format bop to resume it")
     old = _read_old_manifest(out_dir)
     # A manifest of a run that wrote nothing (it failed on a bad user object, say) holds nothing
     # to protect, so it must not block the corrected command.
