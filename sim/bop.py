@@ -20,11 +20,13 @@ Every rigid part is its own BOP object (an articulated object gives one gt entry
 with its own pose and model). Depth is the renderer's exact z-depth (no sensor noise; the noise and
 mask-error models shape the npz samples' points only). `mask` is a part's silhouette rendered
 alone (nothing else in the scene, not even the object's other parts); `mask_visib` its pixels in
-the full render. A scene folder is written under a temp name and renamed when complete, so an
+the full render; `px_count_all` and `bbox_obj` count the silhouette whole, beyond the image border
+too, so `visib_fract` = px_count_visib / px_count_all falls with truncation as in BOP. A scene folder is written under a temp name and renamed when complete, so an
 interrupted export resumes with its finished scenes untouched. Layout and units: docs/bop.md.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -38,13 +40,13 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from sim.bullet import new_client, pybullet
-from sim.camera import Camera, backproject
+from sim.camera import Camera, CameraConfig, Intrinsics, backproject
 from sim.categories import build_instance, get_category, instance_ids
 from sim.categories.instance import Instance
 from sim.categories.registry import SPLIT_IDS
 from sim.dataset import write_bytes_atomic
 from sim.generate import GENERATOR_VERSION, resolve_instances, shard_samples
-from sim.geometry import invert_transform, make_transform
+from sim.geometry import invert_transform, make_transform, matrix_to_quat
 from sim.observe import visible_fraction
 from sim.png import encode_png
 from sim.sampling import GenerationConfig, RenderedSample, SceneSampler
@@ -231,21 +233,28 @@ class SilhouetteRenderer:
     """Renders one part alone: its visual mesh as a body in a bare simulator of its own.
 
     The sampler's world is never touched (no body moved, none added), so exporting a view cannot
-    change what the generator draws next.
+    change what the generator draws next. The camera's frame is padded by half its size on every
+    side, so that a silhouette cut by the image border is counted whole, as BOP counts
+    `px_count_all` and `bbox_obj`.
     """
 
-    def __init__(self):
+    def __init__(self, config: CameraConfig):
+        intr = config.intrinsics
+        self.pad = (intr.height // 2, intr.width // 2)  # rows, columns on each side
+        self.size = (intr.height, intr.width)
+        padded = Intrinsics(width=intr.width + 2 * self.pad[1], height=intr.height + 2 * self.pad[0], fx=intr.fx,
+                            fy=intr.fy, cx=intr.cx + self.pad[1], cy=intr.cy + self.pad[0])
+        self.camera = Camera(dataclasses.replace(config, intrinsics=padded))
         self.client = new_client(False)
         self._shapes: dict[str, int] = {}
 
     def close(self) -> None:
         self.client.disconnect()
 
-    def mask(self, camera: Camera, T_world_cam: np.ndarray, mesh: Path, T_world_link: np.ndarray,
+    def mask(self, T_world_cam: np.ndarray, mesh: Path, T_world_link: np.ndarray,
              box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        """(H, W) bool pixels of `mesh` at `T_world_link`, alone; `box` (lo, hi) bounds it in the world."""
-        from sim.geometry import matrix_to_quat
-
+        """(H + 2 pad, W + 2 pad) bool pixels of `mesh` at `T_world_link`, alone; `box` (lo, hi)
+        bounds it in the world. Image pixel (r, c) is padded pixel (r + pad rows, c + pad columns)."""
         c = self.client
         key = str(mesh)
         if key not in self._shapes:
@@ -254,18 +263,26 @@ class SilhouetteRenderer:
                                  basePosition=T_world_link[:3, 3].tolist(),
                                  baseOrientation=matrix_to_quat(T_world_link[:3, :3]).tolist())
         try:
-            render = camera.render(c, T_world_cam, camera.window_around(T_world_cam, box[0], box[1], 2))
+            window = self.camera.window_around(T_world_cam, box[0], box[1], 2)
+            render = self.camera.render(c, T_world_cam, window)
         finally:
             c.removeBody(body)
         return render.seg_body == body
 
+    def crop(self, padded: np.ndarray) -> np.ndarray:
+        """The image's own pixels of a padded mask."""
+        (r, c), (h, w) = self.pad, self.size
+        return padded[r:r + h, c:c + w]
 
-def _bbox(mask: np.ndarray) -> list[int]:
-    """BOP's [x, y, width, height] of a mask's pixels; [-1, -1, -1, -1] when it is empty."""
+
+def _bbox(mask: np.ndarray, offset: tuple[int, int] = (0, 0)) -> list[int]:
+    """BOP's [x, y, width, height] of a mask's pixels (`misc.calc_2d_bbox`: width = x_max - x_min),
+    shifted by `offset` (rows, columns); [-1, -1, -1, -1] when it is empty."""
     rows, cols = np.nonzero(mask)
     if len(rows) == 0:
         return [-1, -1, -1, -1]
-    return [int(cols.min()), int(rows.min()), int(cols.max() - cols.min() + 1), int(rows.max() - rows.min() + 1)]
+    return [int(cols.min() - offset[1]), int(rows.min() - offset[0]), int(cols.max() - cols.min()),
+            int(rows.max() - rows.min())]
 
 
 def _floats(a: np.ndarray, scale: float = 1.0) -> list[float]:
@@ -334,8 +351,9 @@ class SceneWriter:
                 hi = lo + np.array([info["size_x"], info["size_y"], info["size_z"]]) / 1000.0
                 corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
                 world_corners = corners @ T_world_part[:3, :3].T + T_world_part[:3, 3]
-                full = self.silhouettes.mask(camera, T_world_cam, visuals[p][0], T_world_link[p],
-                                             (world_corners.min(axis=0), world_corners.max(axis=0)))
+                padded = self.silhouettes.mask(T_world_cam, visuals[p][0], T_world_link[p],
+                                               (world_corners.min(axis=0), world_corners.max(axis=0)))
+                full = self.silhouettes.crop(padded)
                 visib = (frame.seg_body == obj.body_id) & (frame.seg_link == obj.part_links[p])
                 k = len(gts)
                 (self.dir / "mask" / f"{im:06d}_{k:06d}.png").write_bytes(encode_png(full.astype(np.uint8) * 255))
@@ -347,8 +365,11 @@ class SceneWriter:
                     nocs[pixels[:, 0], pixels[:, 1]] = nocs_encode(model_mm, info)
                 gts.append({"cam_R_m2c": _floats(T_cam_part[:3, :3]), "cam_t_m2c": _floats(T_cam_part[:3, 3], 1000.0),
                             "obj_id": obj_id})
-                px_all, px_visib = int(full.sum()), int(visib.sum())
-                infos.append({"bbox_obj": _bbox(full), "bbox_visib": _bbox(visib), "px_count_all": px_all,
+                px_all, px_visib = int(padded.sum()), int(visib.sum())
+                # As BOP: the whole silhouette's box and count, even where the image border cuts it;
+                # no box for an object that shows no pixel.
+                bbox_obj = _bbox(padded, self.silhouettes.pad) if px_visib else [-1, -1, -1, -1]
+                infos.append({"bbox_obj": bbox_obj, "bbox_visib": _bbox(visib), "px_count_all": px_all,
                               "px_count_valid": int((full & (depth_png > 0)).sum()), "px_count_visib": px_visib,
                               "visib_fract": visible_fraction(px_visib, px_all)})
                 extra.append({"category": inst.category, "instance_id": int(inst.instance_id), "object_index": index,
@@ -440,7 +461,7 @@ def _worker_init(config: GenerationConfig, parent_pid: int | None = None) -> Non
         from sim.lifetime import exit_with_parent
 
         exit_with_parent(parent_pid)
-    _worker = (SceneSampler(config), SilhouetteRenderer())
+    _worker = (SceneSampler(config), SilhouetteRenderer(config.camera))
 
 
 def _worker_close() -> None:

@@ -112,6 +112,7 @@ def test_masks_agree_with_depth_and_gt_info(hard_export):
     """mask_visib within mask, on valid depth, disjoint between entries; counts, boxes and
     visib_fract as BOP defines them; occluded pixels show something nearer than the object."""
     occluded_seen = 0
+    truncated_or_whole = {"whole": 0, "cut": 0}
     for scene, im, cam, gts, infos, _ in images(hard_export):
         depth = read_png(scene / "depth" / f"{im:06d}.png")
         assert depth.dtype == np.uint16 and depth.shape == (480, 640)
@@ -126,13 +127,21 @@ def test_masks_agree_with_depth_and_gt_info(hard_export):
             assert (depth[visib] > 0).all()
             assert not (taken & visib).any()
             taken |= visib
-            assert info["px_count_all"] == full.sum() and info["px_count_visib"] == visib.sum()
+            assert info["px_count_visib"] == visib.sum() and info["px_count_all"] >= full.sum()
             assert info["px_count_valid"] == (full & (depth > 0)).sum()
             assert 0.0 <= info["visib_fract"] <= 1.0
-            if info["px_count_all"]:
-                assert info["visib_fract"] == pytest.approx(visib.sum() / full.sum())
-                rows, cols = np.nonzero(full)
-                assert info["bbox_obj"] == [cols.min(), rows.min(), np.ptp(cols) + 1, np.ptp(rows) + 1]
+            if visib.any():  # BOP's boxes: (x, y) top left, width = x_max - x_min
+                assert info["visib_fract"] == pytest.approx(visib.sum() / info["px_count_all"])
+                rows, cols = np.nonzero(visib)
+                assert info["bbox_visib"] == [cols.min(), rows.min(), np.ptp(cols), np.ptp(rows)]
+                x, y, w, h = info["bbox_obj"]
+                if x > 0 and y > 0 and x + w < 639 and y + h < 479:  # not cut by the border
+                    rows, cols = np.nonzero(full)
+                    assert info["bbox_obj"] == [cols.min(), rows.min(), np.ptp(cols), np.ptp(rows)]
+                    assert info["px_count_all"] == full.sum()
+                    truncated_or_whole["whole"] += 1
+                else:
+                    truncated_or_whole["cut"] += 1
             # Occluded pixels: the ray meets the posed model behind what the depth image shows.
             hidden = full & ~visib
             rows, cols = np.nonzero(hidden)
@@ -151,6 +160,7 @@ def test_masks_agree_with_depth_and_gt_info(hard_export):
             assert (z_image[shown] < z_model[shown] + 1.0).all()
             occluded_seen += int(shown.sum())
     assert occluded_seen > 0  # the hard scene has occlusion to check
+    assert truncated_or_whole["whole"] > 0
 
 
 def test_nocs_maps_hold_the_model_coordinates(hard_export):
