@@ -522,6 +522,12 @@ def prepare_bop(config: GenerationConfig, out: Path, cache_dir: str | os.PathLik
     base.mkdir(exist_ok=True)
     remove_stale_temps(base)
     remove_stale_temps(out / MODELS_DIR)
+    intr = config.camera.intrinsics
+    write_bytes_atomic(out / "camera.json", _dumps({"cx": intr.cx, "cy": intr.cy, "depth_scale": DEPTH_SCALE,
+                                                    "fx": intr.fx, "fy": intr.fy, "height": intr.height,
+                                                    "width": intr.width}).encode())
+    # From here on the folder is this configuration's export, resumable by the same command.
+    write_bytes_atomic(out / BOP_MANIFEST, _dumps(_manifest(config, finished_scenes(out, config), False)).encode())
     return cache
 
 
@@ -543,14 +549,9 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
     """
     out = Path(out_dir)
     cache = prepare_bop(config, out, cache_dir)
-    intr = config.camera.intrinsics
-    write_bytes_atomic(out / "camera.json", _dumps({"cx": intr.cx, "cy": intr.cy, "depth_scale": DEPTH_SCALE,
-                                                    "fx": intr.fx, "fy": intr.fy, "height": intr.height,
-                                                    "width": intr.width}).encode())
     done = finished_scenes(out, config)
     if progress and done:
         progress(sum(config.shard_count(k) for k in done))
-    write_bytes_atomic(out / BOP_MANIFEST, _dumps(_manifest(config, done, False)).encode())
     jobs = [(config, k, str(out), str(cache)) for k in range(config.num_shards) if k not in done]
 
     def finished(results: Iterator[int]) -> None:

@@ -236,6 +236,7 @@ def test_same_seed_same_bytes_and_resume_keeps_finished_scenes(tmp_path, single_
     kept = {p: p.stat().st_mtime_ns for p in (again / SPLIT / "000000").rglob("*")}
     export_bop(single_small(), again, cache_dir=cache_dir)
     assert {p: p.stat().st_mtime_ns for p in (again / SPLIT / "000000").rglob("*")} == kept
+    assert not (again / SPLIT / ".000000.tmp-999999999").exists()
     assert _files(again) == _files(single_export)
     fresh = tmp_path / "fresh"
     export_bop(single_small(), fresh, cache_dir=cache_dir)
