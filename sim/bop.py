@@ -21,7 +21,8 @@ with its own pose and model). Depth is the renderer's exact z-depth (no sensor n
 mask-error models shape the npz samples' points only). `mask` is a part's silhouette rendered
 alone (nothing else in the scene, not even the object's other parts); `mask_visib` its pixels in
 the full render; `px_count_all` and `bbox_obj` count the silhouette whole, beyond the image border
-too, so `visib_fract` = px_count_visib / px_count_all falls with truncation as in BOP. A scene folder is written under a temp name and renamed when complete, so an
+too, so `visib_fract` = px_count_visib / px_count_all falls with truncation as in BOP. A scene
+folder is written under a temp name and renamed when complete, so an
 interrupted export resumes with its finished scenes untouched. Layout and units: docs/bop.md.
 """
 from __future__ import annotations
@@ -41,7 +42,7 @@ import numpy as np
 
 from sim.bullet import new_client, pybullet
 from sim.camera import Camera, CameraConfig, Intrinsics, backproject
-from sim.categories import build_instance, get_category, instance_ids
+from sim.categories import build_instance, get_category
 from sim.categories.instance import Instance
 from sim.categories.registry import SPLIT_IDS
 from sim.dataset import write_bytes_atomic
@@ -356,8 +357,8 @@ class SceneWriter:
                 full = self.silhouettes.crop(padded)
                 visib = (frame.seg_body == obj.body_id) & (frame.seg_link == obj.part_links[p])
                 k = len(gts)
-                (self.dir / "mask" / f"{im:06d}_{k:06d}.png").write_bytes(encode_png(full.astype(np.uint8) * 255))
-                (self.dir / "mask_visib" / f"{im:06d}_{k:06d}.png").write_bytes(encode_png(visib.astype(np.uint8) * 255))
+                for sub, mask in (("mask", full), ("mask_visib", visib)):
+                    (self.dir / sub / f"{im:06d}_{k:06d}.png").write_bytes(encode_png(mask.astype(np.uint8) * 255))
                 points, pixels = backproject(frame.depth, K, visib)
                 if len(points):
                     T_part_cam = invert_transform(T_cam_part)
@@ -379,7 +380,8 @@ class SceneWriter:
         (self.dir / "depth" / f"{im:06d}.png").write_bytes(encode_png(depth_png))
         (self.dir / "nocs" / f"{im:06d}.png").write_bytes(encode_png(nocs))
         self.camera[str(im)] = {"cam_K": _floats(K), "depth_scale": DEPTH_SCALE,
-                                "cam_R_w2c": _floats(T_cam_world[:3, :3]), "cam_t_w2c": _floats(T_cam_world[:3, 3], 1000.0)}
+                                "cam_R_w2c": _floats(T_cam_world[:3, :3]),
+                                "cam_t_w2c": _floats(T_cam_world[:3, 3], 1000.0)}
         self.gt[str(im)] = gts
         self.gt_info[str(im)] = infos
         self.gt_flow6d[str(im)] = {"sim_scene_id": int(rendered.sample["scene_id"]), "entries": extra}
@@ -498,8 +500,8 @@ def _write_models_index(out: Path, config: GenerationConfig, cache: Path, scenes
     infos, names = {}, {}
     for obj_id in sorted(used):
         obj = ids.lookup(obj_id)
-        inst = user if isinstance(user, Instance) and obj.instance_id == user.instance_id and obj.category == user.category \
-            else build_instance(obj.category, obj.instance_id, cache)
+        is_user = isinstance(user, Instance) and (obj.category, obj.instance_id) == (user.category, user.instance_id)
+        inst = user if is_user else build_instance(obj.category, obj.instance_id, cache)
         infos[str(obj_id)] = model_info(part_model(inst, obj.part), obj.category, obj.part)
         names[str(obj_id)] = {"category": obj.category, "instance_id": obj.instance_id, "part": obj.part,
                               "part_name": obj.part_name}
@@ -578,5 +580,5 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
 
 
 __all__ = ["BOP_MANIFEST", "DEPTH_SCALE", "BopObject", "ObjectIds", "PartModel", "SceneWriter", "SilhouetteRenderer",
-           "export_bop", "prepare_bop", "part_model", "part_visuals", "model_info", "encode_ply", "nocs_encode", "check_bop_out",
-           "finished_scenes"]
+           "export_bop", "prepare_bop", "part_model", "part_visuals", "model_info", "encode_ply", "nocs_encode",
+           "check_bop_out", "finished_scenes"]

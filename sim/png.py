@@ -33,7 +33,8 @@ def encode_png(image: np.ndarray, level: int = 6) -> bytes:
     rows = np.ascontiguousarray(image.astype(image.dtype.newbyteorder(">"), copy=False)).reshape(h, -1).view(np.uint8)
     raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), rows], axis=1).tobytes()
     header = struct.pack(">IIBBBBB", w, h, depth, _COLOUR_TYPE[channels], 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", header) + _chunk(b"IDAT", zlib.compress(raw, level)) + _chunk(b"IEND", b"")
+    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", header) + _chunk(b"IDAT", zlib.compress(raw, level))
+            + _chunk(b"IEND", b""))
 
 
 __all__ = ["encode_png"]
