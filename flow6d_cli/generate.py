@@ -149,5 +149,6 @@ def _run_bop(args: argparse.Namespace, config: GenerationConfig) -> int:
     prepare_bop(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     with tqdm(total=config.num, unit="image", desc=f"generate {config.category}/{config.split} (BOP)") as bar:
         manifest = export_bop(config, args.out, workers=args.workers, cache_dir=args.cache_dir, progress=bar.update)
-    print(f"wrote {config.num} images in {len(manifest['scenes'])} BOP scenes to {args.out}")
+    scenes = len(manifest["scenes"])
+    print(f"wrote {config.num} images in {scenes} BOP scene{'s' if scenes != 1 else ''} to {args.out}")
     return 0
