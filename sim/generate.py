@@ -37,9 +37,15 @@ def resolve_instances(config: GenerationConfig, cache_dir: Path) -> list[int] | 
 
 
 def shard_samples(
-    sampler: SceneSampler, config: GenerationConfig, k: int, cache_dir: Path, keep_images: bool = False
+    sampler: SceneSampler, config: GenerationConfig, k: int, cache_dir: Path, keep_images: bool = False,
+    on_view: Callable[[SceneSampler, RenderedSample], None] | None = None,
 ) -> list[RenderedSample]:
-    """All samples of shard `k`, deterministic in (seed, split, category, k)."""
+    """All samples of shard `k`, deterministic in (seed, split, category, k).
+
+    `on_view(sampler, sample)` is called after each sample while the sampler's world still holds
+    that view's scene (the BOP export renders it whole, `sim.bop`); it must not draw from the
+    shard's generator, so the samples are the same with or without it.
+    """
     rng = make_rng(config.seed, config.split, config.category, k)
     pool = resolve_instances(config, cache_dir)
     # Scene ids count from the shard's first sample index: unique in the dataset, any worker.
@@ -54,6 +60,8 @@ def shard_samples(
         sampler.load(instance)
         for _ in range(min(config.views_per_instance, count - len(out))):
             out.append(sampler.sample(rng, keep_images))
+            if on_view is not None:
+                on_view(sampler, out[-1])
     return out
 
 
@@ -134,6 +142,8 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
         probe.close()
     except OSError as exc:
         raise ValueError(f"cannot write to --out {out_dir}: {exc.strerror or exc}") from None
+    if (out_dir / "flow6d_bop.json").exists():  # sim.bop.BOP_MANIFEST
+        raise ValueError(f"{out_dir} holds a BOP export; use another --out, or --format bop to resume it")
     old = _read_old_manifest(out_dir)
     # A manifest of a run that wrote nothing (it failed on a bad user object, say) holds nothing
     # to protect, so it must not block the corrected command.
