@@ -342,8 +342,11 @@ def run_identity(categories: Sequence[str], episodes: int, seed: int, estimator:
             "episode_config": digest}
 
 
-def read_log(path: str | os.PathLike, identity: dict[str, Any]) -> dict[tuple[str, int], dict[str, Any]]:
-    """Finished trials of a benchmark log, keyed by (category, index); {} when there is no log.
+def read_log(path: str | os.PathLike, identity: dict[str, Any],
+             key: Callable[[dict[str, Any]], Any] = lambda line: (line["category"], int(line["index"]))
+             ) -> dict[Any, dict[str, Any]]:
+    """Finished trials of a benchmark log, keyed by `key(line)` ((category, index) by default); {}
+    when there is no log.
 
     A last line cut short by a kill (no newline at its end) is dropped from the file, so that the
     resumed run appends after whole lines only.
@@ -373,11 +376,12 @@ def read_log(path: str | os.PathLike, identity: dict[str, Any]) -> dict[tuple[st
                 f"{k} {theirs.get(k)!r} vs {v!r}" for k, v in identity.items() if theirs.get(k) != v))
             raise ValueError(f"{path} holds trials of another benchmark configuration ({diff}); "
                              "use another --log or delete it.")
-        done.setdefault((line["category"], int(line["index"])), line)
+        done.setdefault(key(line), line)
     return done
 
 
-def _append(f: IO[str], line: dict[str, Any], path: Path) -> None:
+def append_line(f: IO[str], line: dict[str, Any], path: Path) -> None:
+    """Append one JSON line to the open log `f` (at `path`), flushed and fsynced."""
     try:
         f.write(json.dumps(line, sort_keys=True) + "\n")
         f.flush()
@@ -439,7 +443,7 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
                                planner):
             line = {"estimator": estimator, "run": identity, **line}
             if log is not None:
-                _append(log, line, path)
+                append_line(log, line, path)
             lines.append(line)
             if progress is not None:
                 progress(line)
@@ -457,4 +461,4 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
 
 
 __all__ = ["benchmark", "summarize", "wilson_interval", "episode_seed", "parse_categories", "trials", "run_trials",
-           "read_log", "run_identity", "MAX_ATTEMPTS"]
+           "read_log", "append_line", "run_identity", "MAX_ATTEMPTS"]

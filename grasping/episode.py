@@ -39,6 +39,7 @@ from grasping.types import EpisodeResult, Phase, PhaseKind, PhaseRole, Reason
 from sim.bullet import pybullet
 from sim.categories import get_category
 from sim.geometry import axis_angle_to_matrix, rotation_angle_deg
+from sim.masks import MaskErrorConfig
 from sim.noise import DepthNoiseConfig
 from sim.seeding import make_rng
 
@@ -207,10 +208,36 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
     return result
 
 
+def run_attempt(scene: EpisodeScene, estimator: Estimator, seed: int, config: EpisodeConfig | None = None,
+                planner: PlannerFactory | None = None, observer: Any = None,
+                mask_errors: MaskErrorConfig | None = None) -> EpisodeResult:
+    """The episode loop on a scene built elsewhere (e.g. one object of a cluttered table,
+    `grasping.declutter`): `scene.world.object` is the target. The scene stays open.
+
+    Args:
+        scene: the target's scene; its world may hold other objects.
+        estimator: the target category's estimator.
+        seed: seeds the loop's noise, IK restarts and disturbance.
+        config: episode parameters. planner: the planner factory (default `GraspPlanner`).
+        observer: optional hooks (see `EpisodeObserver`).
+        mask_errors: the instance-mask error model of every observation (None: the exact mask).
+
+    Raises:
+        ValueError: the category has no grasp rule.
+    """
+    cfg = config if config is not None else EpisodeConfig()
+    t0 = time.perf_counter()
+    result = _Episode(scene, estimator, int(seed), False, observer, cfg, planner or GraspPlanner, mask_errors).run()
+    result.timings["total"] = time.perf_counter() - t0
+    _call(observer, "on_outcome", result)
+    return result
+
+
 class _Episode:
     def __init__(self, scene: EpisodeScene, estimator: Estimator, seed: int, disturb: bool, observer: Any,
-                 config: EpisodeConfig, planner: PlannerFactory):
+                 config: EpisodeConfig, planner: PlannerFactory, mask_errors: MaskErrorConfig | None = None):
         self.scene = scene
+        self.mask_errors = mask_errors
         self.estimator = estimator
         self.seed = seed
         self.disturb = disturb
@@ -240,7 +267,7 @@ class _Episode:
 
     def perceive(self) -> tuple[Observation, ObjectEstimate]:
         t = time.perf_counter()
-        obs = observe(self.scene, self.noise_rng, self.cfg.noise, time=self.ctl.time)
+        obs = observe(self.scene, self.noise_rng, self.cfg.noise, time=self.ctl.time, mask_errors=self.mask_errors)
         self.timings["observe"] += time.perf_counter() - t
         self.observations += 1
         if self.first_points is None:
@@ -577,4 +604,4 @@ class _Episode:
         self.ctl.wait(0.3)
 
 
-__all__ = ["EpisodeConfig", "EpisodeObserver", "run_episode", "shared_ik"]
+__all__ = ["EpisodeConfig", "EpisodeObserver", "run_episode", "run_attempt", "shared_ik"]

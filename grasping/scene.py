@@ -207,7 +207,7 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
         for _ in range(int(round(cfg.settle_time / world.config.time_step))):
             world.client.stepSimulation()
         camera = Camera(cfg.camera)
-        T_world_cam = _viewpoint(world, rng, cfg)
+        T_world_cam = viewpoint(world, rng, cfg)
     except Exception:
         world.close()
         raise
@@ -258,7 +258,9 @@ def _target_joint(spec: CategorySpec, inst: Instance, T_world_obj: np.ndarray, r
     return int(joints[int(rng.integers(len(joints)))])
 
 
-def _viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
+def viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.ndarray:
+    """(4, 4) T_world_cam of the episode camera: looking at the primary object from `cfg`'s azimuth,
+    elevation (each jittered) and size-scaled distance."""
     lo, hi = world.object_aabb()
     target = (lo + hi) / 2
     az = np.radians(cfg.camera_azimuth_deg + rng.uniform(-1, 1) * cfg.camera_jitter_deg)
@@ -268,4 +270,4 @@ def _viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.n
     return look_at(eye, target)
 
 
-__all__ = ["SceneConfig", "EpisodeScene", "ObjectEstimate", "build_scene", "default_cache_dir"]
+__all__ = ["SceneConfig", "EpisodeScene", "ObjectEstimate", "build_scene", "default_cache_dir", "viewpoint"]

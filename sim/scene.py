@@ -166,7 +166,7 @@ def place_objects(world: World, instances: list[Instance], rng: np.random.Genera
     settle(world, [o.body for o in objects], config)
     kept = []
     for obj in objects:
-        if world.object_aabb(obj.body)[1][2] < 0.0 or not _on_table(world, obj.body):
+        if off_table(world, obj.body):
             world.remove_object(obj.body)
             continue
         obj.rest_pose = rest_pose_of(world.object_pose(obj.body))
@@ -174,11 +174,11 @@ def place_objects(world: World, instances: list[Instance], rng: np.random.Genera
     return kept
 
 
-def _on_table(world: World, body: ObjectBody) -> bool:
-    """Whether the object's centre lies over the table top."""
+def off_table(world: World, body: ObjectBody) -> bool:
+    """Whether the object left the table: all of it below the table top, or its centre not over it."""
     half = np.asarray(world.config.table_size[:2]) / 2
     centre = world.object_pose(body)[:2, 3]
-    return bool(np.all(np.abs(centre) <= half))
+    return bool(world.object_aabb(body)[1][2] < 0.0 or not np.all(np.abs(centre) <= half))
 
 
 def settle(world: World, bodies: list[ObjectBody], config: ClutterConfig = ClutterConfig()) -> float:
@@ -202,4 +202,4 @@ def settle(world: World, bodies: list[ObjectBody], config: ClutterConfig = Clutt
 
 
 __all__ = ["ClutterConfig", "SceneObject", "REST_POSES", "place_objects", "settle", "rest_pose_of",
-           "random_rotation", "footprint_radius"]
+           "random_rotation", "footprint_radius", "off_table"]

@@ -102,7 +102,17 @@ def observed_top(estimate: ObjectEstimate, points: np.ndarray) -> float:
 
 
 def upright(R: np.ndarray) -> bool:
+    """Whether the estimated up axis (R's z) points within 35 deg of world up."""
     return R[2, 2] > np.cos(np.radians(35))
+
+
+def axis_upright(R: np.ndarray) -> np.ndarray | None:
+    """For a solid symmetric about its z axis: (3, 3) R with z turned to point up (R Rx(pi) when it
+    points down: a can standing on its lid is the same cylinder), if the estimated symmetry axis
+    lies within 35 deg of vertical either way; None for a lying (or leaning) one."""
+    if abs(R[2, 2]) <= np.cos(np.radians(35)):
+        return None
+    return R if R[2, 2] > 0 else R @ np.diag([1.0, -1.0, -1.0])
 
 
 def top_down_ring(center: np.ndarray, z: float, width: float, label: str, score: float,
@@ -141,4 +151,4 @@ def side_grasps(center: np.ndarray, z: float, width: float, label: str, score: f
 from grasping.rules import opening, pick  # noqa: E402,F401
 
 __all__ = ["GRASP_RULES", "Rule", "RuleContext", "register_rule", "rule_for", "part_points", "root",
-           "observed_top", "upright", "top_down_ring", "side_grasps"]
+           "observed_top", "upright", "axis_upright", "top_down_ring", "side_grasps"]

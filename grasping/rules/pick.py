@@ -2,7 +2,10 @@
 
 - can: top-down around the top of the body, any yaw; side grasps around the middle.
 - bottle: side grasps around the lower body; top-down on the cap.
-- can or bottle lying down: top-down across the body.
+- can or bottle lying down (its estimated symmetry axis more than 35 deg from vertical, either
+  way): top-down across the body, fingers closing along the horizontal part of that axis's normal;
+  a bottle's grasps keep to its body, away from the neck. One standing on its top is treated as
+  upright (the symmetry axis is what the rule reads, not which end is up).
 - box: top-down across the narrow horizontal side.
 - bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially.
 - mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle.
@@ -17,40 +20,48 @@ import numpy as np
 from grasping.estimators import ObjectEstimate
 from grasping.gripper import FINGER_TIP, UP, horizontal, tcp_pose
 from grasping.plan_types import Candidate
-from grasping.rules import (RuleContext, observed_top, part_points, register_rule, root, side_grasps,
-                            top_down_ring, upright)
+from grasping.rules import (RuleContext, axis_upright, observed_top, part_points, register_rule, root,
+                            side_grasps, top_down_ring)
 from sim.geometry import invert_transform, transform_points
 
 
-def _cylinder(estimate: ObjectEstimate) -> tuple[np.ndarray, float, float, float]:
-    """Axis point at the bottom, diameter, height, bottom z of an upright solid of revolution."""
-    R, c, e = root(estimate)
+def _cylinder(R: np.ndarray, estimate: ObjectEstimate) -> tuple[np.ndarray, float, float, float]:
+    """Axis point at the bottom, diameter, height, bottom z of an upright solid of revolution
+    whose box has rotation `R` (z up) and the estimate's centre and extents."""
+    _, c, e = root(estimate)
     diameter = float(max(e[0], e[1]))
     bottom = c - R[:, 2] * e[2] / 2
     return bottom, diameter, float(e[2]), float(bottom[2])
 
 
-def _lying_cylinder(estimate: ObjectEstimate, ctx: RuleContext) -> list[Candidate]:
-    """A can or bottle on its side: top-down across the body, fingers perpendicular to its axis."""
+# Where along a lying body the fingers close, as fractions of its length from the box centre
+# towards its estimated top (+z), best first: a bottle's neck and shoulder lie at +z.
+LYING_OFFSETS: dict[str, tuple[float, ...]] = {"can": (0.0, -0.2, 0.2), "bottle": (-0.15, 0.0, -0.3)}
+
+
+def _lying_cylinder(estimate: ObjectEstimate, ctx: RuleContext, offsets: tuple[float, ...]) -> list[Candidate]:
+    """A can or bottle on its side: top-down across the body, fingers closing perpendicular to the
+    estimated symmetry axis (its horizontal part), at `offsets` of the length along it."""
     R, c, e = root(estimate)
     axis = horizontal(R[:, 2])
     dia = float(max(e[0], e[1]))
     closing = np.cross(UP, axis)
     out = []
-    for k, s in enumerate((0.0, -0.2, 0.2)):
+    for k, s in enumerate(offsets):
         pos = c + axis * s * e[2]
         pos[2] = max(pos[2] + 0.3 * dia - 0.01, 0.013)
-        out.append(Candidate(tcp_pose(pos, -UP, closing), min(ctx.config.max_width, dia + 0.02), 0.6 - abs(s),
-                             f"lying{k}"))
+        out.append(Candidate(tcp_pose(pos, -UP, closing), min(ctx.config.max_width, dia + 0.02),
+                             0.6 - abs(s - offsets[0]), f"lying{k}"))
     return out
 
 
 @register_rule("can")
 def can(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
     R, c, e = root(estimate)
-    if not upright(R):
-        return _lying_cylinder(estimate, ctx)
-    bottom, dia, h, _ = _cylinder(estimate)
+    R = axis_upright(R)
+    if R is None:
+        return _lying_cylinder(estimate, ctx, LYING_OFFSETS["can"])
+    bottom, dia, h, _ = _cylinder(R, estimate)
     top = observed_top(estimate, points)
     width = min(ctx.config.max_width, dia + 0.02)
     out = top_down_ring(c, max(top - 0.016, 0.012), width, "top", 1.0)
@@ -62,9 +73,10 @@ def can(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[
 @register_rule("bottle")
 def bottle(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
     R, c, e = root(estimate)
-    if not upright(R):
-        return _lying_cylinder(estimate, ctx)
-    bottom, dia, h, _ = _cylinder(estimate)
+    R = axis_upright(R)
+    if R is None:
+        return _lying_cylinder(estimate, ctx, LYING_OFFSETS["bottle"])
+    bottom, dia, h, _ = _cylinder(R, estimate)
     width = min(ctx.config.max_width, dia + 0.02)
     out = side_grasps(c, float(np.clip(bottom[2] + 0.3 * h, ctx.config.min_side_height, bottom[2] + 0.5 * h)),
                       width, "side", 1.0, ctx.base)
