@@ -3,12 +3,15 @@
 - can: top-down around the top of the body, any yaw; side grasps around the middle.
 - bottle: side grasps around the lower body; top-down on the cap.
 - can or bottle lying down (its estimated symmetry axis more than 35 deg from vertical, either
-  way): top-down across the body, fingers closing along the horizontal part of that axis's normal;
-  a bottle's grasps keep to its body, away from the neck. One standing on its top is treated as
+  way): top-down across the body, fingers closing across the horizontal part of that axis; a
+  bottle's grasps keep to its body, away from the neck. One standing on its top is treated as
   upright (the symmetry axis is what the rule reads, not which end is up).
-- box: top-down across the narrow horizontal side.
-- bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially.
-- mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle.
+- box: top-down across the narrower horizontal side, whichever face the estimate puts up (lying
+  boxes too).
+- bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially; upright only
+  (a toppled bowl lies rim down, with no wall a finger can get inside).
+- mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle;
+  on its side, across the body as a lying can; upside down, top-down across the body.
 - scissors: top-down across the lower (root) blade, where the observed points of that part lie,
   fingers clear of every other observed point.
 - eyeglasses: top-down across the bridge of the front frame (the root part), clear of the temples.
@@ -39,12 +42,21 @@ def _cylinder(R: np.ndarray, estimate: ObjectEstimate) -> tuple[np.ndarray, floa
 LYING_OFFSETS: dict[str, tuple[float, ...]] = {"can": (0.0, -0.2, 0.2), "bottle": (-0.15, 0.0, -0.3)}
 
 
-def _lying_cylinder(estimate: ObjectEstimate, ctx: RuleContext, offsets: tuple[float, ...]) -> list[Candidate]:
-    """A can or bottle on its side: top-down across the body, fingers closing perpendicular to the
-    estimated symmetry axis (its horizontal part), at `offsets` of the length along it."""
+def _lying_cylinder(estimate: ObjectEstimate, ctx: RuleContext, offsets: tuple[float, ...],
+                    centre: np.ndarray | None = None, diameter: float | None = None) -> list[Candidate]:
+    """A solid of revolution on its side: top-down across the body, fingers closing perpendicular
+    to the estimated symmetry axis (its horizontal part), at `offsets` of the length along it.
+
+    Args:
+        estimate: the axis is part 0's z. ctx: the planner's settings.
+        offsets: fractions of the length from `centre` towards the estimated top, best first.
+        centre: (3,) the body's centre (default the box centre). diameter: the body's (default the
+            box's larger horizontal extent).
+    """
     R, c, e = root(estimate)
+    c = c if centre is None else np.asarray(centre, dtype=np.float64)
     axis = horizontal(R[:, 2])
-    dia = float(max(e[0], e[1]))
+    dia = float(max(e[0], e[1])) if diameter is None else float(diameter)
     closing = np.cross(UP, axis)
     out = []
     for k, s in enumerate(offsets):
@@ -144,6 +156,11 @@ def mug(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[
     radius = e[1] / 2
     handle_reach = max(e[0] - e[1], 0.0)
     body = c - R[:, 0] * handle_reach / 2
+    if axis_upright(R) is None:  # on its side: across the body, as a lying can
+        return _lying_cylinder(estimate, ctx, (0.0, -0.25, 0.25), centre=body, diameter=e[1])
+    if R[2, 2] < 0:  # upside down: the closed bottom is up, so across the body from above
+        top = observed_top(estimate, points)
+        return top_down_ring(body, max(top - 0.016, 0.012), min(ctx.config.max_width, e[1] + 0.02), "body", 0.8)
     top = c[2] + e[2] / 2
     return _rim(body, radius - 0.0025, top, horizontal(R[:, 0]), ctx.base)
 
