@@ -1,4 +1,5 @@
-"""`flow6d benchmark`: success rates of seeded episodes per category, as JSON and a JSON-lines log."""
+"""`flow6d benchmark`: success rates of seeded episodes per category (or, `--task declutter`, of clearing
+cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
 import argparse
@@ -19,8 +20,16 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Wilson 95% intervals and failure reasons. The same --seed gives the same results."
         ),
     )
+    p.add_argument("--task", choices=("episodes", "declutter"), default="episodes",
+                   help="'episodes': N single-object episodes per category (pick or open, by category); "
+                        "'declutter': clear tables of --objects rigid objects, --rounds times, and report grasp "
+                        "success (GSR) and declutter rate (DR) (default: episodes)")
     p.add_argument("--categories", default="all", help="'all' or a comma-separated list (default: all)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per category (default: 50)")
+    p.add_argument("--rounds", type=int, default=100, help="declutter: rounds (default: 100)")
+    p.add_argument("--objects", type=int, default=5, help="declutter: objects per round (default: 5)")
+    p.add_argument("--toppled-fraction", type=float, default=None, metavar="F",
+                   help="declutter: probability that an object is dropped toppled (default: the hard world's, 0.3)")
     p.add_argument("--seed", type=int, default=0, help="benchmark seed (default: 0)")
     p.add_argument("--estimator", choices=ESTIMATORS, default="oracle", help="pose estimator (default: oracle)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
@@ -41,6 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.task == "declutter":
+        return run_declutter(args)
     from grasping.benchmark import benchmark, parse_categories
 
     categories = parse_categories(args.categories)
@@ -83,4 +94,45 @@ def run(args: argparse.Namespace) -> int:
         with open_recorder(save=args.record, name=f"benchmark {args.estimator}", timeline="episode") as rec:
             log_benchmark_trials(rec, trials)
         print(f"recording: {args.record}")
+    return 0
+
+
+def run_declutter(args: argparse.Namespace) -> int:
+    """`--task declutter`: the rounds, the summary JSON and one log line per round."""
+    import dataclasses
+
+    from grasping.declutter import RIGID, DeclutterConfig, declutter
+    from grasping.episode import EpisodeConfig
+
+    if args.rounds < 1:
+        raise ValueError(f"--rounds must be at least 1. Got {args.rounds}.")
+    if args.workers != 1 or args.disturb or args.plots is not None or args.record is not None:
+        raise ValueError("--task declutter runs in one process, without --disturb, --plots or --record.")
+    categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
+    config = DeclutterConfig(objects=args.objects, categories=categories,
+                             episode=EpisodeConfig(hypotheses=args.hypotheses))
+    if args.toppled_fraction is not None:
+        config = dataclasses.replace(config, clutter=dataclasses.replace(config.clutter,
+                                                                         toppled_fraction=args.toppled_fraction))
+    log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=args.rounds, unit="round", desc=f"declutter {args.estimator}") as bar:
+        def progress(line: dict) -> None:
+            bar.update(1)
+            bar.set_postfix_str(f"{len(line['removed'])}/{len(line['placed'])} removed, {line['end']}")
+
+        summary = declutter(args.rounds, args.seed, args.estimator, config=config, log_path=log, progress=progress,
+                            checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
+    tmp = args.json.with_name(f".{args.json.name}.tmp")
+    tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    tmp.replace(args.json)
+    for c, row in summary["per_category"].items():
+        fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
+        print(f"{c:8s} GSR {row['successes']:3d}/{row['attempts']:<3d} {row['gsr']:5.1f}%  "
+              f"DR {row['removed']:3d}/{row['placed']:<3d} {row['dr']:5.1f}%  failures: {fails}")
+    print(f"{'overall':8s} GSR {summary['successes']}/{summary['attempts']} {summary['gsr']:.1f}% "
+          f"[{summary['gsr_ci95'][0]:.1f}, {summary['gsr_ci95'][1]:.1f}]  DR {summary['removed']}/{summary['placed']} "
+          f"{summary['dr']:.1f}% [{summary['dr_ci95'][0]:.1f}, {summary['dr_ci95'][1]:.1f}]  rounds ended: "
+          + ", ".join(f"{k} {v}" for k, v in summary["ends"].items()))
+    print(f"wrote {args.json} and {log}")
     return 0
