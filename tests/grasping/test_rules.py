@@ -164,6 +164,84 @@ def test_lying_can_is_grasped_across_its_axis_from_above():
         assert abs(c.T_world_tcp[:3, 1] @ R[:, 2]) < 1e-9  # closing across the body
 
 
+def lying(axis: np.ndarray, extra_yaw: float = 0.0) -> np.ndarray:
+    """(3, 3) a rotation whose z (the symmetry axis) is the horizontal unit `axis`."""
+    z = np.asarray(axis, float) / np.linalg.norm(axis)
+    x = np.array([0.0, 0.0, 1.0])
+    R = np.stack([x, np.cross(z, x), z], axis=-1)
+    return R @ axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), extra_yaw)
+
+
+@pytest.mark.parametrize("category", ["can", "bottle"])
+@pytest.mark.parametrize("heading_deg", [0.0, 35.0, 120.0])
+def test_lying_cylinders_follow_the_estimated_axis_whatever_its_heading(category, heading_deg):
+    a = np.radians(heading_deg)
+    axis = np.array([np.cos(a), np.sin(a), 0.0])
+    h, d = (0.12, 0.066) if category == "can" else (0.2, 0.06)
+    est = estimate([(lying(axis), (0.45, 0.05, d / 2), (d, d, h))])
+    candidates = GRASP_RULES[category](est, np.zeros((0, 3)), RuleContext(CONFIG))
+    assert candidates and all(c.label.startswith("lying") for c in candidates)
+    centre = est.T_world_part[0][:3, 3]
+    for c in candidates:
+        assert c.T_world_tcp[:3, 2] @ -UP == pytest.approx(1.0)  # from above
+        assert abs(c.T_world_tcp[:3, 1] @ axis) < 1e-9  # closing across the estimated axis
+        along = (c.T_world_tcp[:3, 3] - centre) @ axis
+        assert abs(along) <= 0.3 * h + 1e-9  # on the body, not past its ends
+        assert d / 2 < c.T_world_tcp[2, 3] < d  # the pads straddle the body's upper half
+        assert c.width == pytest.approx(min(d + 0.02, CONFIG.max_width))
+    best = max(candidates, key=lambda c: c.score)
+    along = (best.T_world_tcp[:3, 3] - centre) @ axis
+    if category == "bottle":  # the neck lies at +z: the best grasp is on the body, towards the foot
+        assert along < -0.01
+    else:
+        assert abs(along) < 1e-9
+
+
+def test_a_can_standing_on_its_top_is_grasped_as_an_upright_one():
+    est, points = scene("can")
+    flipped = estimate([(est.T_world_part[0][:3, :3] @ np.diag([1.0, -1.0, -1.0]), est.T_world_part[0][:3, 3],
+                         tuple(est.extents[0]))])
+    up = GRASP_RULES["can"](est, points, RuleContext(CONFIG))
+    down = GRASP_RULES["can"](flipped, points, RuleContext(CONFIG))
+    assert [c.label for c in down] == [c.label for c in up]
+    for a, b in zip(up, down):
+        np.testing.assert_allclose(a.T_world_tcp, b.T_world_tcp, atol=1e-9)
+
+
+def test_a_leaning_estimate_counts_as_lying():
+    tilt = axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), np.radians(50.0))
+    est = estimate([(tilt, (0.45, 0.0, 0.05), (0.066, 0.066, 0.12))])
+    assert all(c.label.startswith("lying") for c in GRASP_RULES["can"](est, np.zeros((0, 3)), RuleContext(CONFIG)))
+    nearly = axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), np.radians(20.0))
+    est = estimate([(nearly, (0.45, 0.0, 0.06), (0.066, 0.066, 0.12))])
+    assert not any(c.label.startswith("lying") for c in GRASP_RULES["can"](est, np.zeros((0, 3)), RuleContext(CONFIG)))
+
+
+def test_a_lying_box_is_grasped_from_above_across_its_narrower_horizontal_side():
+    # Toppled onto its long side: the box's z (14 cm) lies along world y, its x (4 cm) points up.
+    R = np.stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], axis=-1)
+    est = estimate([(R, (0.45, 0.0, 0.02), (0.04, 0.06, 0.14))])
+    points = box_surface(est, 0, "+x")  # the face now on top
+    candidates = GRASP_RULES["box"](est, points, RuleContext(CONFIG))
+    assert candidates
+    for c in candidates:
+        assert c.T_world_tcp[:3, 2] @ -UP == pytest.approx(1.0)
+        assert abs(c.T_world_tcp[:3, 1] @ R[:, 1]) == pytest.approx(1.0)  # across the 6 cm side
+        assert c.T_world_tcp[2, 3] < 0.04  # below the top face, on the lying box
+    assert max(candidates, key=lambda c: c.score).width == pytest.approx(min(0.06 + 0.025, CONFIG.max_width))
+
+
+def test_a_mug_on_its_side_is_grasped_across_its_body_not_its_handle():
+    axis = np.array([0.0, 1.0, 0.0])
+    R = lying(axis)  # handle (+x) pointing up
+    est = estimate([(R, (0.45, 0.0, 0.05), (0.12, 0.085, 0.10))])
+    body = est.T_world_part[0][:3, 3] - R[:, 0] * (0.12 - 0.085) / 2
+    for c in GRASP_RULES["mug"](est, np.zeros((0, 3)), RuleContext(CONFIG)):
+        assert c.label.startswith("lying")
+        assert abs(c.T_world_tcp[:3, 1] @ axis) < 1e-9
+        assert c.T_world_tcp[2, 3] == pytest.approx(max(body[2] + 0.3 * 0.085 - 0.01, 0.013))
+
+
 def test_rim_pinches_close_radially_and_keep_off_the_mug_handle():
     for category in ("bowl", "mug"):
         est, points = scene(category)
