@@ -106,6 +106,9 @@ def run_declutter(args: argparse.Namespace) -> int:
 
     if args.rounds < 1:
         raise ValueError(f"--rounds must be at least 1. Got {args.rounds}.")
+    import torch
+
+    torch.set_num_threads(1)  # as a benchmark worker: the IK and the estimator are small, threads only contend
     if args.workers != 1 or args.disturb or args.plots is not None or args.record is not None:
         raise ValueError("--task declutter runs in one process, without --disturb, --plots or --record.")
     categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
