@@ -45,7 +45,7 @@ from grasping.estimators import Estimator, make_estimator
 from grasping.planner import PlannerFactory
 from grasping.robot import Panda, PandaConfig
 from grasping.scene import EpisodeScene, SceneConfig, default_cache_dir, viewpoint
-from grasping.types import EpisodeResult
+from grasping.types import EpisodeResult, Reason
 from sim.camera import Camera
 from sim.categories import build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
@@ -263,8 +263,13 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
                 aseed = derive_seed("declutter-attempt", rseed, calls) % 2**31
                 calls += 1
                 t = time.perf_counter()
-                result = attempt_fn(scene, estimator_for(spec.name), aseed, config.episode, planner, watcher,
-                                    config.mask_errors)
+                try:
+                    result = attempt_fn(scene, estimator_for(spec.name), aseed, config.episode, planner, watcher,
+                                        config.mask_errors)
+                except (ValueError, FileNotFoundError):
+                    raise  # no estimator or rule for the category: the run's error, not the attempt's
+                except Exception as exc:  # the round outlives one attempt's bug, and says so
+                    result = EpisodeResult(False, Reason.BAD_INPUT, aseed, detail=f"crashed: {type(exc).__name__}: {exc}")
                 if not watcher.planned:
                     line["skipped"].append({"index": k, "category": spec.name, "reason": result.reason.value,
                                             "detail": result.detail})
@@ -380,6 +385,8 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
                 estimator, category, checkpoint_dir, hypotheses=config.episode.hypotheses)
         return cache[category]
 
+    for category in config.categories:  # a missing checkpoint fails now, not rounds later
+        estimator_for(category)
     identity = run_identity(seed, estimator, config, checkpoint_dir)
     path = None if log_path is None else Path(log_path)
     done = {} if path is None else read_log(path, identity, key=lambda line: int(line["round"]))

@@ -217,7 +217,7 @@ def run_attempt(scene: EpisodeScene, estimator: Estimator, seed: int, config: Ep
     Args:
         scene: the target's scene; its world may hold other objects.
         estimator: the target category's estimator.
-        seed: seeds the loop's noise, IK restarts and disturbance.
+        seed: seeds the loop's depth noise, mask errors and IK restarts.
         config: episode parameters. planner: the planner factory (default `GraspPlanner`).
         observer: optional hooks (see `EpisodeObserver`).
         mask_errors: the instance-mask error model of every observation (None: the exact mask).
