@@ -129,13 +129,17 @@ def run_declutter(args: argparse.Namespace) -> int:
     tmp = args.json.with_name(f".{args.json.name}.tmp")
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     tmp.replace(args.json)
+
+    def pct(rate: float | None) -> str:
+        return "    -" if rate is None else f"{rate:5.1f}%"
+
     for c, row in summary["per_category"].items():
         fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
-        print(f"{c:8s} GSR {row['successes']:3d}/{row['attempts']:<3d} {row['gsr']:5.1f}%  "
-              f"DR {row['removed']:3d}/{row['placed']:<3d} {row['dr']:5.1f}%  failures: {fails}")
-    print(f"{'overall':8s} GSR {summary['successes']}/{summary['attempts']} {summary['gsr']:.1f}% "
+        print(f"{c:8s} GSR {row['successes']:3d}/{row['attempts']:<3d} {pct(row['gsr'])}  "
+              f"DR {row['removed']:3d}/{row['placed']:<3d} {pct(row['dr'])}  failures: {fails}")
+    print(f"{'overall':8s} GSR {summary['successes']}/{summary['attempts']} {pct(summary['gsr'])} "
           f"[{summary['gsr_ci95'][0]:.1f}, {summary['gsr_ci95'][1]:.1f}]  DR {summary['removed']}/{summary['placed']} "
-          f"{summary['dr']:.1f}% [{summary['dr_ci95'][0]:.1f}, {summary['dr_ci95'][1]:.1f}]  rounds ended: "
+          f"{pct(summary['dr'])} [{summary['dr_ci95'][0]:.1f}, {summary['dr_ci95'][1]:.1f}]  rounds ended: "
           + ", ".join(f"{k} {v}" for k, v in summary["ends"].items()))
     print(f"wrote {args.json} and {log}")
     return 0

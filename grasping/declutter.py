@@ -302,8 +302,9 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
 
 
 def _rate(successes: int, n: int) -> dict[str, Any]:
+    """Percent (None when n is 0: nothing to rate) and the Wilson 95 % interval."""
     lo, hi = wilson_interval(successes, n)
-    return {"rate": 100.0 * successes / n if n else 0.0, "ci95": [lo, hi]}
+    return {"rate": 100.0 * successes / n if n else None, "ci95": [lo, hi]}
 
 
 def summarize_rounds(lines: Sequence[dict[str, Any]], estimator: str) -> dict[str, Any]:

@@ -148,7 +148,8 @@ def test_summary_counts_gsr_over_attempts_and_dr_over_placed_objects_with_wilson
     assert s["ends"] == {"clear": 0, "failures": 1, "no_grasp": 1}
     can = s["per_category"]["can"]
     assert (can["attempts"], can["successes"], can["placed"], can["removed"]) == (3, 1, 2, 1)
-    assert s["per_category"]["mug"]["attempts"] == 0 and s["per_category"]["mug"]["dr"] == 0.0
+    mug = s["per_category"]["mug"]
+    assert mug["attempts"] == 0 and mug["gsr"] is None and mug["dr"] == 0.0  # nothing tried: no rate
 
 
 def test_declutter_appends_a_line_per_round_and_resumes_from_the_log(tmp_path):
