@@ -1,13 +1,26 @@
-"""Speed of the pieces on this machine: `python -m perception.bench [--threads 2] [--encoder default|sa1-norm|textbook|small]`.
+"""Speed of the pieces on this machine.
 
-Prints grouping ms per cloud, encoder ms at batch 1, Flow6D and regression s/step at batch 128
-(wall and CPU time: with `--threads 1` the CPU figure is what a step costs on a shared machine),
-and end-to-end estimator ms at batch 1 (median of repeats), on synthetic clouds.
+    python -m perception.bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
+    python -m perception.bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
+
+Without `--latency` / `--throughput`: grouping ms per cloud, encoder ms at batch 1, Flow6D and
+regression s/step at batch 128 (wall and CPU time: with `--threads 1` the CPU figure is what a
+step costs on a shared machine), and end-to-end estimator ms at batch 1, on synthetic clouds.
+
+`--latency`: for every shipped checkpoint (Flow6D and regression), batch-1 ms per stage
+(median of repeats; wall time, plus the process CPU time of the whole call, which a loaded
+machine inflates less). `--throughput`: objects/s at B = 1, 8 and 32 (wall and per CPU second),
+the model's FLOPs per object (`torch.utils.flop_counter`), the machine's measured float32 matmul
+GFLOP/s at the same thread count, and the ratio of the achieved FLOP rate to it. Clouds come
+from `--data ROOT/<category>-test` when that folder exists, else from `perception.synthetic`
+scaled to the category's size (the arithmetic does not depend on the content).
 """
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -15,7 +28,8 @@ import torch
 from perception.config import EncoderConfig, Flow6DConfig, RegressionConfig, TrainConfig
 from perception.encoder import PointNet2Encoder
 from perception.estimator import Flow6DEstimator
-from perception.processor import compute_grouping, prepare_dataset, to_torch
+from perception.processor import cloud_extent, compute_grouping, prepare_dataset, to_torch
+from perception.synthetic import make_laptop_samples, make_samples
 from perception.train import build_model
 
 ENCODERS = {
@@ -28,6 +42,8 @@ ENCODERS = {
     "small": EncoderConfig(sa1_centroids=64, sa1_neighbors=16, sa1_mlp=(32, 64), sa2_centroids=16, sa2_neighbors=8,
                            sa2_mlp=(128,), global_mlp=(256,)),
 }
+BATCHES = (1, 8, 32)
+STAGE_COLUMNS = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
 
 
 def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
@@ -41,19 +57,12 @@ def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
 
 
 def _clouds(n: int, num_points: int) -> list[dict]:
-    from tests.perception.synthetic import make_samples  # dev-only helper; bench is a dev tool
-
     return make_samples(n, seed=0, category="mug", num_points=num_points)
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--encoder", choices=sorted(ENCODERS), default="default")
-    ap.add_argument("--batch", type=int, default=128)
-    ap.add_argument("--steps", type=int, default=3)
-    args = ap.parse_args(argv)
-    torch.set_num_threads(args.threads)
+# -- training and pieces (the original benchmark) ----------------------------------------------------
+
+def train_bench(args: argparse.Namespace) -> None:
     enc = ENCODERS[args.encoder]
     samples = _clouds(args.batch, enc.num_points)
     pts = samples[0]["points"].astype(np.float32)
@@ -91,6 +100,145 @@ def main(argv: list[str] | None = None) -> None:
             timings.append(est.estimate(samples[i]["points"], T_world_cam=samples[i]["T_world_cam"], seed=i).timings_ms)
         med = {k: float(np.median([t[k] for t in timings[3:]])) for k in timings[0]}
         print(f"{model_type} estimate, batch 1 (median ms): " + "  ".join(f"{k} {v:.2f}" for k, v in med.items()))
+
+
+# -- estimator speed -------------------------------------------------------------------------------
+
+def matmul_gflops(threads: int, n: int = 512, repeats: int = 20) -> float:
+    """The machine's float32 matmul rate at the current thread count: best of `repeats` n x n products."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    out = torch.empty(n, n)
+    for _ in range(3):
+        torch.mm(a, b, out=out)
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        torch.mm(a, b, out=out)
+        best = min(best, time.perf_counter() - t)
+    return 2 * n**3 / best / 1e9
+
+
+def bench_clouds(category: str, n: int, data_root: Path | None) -> tuple[list[np.ndarray], np.ndarray, str]:
+    """n clouds of `category` and their camera poses: real test samples when available, else synthetic."""
+    if data_root is not None and (data_root / f"{category}-test").is_dir():
+        from sim.dataset import load
+
+        data = load(data_root / f"{category}-test")
+        picks = [data[i % len(data)] for i in range(n)]
+        return [np.asarray(s["points"]) for s in picks], np.stack([s["T_world_cam"] for s in picks]), str(data_root / f"{category}-test")
+    from sim.categories import get_category
+
+    spec = get_category(category)
+    if spec.num_joints:
+        samples = make_laptop_samples(n, seed=0, num_points=1024)
+    else:
+        samples = make_samples(n, seed=0, category="box" if category == "box" else "mug", num_points=1024)
+    target = float(np.mean(spec.size_m))
+    clouds = []
+    for s in samples:
+        p = np.asarray(s["points"], dtype=np.float64)
+        c = p.mean(0)
+        clouds.append(((p - c) * (target / cloud_extent(p)) + c).astype(np.float32))
+    return clouds, np.stack([s["T_world_cam"] for s in samples]), "synthetic"
+
+
+def flops_per_object(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.ndarray, hypotheses: int | None) -> float:
+    """FLOPs that `torch.utils.flop_counter` counts for one object at batch 1 (matmuls and convolutions)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        est.estimate(cloud, T_world_cam=T_world_cam, hypotheses=hypotheses)
+    return float(counter.get_total_flops())
+
+
+def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and median process CPU seconds of `fn` over `repeats` calls, after one warm-up."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - w)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def latency_row(est: Flow6DEstimator, clouds: list[np.ndarray], Tw: np.ndarray, hypotheses: int | None,
+                repeats: int) -> dict[str, float]:
+    """Batch-1 median ms per stage (wall, from the estimator's timings) and the CPU ms of a whole call."""
+    stages: dict[str, list[float]] = {k: [] for k in STAGE_COLUMNS}
+    cpu = []
+    est.estimate(clouds[0], T_world_cam=Tw[0], hypotheses=hypotheses)
+    for i in range(repeats):
+        c = time.process_time()
+        pose = est.estimate(clouds[i % len(clouds)], T_world_cam=Tw[i % len(clouds)], hypotheses=hypotheses, seed=i)
+        cpu.append((time.process_time() - c) * 1e3)
+        for k in STAGE_COLUMNS:
+            stages[k].append(pose.timings_ms.get(k, 0.0))
+    row = {k: float(np.median(v)) for k, v in stages.items()}
+    row["cpu_total"] = float(np.median(cpu))
+    return row
+
+
+def speed_bench(args: argparse.Namespace) -> None:
+    from assets import CHECKPOINT_DIR
+
+    names = sorted(p.stem for p in Path(CHECKPOINT_DIR).glob("*.pt"))
+    if args.checkpoints:
+        wanted = set(args.checkpoints.split(","))
+        names = [n for n in names if n in wanted or n.removesuffix("-regression") in wanted]
+    gflops = matmul_gflops(args.threads)
+    H = args.hypotheses
+    print(f"threads={args.threads} hypotheses={'checkpoint default' if H is None else H} "
+          f"matmul {gflops:.1f} GFLOP/s (float32, 512 x 512, best of 20)")
+    if args.latency:
+        print("\nbatch 1, median ms (wall per stage; cpu = process CPU ms of the whole call)")
+        print(f"{'checkpoint':<22}" + "".join(f"{k:>11}" for k in STAGE_COLUMNS) + f"{'cpu':>11}  clouds")
+    rows = []
+    for name in names:
+        est = Flow6DEstimator.from_checkpoint(Path(CHECKPOINT_DIR) / f"{name}.pt")
+        clouds, Tw, source = bench_clouds(est.category, max(BATCHES), args.data)
+        if args.latency:
+            r = latency_row(est, clouds, Tw, H, args.repeats)
+            print(f"{name:<22}" + "".join(f"{r[k]:>11.2f}" for k in STAGE_COLUMNS) + f"{r['cpu_total']:>11.2f}  {source}")
+        if args.throughput:
+            rows.append((name, est, clouds, Tw))
+    if not args.throughput:
+        return
+    print("\nobjects/s (wall; in brackets per CPU second), FLOPs per object, achieved FLOP rate / matmul rate")
+    print(f"{'checkpoint':<22}" + "".join(f"{'B=' + str(b):>18}" for b in BATCHES) + f"{'MFLOP/obj':>11}{'limit obj/s':>13}{'B=32 ratio':>12}")
+    for name, est, clouds, Tw in rows:
+        flops = flops_per_object(est, clouds[0], Tw[0], H)
+        cells, rate32 = [], 0.0
+        for b in BATCHES:
+            reps = max(3, args.repeats // b)
+            wall, cpu = _timed(lambda: est.estimate(clouds[:b], T_world_cam=Tw[:b], hypotheses=H), reps)
+            cells.append(f"{b / wall:>9.0f} ({b / max(cpu, 1e-9):>5.0f})")
+            rate32 = b / wall
+        limit = gflops * 1e9 / flops if flops else float("inf")
+        ratio = rate32 * flops / (gflops * 1e9)
+        print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{limit:>13.0f}{ratio:>11.1%}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--encoder", choices=sorted(ENCODERS), default="default")
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--latency", action="store_true", help="batch-1 ms per stage for every shipped checkpoint")
+    ap.add_argument("--throughput", action="store_true", help="objects/s at B = 1, 8, 32 and FLOPs against the matmul rate")
+    ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
+    ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")
+    ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test sets (default: data)")
+    ap.add_argument("--repeats", type=int, default=30, help="batch-1 calls per checkpoint for the medians")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.latency or args.throughput:
+        with torch.inference_mode():
+            speed_bench(args)
+    else:
+        train_bench(args)
 
 
 if __name__ == "__main__":
