@@ -56,16 +56,24 @@ class EulerODESolver:
             raise ValueError(f"step_size must be in (0, 1]. Got {step_size}.")
         self.step_size = step_size
 
+    def grid(self, device: torch.device | None = None, dtype: torch.dtype = torch.float32) -> Tensor:
+        """(S + 1,) times from 0 to 1."""
+        n = max(1, round(1.0 / self.step_size))
+        return torch.linspace(0.0, 1.0, n + 1, device=device, dtype=dtype)
+
     @torch.no_grad()
     def integrate(self, velocity, z0: Tensor, return_trace: bool = False) -> tuple[Tensor, Tensor | None]:
-        """velocity: callable (z (B, D), t (B,)) -> (B, D). Returns z(1) and, if asked, (S + 1, B, D)."""
-        n = max(1, round(1.0 / self.step_size))
-        grid = torch.linspace(0.0, 1.0, n + 1, device=z0.device, dtype=z0.dtype)
+        """velocity: callable (z (B, D), t (B,)) -> (B, D); if it also has a method `step(z, i)`
+        (e.g. `ConditionedVelocity`), that is called at grid step i instead.
+        Returns z(1) and, if asked, (S + 1, B, D)."""
+        grid = self.grid(z0.device, z0.dtype)
+        step = getattr(velocity, "step", None)
         z = z0
         traj = [z0]
-        for i in range(n):
+        for i in range(len(grid) - 1):
             h = grid[i + 1] - grid[i]
-            z = z + h * velocity(z, grid[i].expand(z.shape[0]))
+            v = step(z, i) if step is not None else velocity(z, grid[i].expand(z.shape[0]))
+            z = z + h * v
             if return_trace:
                 traj.append(z)
         return z, (torch.stack(traj) if return_trace else None)
@@ -81,6 +89,43 @@ class VelocityHead(nn.Module):
 
     def forward(self, feat: Tensor, z: Tensor, t: Tensor) -> Tensor:
         return self.net(torch.cat([feat, z, self.time(t)], dim=-1))
+
+
+class ConditionedVelocity:
+    """Inference-only velocity field on fixed canonical-cloud features and a fixed time grid.
+
+    The first layer W [feat, z, tau(t)] + b splits into W_f feat + b (once per cloud),
+    W_tau tau(t_i) (once per grid step) and W_z z; an endpoint head's output becomes the OT
+    path's velocity with the step's denominator 1 - (1 - sigma_min) t_i computed once. Equal to
+    `VelocityHead.forward` (+ `OTPath.velocity_from_endpoint`) up to float32 rounding.
+
+    Args:
+        head: the velocity network; feat: (B, F); times: (S + 1,) the ODE grid.
+        path: the OT path, for endpoint outputs; predict: the config's `cfm.predict`.
+    """
+
+    def __init__(self, head: VelocityHead, feat: Tensor, times: Tensor, path: OTPath, predict: str):
+        first = head.net[0]
+        F_dim = feat.shape[-1]
+        W = first.weight
+        D = W.shape[1] - F_dim - head.time.dim
+        self.base = torch.addmm(first.bias, feat, W[:, :F_dim].t())
+        self.W_z = W[:, F_dim:F_dim + D].t()
+        self.time_proj = head.time(times) @ W[:, F_dim + D:].t()
+        self.rest = head.net[1:]
+        self.predict = predict
+        self.a = 1 - path.sigma_min
+        self.denom = [1 - self.a * t for t in times]
+
+    def step(self, z: Tensor, i: int) -> Tensor:
+        """z (B, D) at grid step i -> velocity (B, D)."""
+        h = torch.addmm(self.base, z, self.W_z)
+        h += self.time_proj[i]
+        out = self.rest(h)
+        if self.predict == "velocity":
+            return out
+        z1_hat = out + z if self.predict == "endpoint-offset" else out
+        return (z1_hat - self.a * z) / self.denom[i]
 
 
 # -- anchor-probs prior -----------------------------------------------------------------------------

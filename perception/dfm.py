@@ -141,46 +141,63 @@ class DiscreteEulerSampler:
         n = max(1, round(1.0 / self.step_size))
         return torch.linspace(0.0, 1.0, n + 1, device=device)
 
+    def jump_probabilities(self, grid: Tensor) -> list[Tensor]:
+        """Per step (but the last) the 0-d jump probability lam (see the class docstring)."""
+        lams = []
+        for i in range(len(grid) - 2):
+            t, t_next = grid[i], grid[i + 1]
+            k, k_next = self.schedule.kappa(t), self.schedule.kappa(t_next)
+            if self.method == "euler":
+                lam = (t_next - t) * self.schedule.d_kappa(t) / (1 - k)
+            else:
+                lam = (k_next - k) / (1 - k)
+            lams.append(lam.clamp(0.0, 1.0))
+        return lams
+
     @torch.no_grad()
     def sample(self, posterior, x_init: Tensor, generator: torch.Generator | None = None,
-               final: str = "argmax", return_trace: bool = False) -> DiscreteSample:
+               final: str = "argmax", return_trace: bool = False, keep: tuple[str, ...] = ("first", "mean")) -> DiscreteSample:
         """Run the sampler.
 
         Args:
-            posterior: callable (x_t (B, d) long, t (B,)) -> logits (B, d, K).
+            posterior: callable (x_t (B, d) long, t (B,)) -> logits (B, d, K). If it also has a
+                method `step(x_t, i)` (e.g. `ConditionedDFM`), that is called at grid step i instead.
             x_init: (B, d) long source draw.
             generator: torch RNG for the jumps.
             final: "argmax" or "sample" at the last step.
             return_trace: keep every step's state and posterior.
+            keep: which of the first-step and mean posteriors to return (the others come back None;
+                what they cost is small but not nothing at batch 1).
         """
         grid = self.time_grid(x_init.device)
+        lams = self.jump_probabilities(grid)
+        step = getattr(posterior, "step", None)
         x = x_init.clone()
         B = x.shape[0]
         states, probs_all = [x.clone()], []
         p = first = None
         total = 0.0
-        for i in range(len(grid) - 1):
-            t, t_next = grid[i], grid[i + 1]
-            p = posterior(x, t.expand(B)).float().softmax(-1)
-            first = p if first is None else first
-            total = total + p
+        n = len(grid) - 1
+        for i in range(n):
+            logits = step(x, i) if step is not None else posterior(x, grid[i].expand(B))
+            p = logits.float().softmax(-1)
+            if first is None and "first" in keep:
+                first = p
+            if "mean" in keep:
+                total = total + p
             if return_trace:
                 probs_all.append(p)
-            if i == len(grid) - 2:
+            if i == n - 1:
                 x = p.argmax(-1) if final == "argmax" else _categorical(p, generator)
             else:
-                k, k_next = self.schedule.kappa(t), self.schedule.kappa(t_next)
-                if self.method == "euler":
-                    lam = (t_next - t) * self.schedule.d_kappa(t) / (1 - k)
-                else:
-                    lam = (k_next - k) / (1 - k)
-                lam = lam.clamp(0.0, 1.0)
-                jump = torch.rand(x.shape, generator=generator, device=x.device) < lam
+                jump = torch.rand(x.shape, generator=generator, device=x.device) < lams[i]
                 x = torch.where(jump, _categorical(p, generator), x)
-            states.append(x.clone())
+            if return_trace:
+                states.append(x.clone())
         assert p is not None
         trace = DiscreteTrace(grid[:-1], torch.stack(states), torch.stack(probs_all)) if return_trace else None
-        return DiscreteSample(x=x, probs=p, trace=trace, first_probs=first, mean_probs=total / (len(grid) - 1))
+        mean = total / n if "mean" in keep else None
+        return DiscreteSample(x=x, probs=p, trace=trace, first_probs=first, mean_probs=mean)
 
 
 def _categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
@@ -210,3 +227,37 @@ class DFMHead(nn.Module):
         e = self.embed(x_t + self.offsets).flatten(1)
         h = torch.cat([feat, e, self.time(t)], dim=-1)
         return self.net(h).view(-1, self.num_dims, self.num_bins)
+
+
+class ConditionedDFM:
+    """Inference-only `DFMHead` on fixed features and a fixed time grid: what every sampler step
+    reuses is computed once.
+
+    The head's first layer W [feat, e(x_t), tau(t)] + b splits into W_f feat + b (once per
+    cloud), W_tau tau(t_i) (once per grid step) and W_e e(x_t) = sum_d T_d[x_t^d], where the
+    table T_d = E_d W_{e,d}^T (d K x hidden, once per call) holds every bin embedding already
+    projected. The same sums in another order: equal to `DFMHead.forward` up to float32 rounding
+    (tests/perception/test_speed.py).
+    """
+
+    def __init__(self, head: DFMHead, feat: Tensor, times: Tensor):
+        first = head.net[0]
+        F_dim = feat.shape[-1]
+        E = head.embed.embedding_dim
+        d, K = head.num_dims, head.num_bins
+        W = first.weight
+        W_f, W_e, W_t = W[:, :F_dim], W[:, F_dim:F_dim + d * E], W[:, F_dim + d * E:]
+        self.head = head
+        self.base = torch.addmm(first.bias, feat, W_f.t())  # (B, hidden)
+        # Row d * K + k: bin k of dimension d through its slice of the first layer.
+        emb = head.embed.weight.view(d, K, E)
+        self.table = torch.bmm(emb, W_e.view(W.shape[0], d, E).permute(1, 2, 0)).reshape(d * K, W.shape[0])
+        self.time_proj = head.time(times) @ W_t.t()  # (S, hidden)
+        self.rest = head.net[1:]
+
+    def step(self, x_t: Tensor, i: int) -> Tensor:
+        """x_t (B, d) long at grid step i -> logits (B, d, K)."""
+        h = self.table[x_t + self.head.offsets].sum(1)
+        h += self.base
+        h += self.time_proj[i]
+        return self.rest(h).view(-1, self.head.num_dims, self.head.num_bins)

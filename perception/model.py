@@ -14,10 +14,10 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.bins import PoseBins
-from perception.cfm import (EulerODESolver, OTPath, ResidualScale, VelocityHead, cfm_loss, noise_probs,
+from perception.cfm import (ConditionedVelocity, EulerODESolver, OTPath, ResidualScale, VelocityHead, cfm_loss, noise_probs,
                             pose_to_residual, residual_to_pose, sample_mixture, top_n)
 from perception.config import Flow6DConfig
-from perception.dfm import (DFMHead, DiscreteEulerSampler, DiscreteTrace, MixturePath, PolynomialSchedule,
+from perception.dfm import (ConditionedDFM, DFMHead, DiscreteEulerSampler, DiscreteTrace, MixturePath, PolynomialSchedule,
                             expected_index_mse, generalized_kl, posterior_cross_entropy)
 from perception.encoder import PointNet2Encoder, mlp
 from perception.geometry import canonical_symmetric_rotation, euler_to_matrix, matrix_to_euler
@@ -282,7 +282,9 @@ class Flow6D(nn.Module):
         timings["encoder"] = timer.lap()
 
         x_init = torch.randint(0, c.num_bins, (B, 6), device=dev, generator=generator)
-        s = self.sampler.sample(lambda x, t: self.dfm(feat, x, t), x_init, generator, return_trace=return_trace)
+        # Inference: what every sampler step reuses (the features' and times' first-layer terms) once.
+        posterior = ConditionedDFM(self.dfm, feat, self.sampler.time_grid(dev))
+        s = self.sampler.sample(posterior, x_init, generator, return_trace=return_trace, keep=(c.dfm.topn_from,))
         top_idx, top_p = top_n(self._stage1_probs(s), n)
         anchor = top_idx[..., 0]
         R_a, T_a = self.anchor_pose(anchor)
@@ -294,7 +296,8 @@ class Flow6D(nn.Module):
             R, T = R_a, T_a
         else:
             z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, generator).float()
-            z, traj = self.ode.integrate(lambda z, t: self._velocity(g, z, t), z0, return_trace)
+            velocity_field = ConditionedVelocity(self.velocity, g, self.ode.grid(dev, z0.dtype), self.ot_path, c.cfm.predict)
+            z, traj = self.ode.integrate(velocity_field, z0, return_trace)
             R, T = residual_to_pose(R_a, T_a, z, self.scale)
         size = self._size(g)
         timings["cfm"] = timer.lap()
