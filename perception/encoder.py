@@ -7,6 +7,8 @@ canonicalized cloud (stage 2), since a rigid motion preserves both FPS order and
 """
 from __future__ import annotations
 
+import threading
+
 import torch
 from torch import Tensor, nn
 
@@ -39,9 +41,37 @@ class PointMLP(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         shape = x.shape[:-1]
         x = x.reshape(-1, x.shape[-1])
+        if not self.training and not torch.is_grad_enabled():
+            # Inference: each BatchNorm folded into its Linear (one pass over the activations
+            # instead of two; BatchNorm1d on (rows, C) was a fifth of the encoder's time at
+            # batch 96). Equal to the layer-by-layer path up to float32 rounding.
+            for weight, bias in self.folded():
+                x = torch.relu_(torch.nn.functional.linear(x, weight, bias))
+            return x.reshape(shape + (self.out_dim,))
         for layer in self.layers:
             x = layer(x)
         return x.reshape(shape + (self.out_dim,))
+
+    def folded(self) -> list[tuple[Tensor, Tensor | None]]:
+        """(weight, bias) per layer with eval-mode BatchNorm folded in (running statistics)."""
+        out: list[tuple[Tensor, Tensor | None]] = []
+        layers = list(self.layers)
+        i = 0
+        while i < len(layers):
+            lin = layers[i]
+            assert isinstance(lin, nn.Linear)
+            if i + 1 < len(layers) and isinstance(layers[i + 1], nn.BatchNorm1d):
+                bn = layers[i + 1]
+                scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+                bias = bn.bias - bn.running_mean * scale
+                if lin.bias is not None:
+                    bias = bias + lin.bias * scale
+                out.append((lin.weight * scale.unsqueeze(1), bias))
+                i += 3
+            else:
+                out.append((lin.weight, lin.bias))
+                i += 2
+        return out
 
 
 def max_pool(x: Tensor, dim: int) -> Tensor:
@@ -77,6 +107,8 @@ class PointNet2Encoder(nn.Module):
         Returns:
             (B, out_dim) global features.
         """
+        if not self.training and not torch.is_grad_enabled():
+            return self._infer(points, idx1, nbr1, idx2, nbr2)
         p = points * self.cfg.point_scale
         c1 = gather(p, idx1)  # (B, S1, 3)
         local1 = gather(p, nbr1) - c1.unsqueeze(2)  # (B, S1, k1, 3)
@@ -85,6 +117,95 @@ class PointNet2Encoder(nn.Module):
         local2 = gather(c1, nbr2) - c2.unsqueeze(2)  # (B, S2, k2, 3)
         f2 = max_pool(self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)), 2)  # (B, S2, C2)
         return max_pool(self.glob(torch.cat([c2, f2], dim=-1)), 1)  # (B, Cg)
+
+    def _infer(self, points: Tensor, idx1: Tensor, nbr1: Tensor, idx2: Tensor, nbr2: Tensor) -> Tensor:
+        """`forward` without gradients, the same operations writing into reused buffers.
+
+        At batch 96 the set-abstraction activations are tens of MB per layer; allocated fresh
+        every call, the kernel faults their pages in again each time, which cost about as much
+        as the matrix products (docs/speed.md). The buffers live per thread and are kept at the
+        size of the largest batch (`release_workspace` frees them); the returned features are freshly allocated.
+        """
+        ws = _workspace()
+        B, N = points.shape[:2]
+        S1, k1 = nbr1.shape[1:]
+        S2, k2 = nbr2.shape[1:]
+        p = (points * self.cfg.point_scale).reshape(B * N, 3)
+        c1 = _gather_into(ws, "c1", p, idx1, N)  # (B S1, 3)
+        local1 = _gather_into(ws, "local1", p, nbr1, N).view(B, S1, k1, 3)
+        local1 -= c1.view(B, S1, 1, 3)
+        f1 = _mlp_into(ws, "sa1", self.sa1, local1.view(B * S1 * k1, 3))
+        f1 = torch.amax(f1.view(B, S1, k1, -1), dim=2, out=ws.get("f1", (B, S1, f1.shape[-1]), f1)).view(B * S1, -1)
+        c2 = _gather_into(ws, "c2", c1, idx2, S1)  # (B S2, 3)
+        x2 = ws.get("x2", (B, S2, k2, 3 + f1.shape[-1]), f1)
+        # Both gathers read the same neighbour rows: one flat index serves them.
+        flat2 = _flat_index(nbr2, S1)
+        l2 = torch.index_select(c1, 0, flat2, out=ws.get("l2", (B * S2 * k2, 3), c1)).view(B, S2, k2, 3)
+        torch.sub(l2, c2.view(B, S2, 1, 3), out=x2[..., :3])
+        x2[..., 3:] = torch.index_select(f1, 0, flat2, out=ws.get("g2", (B * S2 * k2, f1.shape[-1]), f1)).view(B, S2, k2, -1)
+        f2 = _mlp_into(ws, "sa2", self.sa2, x2.view(B * S2 * k2, -1))
+        f2 = torch.amax(f2.view(B, S2, k2, -1), dim=2, out=ws.get("f2", (B, S2, f2.shape[-1]), f2))
+        x3 = torch.cat([c2.view(B, S2, 3), f2], dim=-1, out=ws.get("x3", (B, S2, 3 + f2.shape[-1]), f2))
+        g = _mlp_into(ws, "glob", self.glob, x3.view(B * S2, -1))
+        return g.view(B, S2, -1).amax(dim=1)
+
+
+class _Workspace:
+    """Named flat buffers that grow to the largest size asked for; `get` returns a view of the
+    front of one. One per thread, shared by every encoder (calls in a thread run one at a time)."""
+
+    def __init__(self) -> None:
+        self.buffers: dict[tuple[str, torch.dtype, torch.device], Tensor] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], like: Tensor) -> Tensor:
+        key = (name, like.dtype, like.device)
+        n = 1
+        for d in shape:
+            n *= int(d)
+        buf = self.buffers.get(key)
+        if buf is None or buf.numel() < n:
+            buf = self.buffers[key] = torch.empty(n, dtype=like.dtype, device=like.device)
+        return buf[:n].view(shape)
+
+
+_WORKSPACES = threading.local()
+
+
+def _workspace() -> _Workspace:
+    ws = getattr(_WORKSPACES, "ws", None)
+    if ws is None:
+        ws = _WORKSPACES.ws = _Workspace()
+    return ws
+
+
+def release_workspace() -> None:
+    """Free this thread's inference buffers (they are kept at the largest batch seen)."""
+    _WORKSPACES.ws = None
+
+
+def _flat_index(idx: Tensor, n: int) -> Tensor:
+    """(B, ...) indices into n rows per batch item -> flat indices into (B n) rows."""
+    B = idx.shape[0]
+    offset = (torch.arange(B, device=idx.device) * n).view((B,) + (1,) * (idx.dim() - 1))
+    return (idx + offset).reshape(-1)
+
+
+def _gather_into(ws: _Workspace, name: str, x: Tensor, idx: Tensor, n: int) -> Tensor:
+    """Rows of x (B n, C) at idx (B, ...) into the buffer `name`: (B prod(...), C)."""
+    flat = _flat_index(idx, n)
+    return torch.index_select(x, 0, flat, out=ws.get(name, (flat.numel(), x.shape[-1]), x))
+
+
+def _mlp_into(ws: _Workspace, name: str, mlp_: "PointMLP", x: Tensor) -> Tensor:
+    """`PointMLP` inference (BatchNorm folded) on (rows, C), each layer written into its buffer."""
+    for i, (weight, bias) in enumerate(mlp_.folded()):
+        out = ws.get(f"{name}.{i}", (x.shape[0], weight.shape[0]), x)
+        if bias is None:
+            torch.mm(x, weight.t(), out=out)
+        else:
+            torch.addmm(bias, x, weight.t(), out=out)
+        x = out.relu_()
+    return x
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequential:

@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from perception.encoder import PointNet2Encoder
+from perception.encoder import PointNet2Encoder, max_pool
 from perception.processor import prepare_dataset, to_torch
 from tests.perception.conftest import tiny_encoder
 
@@ -35,6 +35,10 @@ def test_inference_pooling_equals_training_pooling(samples):
     assert with_grad.requires_grad
     with torch.no_grad():
         without = enc(*args)
-    assert torch.equal(with_grad.detach(), without)
+    # Without gradients each BatchNorm is folded into its Linear: the same features up to rounding.
+    torch.testing.assert_close(with_grad.detach(), without, rtol=1e-5, atol=1e-6)
+    x = torch.randn(3, 5, 7, 4, requires_grad=True)
+    with torch.no_grad():
+        assert torch.equal(max_pool(x, 2), x.max(dim=2).values)
     g = torch.autograd.grad(with_grad.sum(), next(enc.parameters()))[0]
     assert torch.isfinite(g).all() and g.abs().sum() > 0
