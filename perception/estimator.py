@@ -180,15 +180,16 @@ class Flow6DEstimator:
         seed = self.seed if seed is None else seed
         rng = np.random.default_rng(seed)
         # Row b * H + h is hypothesis h of cloud b.
-        rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng)
+        rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng, checked=True)
                 for i, c in enumerate(clouds) for _ in range(H)]
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         batch = to_torch(batch_np, self.device)
         t_pre = (time.perf_counter() - t0) * 1e3
 
         gen = torch.Generator(device=self.device).manual_seed(seed)
-        pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
-                                  return_trace=return_trace)  # type: ignore[operator]
+        with torch.inference_mode():
+            pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
+                                      return_trace=return_trace)  # type: ignore[operator]
         t_pool = time.perf_counter()
         R_wc = batch_np["R_work_cam"]  # (B H, 3, 3)
         c = batch_np["centroid"]  # (B H, 3)

@@ -152,8 +152,9 @@ def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float
 
 
 def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
-                  rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """One camera-frame cloud -> network input.
+                  rng: np.random.Generator, checked: bool = False) -> dict[str, np.ndarray]:
+    """One camera-frame cloud -> network input (`checked`: the caller has already run
+    `check_points` on it, which the estimator does once per cloud, not once per hypothesis).
 
     Returns a dict of numpy arrays:
         points (n, 3) float32: centred at the cloud centroid, in the working frame, metres.
@@ -161,7 +162,7 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
         R_work_cam (3, 3) float64.
         idx1, nbr1, idx2, nbr2: grouping (see `Grouping`).
     """
-    p = check_points(points_cam).astype(np.float64)
+    p = (points_cam if checked else check_points(points_cam)).astype(np.float64)
     if cfg.support_margin > 0 and T_world_cam is not None:
         p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
     p = resample(p, cfg.num_points, rng)
