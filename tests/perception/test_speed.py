@@ -43,3 +43,47 @@ def test_estimates_equal_golden(name):
                 np.testing.assert_array_equal(v, golden[key], err_msg=key)
             else:
                 np.testing.assert_allclose(v, golden[key], atol=TOL, rtol=0, err_msg=key)
+
+
+# -- a scene in one call ---------------------------------------------------------------------------
+
+def _scene_fields(pose):
+    return {f: getattr(pose, f) for f in ("R", "t", "extents", "joint_axis", "joint_origin", "joint_state",
+                                           "top_bins", "top_probs", "anchor_bins", "centroid", "R_work_cam")}
+
+
+def _assert_same(a, b):
+    for f, v in _scene_fields(a).items():
+        w = getattr(b, f)
+        assert (v is None) == (w is None), f
+        if v is not None:
+            np.testing.assert_array_equal(v, w, err_msg=f)
+
+
+def test_scene_in_one_call_keeps_order_and_equals_per_category_calls():
+    from perception.scene import SceneEstimator
+    from perception.synthetic import make_laptop_samples, make_samples
+
+    scene = SceneEstimator.from_checkpoints(ROOT / "assets" / "checkpoints", ["mug", "laptop"])
+    mugs = make_samples(3, seed=4, category="mug", num_points=600)
+    laptops = make_laptop_samples(2, seed=4, num_points=800)
+    T = mugs[0]["T_world_cam"]  # one view
+    cats = ["mug", "laptop", "mug", "mug", "laptop"]
+    clouds = [mugs[0]["points"], laptops[0]["points"], mugs[1]["points"], mugs[2]["points"], laptops[1]["points"]]
+    poses = scene.estimate(cats, clouds, T_world_cam=T, seed=3)
+    assert [p.batch_size for p in poses] == [1] * 5
+    assert [p.R.shape[1] for p in poses] == [1, 2, 1, 1, 2]  # a laptop has two parts: order kept
+    mug = scene.estimators["mug"].estimate([c for c, k in zip(clouds, cats) if k == "mug"], T_world_cam=T, seed=3)
+    lap = scene.estimators["laptop"].estimate([c for c, k in zip(clouds, cats) if k == "laptop"], T_world_cam=T, seed=3)
+    from perception.scene import row
+
+    for i, j in ((0, 0), (2, 1), (3, 2)):
+        _assert_same(poses[i], row(mug, j))
+    for i, j in ((1, 0), (4, 1)):
+        _assert_same(poses[i], row(lap, j))
+    # One object of each category: exactly the per-object calls.
+    single = scene.estimate(["laptop", "mug"], [clouds[1], clouds[2]], T_world_cam=np.stack([T, T]), seed=3)
+    _assert_same(single[0], scene.estimators["laptop"].estimate(clouds[1], T_world_cam=T, seed=3))
+    _assert_same(single[1], scene.estimators["mug"].estimate(clouds[2], T_world_cam=T, seed=3))
+    with pytest.raises(ValueError, match="no estimator"):
+        scene.estimate(["can"], [clouds[0]], T_world_cam=T)
