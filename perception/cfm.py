@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from perception.bins import PoseBins
+from perception.dfm import weight_cached
 from perception.encoder import TimeEmbedding, mlp
 from perception.geometry import euler_to_matrix, matrix_to_euler
 
@@ -111,7 +112,7 @@ class ConditionedVelocity:
         D = W.shape[1] - F_dim - head.time.dim
         self.base = torch.addmm(first.bias, feat, W[:, :F_dim].t())
         self.W_z = W[:, F_dim:F_dim + D].t()
-        self.time_proj = head.time(times) @ W[:, F_dim + D:].t()
+        self.time_proj = weight_cached(head, (first.weight,), times, lambda: head.time(times) @ W[:, F_dim + D:].t())
         self.rest = head.net[1:]
         self.predict = predict
         self.a = 1 - path.sigma_min

@@ -249,10 +249,14 @@ class ConditionedDFM:
         W_f, W_e, W_t = W[:, :F_dim], W[:, F_dim:F_dim + d * E], W[:, F_dim + d * E:]
         self.head = head
         self.base = torch.addmm(first.bias, feat, W_f.t())  # (B, hidden)
-        # Row d * K + k: bin k of dimension d through its slice of the first layer.
-        emb = head.embed.weight.view(d, K, E)
-        self.table = torch.bmm(emb, W_e.view(W.shape[0], d, E).permute(1, 2, 0)).reshape(d * K, W.shape[0])
-        self.time_proj = head.time(times) @ W_t.t()  # (S, hidden)
+
+        def tables() -> tuple[Tensor, Tensor]:
+            # Row d * K + k: bin k of dimension d through its slice of the first layer.
+            emb = head.embed.weight.view(d, K, E)
+            table = torch.bmm(emb, W_e.view(W.shape[0], d, E).permute(1, 2, 0)).reshape(d * K, W.shape[0])
+            return table, head.time(times) @ W_t.t()  # (d K, hidden), (S, hidden)
+
+        self.table, self.time_proj = weight_cached(head, (head.embed.weight, first.weight), times, tables)
         self.rest = head.net[1:]
 
     def step(self, x_t: Tensor, i: int) -> Tensor:
@@ -261,3 +265,15 @@ class ConditionedDFM:
         h += self.base
         h += self.time_proj[i]
         return self.rest(h).view(-1, self.head.num_dims, self.head.num_bins)
+
+
+def weight_cached(module: nn.Module, weights: tuple[Tensor, ...], times: Tensor, compute):
+    """`compute()`, cached on `module` until one of `weights` changes (an optimizer step or a
+    loaded state dict bumps a tensor's version) or another time grid is asked for."""
+    key = tuple((w.data_ptr(), w._version) for w in weights) + (times.device, tuple(times.tolist()))
+    cached = module.__dict__.get("_step_cache")
+    if cached is None or cached[0] != key:
+        with torch.no_grad():
+            cached = (key, compute())
+        module.__dict__["_step_cache"] = cached
+    return cached[1]

@@ -19,6 +19,7 @@ from torch import nn
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig
+from perception.frames import work_rotation
 from perception.hypotheses import pool_hypotheses
 from perception.processor import check_extent, check_points, prepare_cloud, symmetry_order, to_torch
 from sim.categories import get_category
@@ -180,7 +181,9 @@ class Flow6DEstimator:
         seed = self.seed if seed is None else seed
         rng = np.random.default_rng(seed)
         # Row b * H + h is hypothesis h of cloud b.
-        rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng, checked=True)
+        R_wc_all = work_rotation(self.frame, Tw)  # (B, 3, 3), or (3, 3) for the camera frame without extrinsics
+        rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng, checked=True,
+                              R_work_cam=R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i])
                 for i, c in enumerate(clouds) for _ in range(H)]
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         batch = to_torch(batch_np, self.device)

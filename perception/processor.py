@@ -152,9 +152,12 @@ def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float
 
 
 def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
-                  rng: np.random.Generator, checked: bool = False) -> dict[str, np.ndarray]:
-    """One camera-frame cloud -> network input (`checked`: the caller has already run
-    `check_points` on it, which the estimator does once per cloud, not once per hypothesis).
+                  rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One camera-frame cloud -> network input.
+
+    `checked`: the caller has already run `check_points` on it; `R_work_cam`: the caller has
+    computed `frames.work_rotation(frame, T_world_cam)` (the estimator does both once per cloud
+    for all its hypotheses).
 
     Returns a dict of numpy arrays:
         points (n, 3) float32: centred at the cloud centroid, in the working frame, metres.
@@ -167,7 +170,8 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
         p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
     p = resample(p, cfg.num_points, rng)
     centroid = p.mean(0)
-    R_wc = work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))
+    R_wc = R_work_cam if R_work_cam is not None else \
+        work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))
     pw = ((p - centroid) @ R_wc.T).astype(np.float32)
     g = compute_grouping(pw, cfg)
     return {"points": pw, "centroid": centroid, "R_work_cam": R_wc, "idx1": g.idx1, "nbr1": g.nbr1,
