@@ -87,3 +87,59 @@ def test_scene_in_one_call_keeps_order_and_equals_per_category_calls():
     _assert_same(single[1], scene.estimators["mug"].estimate(clouds[2], T_world_cam=T, seed=3))
     with pytest.raises(ValueError, match="no estimator"):
         scene.estimate(["can"], [clouds[0]], T_world_cam=T)
+
+
+# -- the rewritten pieces against their originals ---------------------------------------------------
+
+def test_conditioned_heads_equal_the_heads():
+    from perception.cfm import ConditionedVelocity, EulerODESolver, OTPath, VelocityHead
+    from perception.dfm import ConditionedDFM, DFMHead, DiscreteEulerSampler, PolynomialSchedule
+
+    torch.manual_seed(0)
+    head = DFMHead(64, 12, 32, 3, 4, 8).eval()
+    feat = torch.randn(5, 64)
+    sampler = DiscreteEulerSampler(PolynomialSchedule(2.0), 0.1)
+    grid = sampler.time_grid()
+    cond = ConditionedDFM(head, feat, grid)
+    with torch.no_grad():
+        for i in (0, 3, 9):
+            x = torch.randint(0, 12, (5, 6))
+            torch.testing.assert_close(cond.step(x, i), head(feat, x, grid[i].expand(5)), rtol=1e-5, atol=1e-5)
+        # The sampler takes the same path with either (same draws, same bins).
+        x0 = torch.randint(0, 12, (5, 6))
+        a = sampler.sample(lambda x, t: head(feat, x, t), x0, torch.Generator().manual_seed(1))
+        b = sampler.sample(cond, x0, torch.Generator().manual_seed(1))
+        assert torch.equal(a.x, b.x)
+        torch.testing.assert_close(a.probs, b.probs, rtol=1e-5, atol=1e-6)
+
+    vel = VelocityHead(64, 32, 3, 8).eval()
+    path, ode = OTPath(1e-4), EulerODESolver(0.1)
+    times = ode.grid()
+    for predict in ("endpoint", "velocity", "endpoint-offset"):
+        field = ConditionedVelocity(vel, feat, times, path, predict)
+
+        def reference(z, t):
+            out = vel(feat, z, t)
+            if predict == "velocity":
+                return out
+            return path.velocity_from_endpoint(out + z if predict == "endpoint-offset" else out, z, t)
+
+        with torch.no_grad():
+            z0 = torch.randn(5, 6)
+            za, _ = ode.integrate(reference, z0)
+            zb, _ = ode.integrate(field, z0)
+        torch.testing.assert_close(za, zb, rtol=1e-5, atol=1e-5)
+
+
+def test_step_cache_follows_the_weights():
+    from perception.dfm import ConditionedDFM, DFMHead
+
+    head = DFMHead(16, 6, 16, 2, 4, 8).eval()
+    feat, grid, x = torch.randn(2, 16), torch.linspace(0, 1, 11), torch.randint(0, 6, (2, 6))
+    before = ConditionedDFM(head, feat, grid).step(x, 2)
+    with torch.no_grad():
+        head.embed.weight.add_(1.0)  # what an optimizer step does
+    after = ConditionedDFM(head, feat, grid).step(x, 2)
+    with torch.no_grad():
+        torch.testing.assert_close(after, head(feat, x, grid[2].expand(2)), rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(before, after)
