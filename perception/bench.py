@@ -235,8 +235,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.latency or args.throughput:
-        with torch.inference_mode():
-            speed_bench(args)
+        speed_bench(args)
     else:
         train_bench(args)
 

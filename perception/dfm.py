@@ -270,7 +270,9 @@ class ConditionedDFM:
 def weight_cached(module: nn.Module, weights: tuple[Tensor, ...], times: Tensor, compute):
     """`compute()`, cached on `module` until one of `weights` changes (an optimizer step or a
     loaded state dict bumps a tensor's version) or another time grid is asked for."""
-    key = tuple((w.data_ptr(), w._version) for w in weights) + (times.device, tuple(times.tolist()))
+    # Inference tensors (a model built under inference_mode) keep no version counter; nothing
+    # trains them, so their address alone identifies them.
+    key = tuple((w.data_ptr(), -1 if w.is_inference() else w._version) for w in weights) + (times.device, tuple(times.tolist()))
     cached = module.__dict__.get("_step_cache")
     if cached is None or cached[0] != key:
         with torch.no_grad():

@@ -143,3 +143,12 @@ def test_step_cache_follows_the_weights():
     with torch.no_grad():
         torch.testing.assert_close(after, head(feat, x, grid[2].expand(2)), rtol=1e-5, atol=1e-5)
     assert not torch.allclose(before, after)
+
+
+def test_model_built_under_inference_mode_estimates():
+    with torch.inference_mode():
+        est = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / "mug.pt")
+    g = _golden_module()
+    clouds, Tw = g.golden_clouds("mug")
+    pose = est.estimate(clouds[1], T_world_cam=Tw[1], seed=5, hypotheses=1)
+    np.testing.assert_allclose(pose.R, np.load(GOLDEN)["mug/single_h1/R"], atol=TOL, rtol=0)
