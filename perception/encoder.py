@@ -43,7 +43,7 @@ class PointMLP(nn.Module):
         x = x.reshape(-1, x.shape[-1])
         if not self.training and not torch.is_grad_enabled():
             # Inference: each BatchNorm folded into its Linear (one pass over the activations
-            # instead of two; BatchNorm1d on (rows, C) was a fifth of the encoder's time at
+            # instead of two; BatchNorm1d on (rows, C) was 18 % of the encoder's CPU time at
             # batch 96). Equal to the layer-by-layer path up to float32 rounding.
             for weight, bias in self.folded():
                 x = torch.relu_(torch.nn.functional.linear(x, weight, bias))
