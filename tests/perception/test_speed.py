@@ -1,0 +1,154 @@
+"""The fast inference path computes what the reference did: shipped-checkpoint estimates on fixed
+clouds and seeds equal the golden file written before the speed work (1e-5), for a rigid, a
+regression and an articulated checkpoint; and the pieces that were rewritten equal their originals."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from perception.estimator import Flow6DEstimator
+
+ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = ROOT / "tests" / "perception" / "data" / "golden_estimates.npz"
+TOL = 1e-5
+
+
+def _golden_module():
+    spec = importlib.util.spec_from_file_location("golden_estimates", ROOT / "scripts" / "golden_estimates.py")
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", ["mug", "mug-regression", "laptop"])
+def test_estimates_equal_golden(name):
+    g = _golden_module()
+    golden = np.load(GOLDEN)
+    est = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / f"{name}.pt")
+    clouds, Tw = g.golden_clouds(name)
+    for run, kwargs in g.golden_runs(est, clouds, Tw).items():
+        pose = est.estimate(**kwargs)
+        for f in g.FIELDS:
+            key = f"{name}/{run}/{f}"
+            v = getattr(pose, f)
+            assert (v is None) == (key not in golden.files), key
+            if v is None:
+                continue
+            if np.asarray(v).dtype.kind in "iu":
+                np.testing.assert_array_equal(v, golden[key], err_msg=key)
+            else:
+                np.testing.assert_allclose(v, golden[key], atol=TOL, rtol=0, err_msg=key)
+
+
+# -- a scene in one call ---------------------------------------------------------------------------
+
+def _scene_fields(pose):
+    return {f: getattr(pose, f) for f in ("R", "t", "extents", "joint_axis", "joint_origin", "joint_state",
+                                           "top_bins", "top_probs", "anchor_bins", "centroid", "R_work_cam")}
+
+
+def _assert_same(a, b):
+    for f, v in _scene_fields(a).items():
+        w = getattr(b, f)
+        assert (v is None) == (w is None), f
+        if v is not None:
+            np.testing.assert_array_equal(v, w, err_msg=f)
+
+
+def test_scene_in_one_call_keeps_order_and_equals_per_category_calls():
+    from perception.scene import SceneEstimator
+    from perception.synthetic import make_laptop_samples, make_samples
+
+    scene = SceneEstimator.from_checkpoints(ROOT / "assets" / "checkpoints", ["mug", "laptop"])
+    mugs = make_samples(3, seed=4, category="mug", num_points=600)
+    laptops = make_laptop_samples(2, seed=4, num_points=800)
+    T = mugs[0]["T_world_cam"]  # one view
+    cats = ["mug", "laptop", "mug", "mug", "laptop"]
+    clouds = [mugs[0]["points"], laptops[0]["points"], mugs[1]["points"], mugs[2]["points"], laptops[1]["points"]]
+    poses = scene.estimate(cats, clouds, T_world_cam=T, seed=3)
+    assert [p.batch_size for p in poses] == [1] * 5
+    assert [p.R.shape[1] for p in poses] == [1, 2, 1, 1, 2]  # a laptop has two parts: order kept
+    mug = scene.estimators["mug"].estimate([c for c, k in zip(clouds, cats) if k == "mug"], T_world_cam=T, seed=3)
+    lap = scene.estimators["laptop"].estimate([c for c, k in zip(clouds, cats) if k == "laptop"], T_world_cam=T, seed=3)
+    from perception.scene import row
+
+    for i, j in ((0, 0), (2, 1), (3, 2)):
+        _assert_same(poses[i], row(mug, j))
+    for i, j in ((1, 0), (4, 1)):
+        _assert_same(poses[i], row(lap, j))
+    # One object of each category: exactly the per-object calls.
+    single = scene.estimate(["laptop", "mug"], [clouds[1], clouds[2]], T_world_cam=np.stack([T, T]), seed=3)
+    _assert_same(single[0], scene.estimators["laptop"].estimate(clouds[1], T_world_cam=T, seed=3))
+    _assert_same(single[1], scene.estimators["mug"].estimate(clouds[2], T_world_cam=T, seed=3))
+    with pytest.raises(ValueError, match="no estimator"):
+        scene.estimate(["can"], [clouds[0]], T_world_cam=T)
+
+
+# -- the rewritten pieces against their originals ---------------------------------------------------
+
+def test_conditioned_heads_equal_the_heads():
+    from perception.cfm import ConditionedVelocity, EulerODESolver, OTPath, VelocityHead
+    from perception.dfm import ConditionedDFM, DFMHead, DiscreteEulerSampler, PolynomialSchedule
+
+    torch.manual_seed(0)
+    head = DFMHead(64, 12, 32, 3, 4, 8).eval()
+    feat = torch.randn(5, 64)
+    sampler = DiscreteEulerSampler(PolynomialSchedule(2.0), 0.1)
+    grid = sampler.time_grid()
+    cond = ConditionedDFM(head, feat, grid)
+    with torch.no_grad():
+        for i in (0, 3, 9):
+            x = torch.randint(0, 12, (5, 6))
+            torch.testing.assert_close(cond.step(x, i), head(feat, x, grid[i].expand(5)), rtol=1e-5, atol=1e-5)
+        # The sampler takes the same path with either (same draws, same bins).
+        x0 = torch.randint(0, 12, (5, 6))
+        a = sampler.sample(lambda x, t: head(feat, x, t), x0, torch.Generator().manual_seed(1))
+        b = sampler.sample(cond, x0, torch.Generator().manual_seed(1))
+        assert torch.equal(a.x, b.x)
+        torch.testing.assert_close(a.probs, b.probs, rtol=1e-5, atol=1e-6)
+
+    vel = VelocityHead(64, 32, 3, 8).eval()
+    path, ode = OTPath(1e-4), EulerODESolver(0.1)
+    times = ode.grid()
+    for predict in ("endpoint", "velocity", "endpoint-offset"):
+        field = ConditionedVelocity(vel, feat, times, path, predict)
+
+        def reference(z, t):
+            out = vel(feat, z, t)
+            if predict == "velocity":
+                return out
+            return path.velocity_from_endpoint(out + z if predict == "endpoint-offset" else out, z, t)
+
+        with torch.no_grad():
+            z0 = torch.randn(5, 6)
+            za, _ = ode.integrate(reference, z0)
+            zb, _ = ode.integrate(field, z0)
+        torch.testing.assert_close(za, zb, rtol=1e-5, atol=1e-5)
+
+
+def test_step_cache_follows_the_weights():
+    from perception.dfm import ConditionedDFM, DFMHead
+
+    head = DFMHead(16, 6, 16, 2, 4, 8).eval()
+    feat, grid, x = torch.randn(2, 16), torch.linspace(0, 1, 11), torch.randint(0, 6, (2, 6))
+    before = ConditionedDFM(head, feat, grid).step(x, 2)
+    with torch.no_grad():
+        head.embed.weight.add_(1.0)  # what an optimizer step does
+    after = ConditionedDFM(head, feat, grid).step(x, 2)
+    with torch.no_grad():
+        torch.testing.assert_close(after, head(feat, x, grid[2].expand(2)), rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(before, after)
+
+
+def test_model_built_under_inference_mode_estimates():
+    with torch.inference_mode():
+        est = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / "mug.pt")
+    g = _golden_module()
+    clouds, Tw = g.golden_clouds("mug")
+    pose = est.estimate(clouds[1], T_world_cam=Tw[1], seed=5, hypotheses=1)
+    np.testing.assert_allclose(pose.R, np.load(GOLDEN)["mug/single_h1/R"], atol=TOL, rtol=0)
