@@ -2,6 +2,8 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
+from flow6d_cli import SUBCOMMANDS
+
 import argparse
 import json
 from pathlib import Path
@@ -14,7 +16,7 @@ from grasping.estimators import ESTIMATORS
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "benchmark",
-        help="success rates of many seeded grasp episodes",
+        help=SUBCOMMANDS["benchmark"],
         description=(
             "Run N seeded headless episodes per category with one estimator and write success rates with "
             "Wilson 95% intervals and failure reasons. The same --seed gives the same results."

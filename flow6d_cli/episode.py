@@ -1,6 +1,8 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
+from flow6d_cli import SUBCOMMANDS
+
 import argparse
 import json
 from pathlib import Path
@@ -12,7 +14,7 @@ from sim.categories import CATEGORIES
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "episode",
-        help="run one closed-loop grasp episode",
+        help=SUBCOMMANDS["episode"],
         description=(
             "Run one headless episode: the Franka Panda picks the object (rigid, scissors, eyeglasses) or opens "
             "it (laptop lid, a drawer, dishwasher door), re-estimating its pose while it acts. Prints the outcome."

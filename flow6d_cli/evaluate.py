@@ -1,6 +1,8 @@
 """`flow6d evaluate`: score a checkpoint on a held-out dataset."""
 from __future__ import annotations
 
+from flow6d_cli import SUBCOMMANDS
+
 import argparse
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -17,7 +19,7 @@ RECORD_SAMPLES = 20
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "evaluate",
-        help="evaluate a checkpoint on a dataset: pose accuracy, size error, per-stage latency",
+        help=SUBCOMMANDS["evaluate"],
         description=(
             "Run a checkpoint over a dataset and report rotation / translation errors, the 5deg2cm ... "
             "10deg5cm accuracies, GT-in-top-N rates, size error and median batch-1 latency per stage. "

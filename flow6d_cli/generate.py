@@ -1,6 +1,8 @@
 """`flow6d generate`: render a labelled synthetic dataset of one category."""
 from __future__ import annotations
 
+from flow6d_cli import SUBCOMMANDS
+
 import argparse
 import dataclasses
 from pathlib import Path
@@ -28,7 +30,7 @@ def _frame(text: str) -> tuple[float, ...]:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "generate",
-        help="render a synthetic dataset of one category",
+        help=SUBCOMMANDS["generate"],
         description=(
             "Render random tabletop scenes of one category with a D435-like depth camera and write labelled "
             "point clouds as .npz shards with a manifest. Rerunning the same command resumes."

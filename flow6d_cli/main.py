@@ -2,19 +2,29 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
+from importlib import metadata
 
-from flow6d_cli import benchmark, episode, evaluate, generate, train
-
-SUBCOMMANDS = (generate, train, evaluate, episode, benchmark)
+from flow6d_cli import SUBCOMMANDS
 
 
 class CommandError(Exception):
     """A user-facing failure: printed as one line, exit status 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def version() -> str:
+    """The installed distribution's version ("unknown" when run from a source tree not installed)."""
+    try:
+        return metadata.version("flow6d-grasp")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `flow6d` parser; only `command`'s module is imported (None: every one, for tools that
+    want the whole tree), the other subcommands are listed by name and summary."""
     parser = argparse.ArgumentParser(
         prog="flow6d",
         description=(
@@ -22,14 +32,20 @@ def build_parser() -> argparse.ArgumentParser:
             "generate synthetic data, train and evaluate the estimator, run grasp episodes."
         ),
     )
+    parser.add_argument("--version", action="version", version=f"flow6d {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in SUBCOMMANDS:
-        module.register(sub)
+    for name, summary in SUBCOMMANDS.items():
+        if command is None or name == command:
+            importlib.import_module(f"flow6d_cli.{name}").register(sub)
+        else:
+            sub.add_parser(name, help=summary)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), "")
+    parser = build_parser(command if command in SUBCOMMANDS else "")
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

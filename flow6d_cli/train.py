@@ -1,6 +1,8 @@
 """`flow6d train`: train Flow6D (or the regression baseline) for one category."""
 from __future__ import annotations
 
+from flow6d_cli import SUBCOMMANDS
+
 import argparse
 from pathlib import Path
 
@@ -12,7 +14,7 @@ from sim.dataset import read_manifest
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
-        help="train a Flow6D or regression checkpoint on a generated dataset",
+        help=SUBCOMMANDS["train"],
         description=(
             "Train one category's estimator: lr 5e-4 with cosine decay over the time budget, batch 128, "
             "periodic atomic checkpoints; rerunning the same command resumes. Loss curves go to CKPT's "
