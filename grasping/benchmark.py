@@ -390,6 +390,28 @@ def append_line(f: IO[str], line: dict[str, Any], path: Path) -> None:
         raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
 
 
+def log_lines(new_lines: Iterable[dict[str, Any]], path: Path | None,
+              progress: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Append each of `new_lines` to the JSONL log at `path` as it comes (fsynced; no log when
+    None), report it to `progress`, and return them in the order they came."""
+    out: list[dict[str, Any]] = []
+    log: IO[str] | None = None
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        log = open(path, "a")
+    try:
+        for line in new_lines:
+            if log is not None:
+                append_line(log, line, path)
+            out.append(line)
+            if progress is not None:
+                progress(line)
+    finally:
+        if log is not None:
+            log.close()
+    return out
+
+
 def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: str = "oracle",
               factory: EstimatorFactory | None = None, workers: int = 1, disturb: bool = False,
               log_path: str | os.PathLike | None = None, config: EpisodeConfig | None = None,
@@ -434,22 +456,9 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
         for line in lines:
             progress(line)
     todo = [t for t in planned if (t.category, t.index) not in done]
-    log: IO[str] | None = None
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        log = open(path, "a")
-    try:
-        for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn,
-                               planner):
-            line = {"estimator": estimator, "run": identity, **line}
-            if log is not None:
-                append_line(log, line, path)
-            lines.append(line)
-            if progress is not None:
-                progress(line)
-    finally:
-        if log is not None:
-            log.close()
+    new = ({"estimator": estimator, "run": identity, **line}
+           for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn, planner))
+    lines += log_lines(new, path, progress)
     order = {c: k for k, c in enumerate(categories)}
     lines.sort(key=lambda r: (order[r["category"]], r["index"]))
     if path is not None:

@@ -35,11 +35,11 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from grasping.benchmark import append_line, read_log, wilson_interval
+from grasping.benchmark import log_lines, read_log, wilson_interval
 from grasping.episode import EpisodeConfig, run_attempt
 from grasping.estimators import Estimator, make_estimator
 from grasping.planner import PlannerFactory
@@ -395,24 +395,9 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
     if progress is not None:
         for line in lines:
             progress(line)
-    log: IO[str] | None = None
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        log = open(path, "a")
-    try:
-        for r in range(rounds):
-            if r in done:
-                continue
-            line = {"estimator": estimator, "run": identity,
-                    **run_round(r, seed, estimator_for, planner, config, attempt_fn)}
-            if log is not None:
-                append_line(log, line, path)
-            lines.append(line)
-            if progress is not None:
-                progress(line)
-    finally:
-        if log is not None:
-            log.close()
+    new = ({"estimator": estimator, "run": identity, **run_round(r, seed, estimator_for, planner, config, attempt_fn)}
+           for r in range(rounds) if r not in done)
+    lines += log_lines(new, path, progress)
     lines.sort(key=lambda line: line["round"])
     summary = summarize_rounds(lines, estimator)
     summary["config"] = {"rounds": rounds, "seed": seed, "objects": config.objects,
