@@ -77,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     tmp = args.json.with_name(f".{args.json.name}.tmp")
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     tmp.replace(args.json)  # a kill while writing leaves the old JSON (or none), never half of one
+    print(f"{'category':11s} successes, rate, [Wilson 95 % interval], failures by reason")
     for c, row in summary["per_category"].items():
         fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
         print(f"{c:11s} {row['successes']:3d}/{row['episodes']:<3d} {row['success_rate']:5.1f}%  "
@@ -135,6 +136,7 @@ def run_declutter(args: argparse.Namespace) -> int:
     def pct(rate: float | None) -> str:
         return "    -" if rate is None else f"{rate:5.1f}%"
 
+    print(f"{'category':8s} GSR and DR: count, rate (overall: [Wilson 95 % interval]), failures by reason")
     for c, row in summary["per_category"].items():
         fails = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
         print(f"{c:8s} GSR {row['successes']:3d}/{row['attempts']:<3d} {pct(row['gsr'])}  "

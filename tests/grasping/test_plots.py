@@ -43,4 +43,5 @@ def test_benchmark_cli_writes_plots(tmp_path, capsys):
     assert summary["per_category"]["box"]["episodes"] == 1
     assert (tmp_path / "plots" / "benchmark-oracle.png").read_bytes()[:8] == PNG_MAGIC
     assert (tmp_path / "plots" / "box-oracle.png").read_bytes()[:8] == PNG_MAGIC
-    assert "plot: " in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "plot: " in printed and "[Wilson 95 % interval]" in printed  # the table says what its bracket is
