@@ -36,28 +36,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+class PhasePrinter:
+    """Prints each phase of the episode as it ends: name, outcome, simulated seconds, detail."""
+
+    def on_plan(self, plan) -> None:
+        print(f"  plan: grasp {plan.candidate.label}, width {plan.candidate.width * 100:.1f} cm", flush=True)
+
+    def on_phase(self, name: str, result) -> None:
+        outcome = "ok" if result.ok else result.reason.value
+        detail = f"  {result.detail}" if result.detail else ""
+        print(f"  {name:12s} {outcome:12s} {result.duration:5.2f} s{detail}", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
-    from grasping.episode import EpisodeConfig, run_episode
+    from grasping.episode import EpisodeConfig, ObserverGroup, run_episode
 
     config = EpisodeConfig(hypotheses=args.hypotheses)  # refuses a bad count before any recording opens
 
-    observer = None
+    recorder = None
     if args.record is not None or args.spawn:
         from recording import episode_observer
 
         # Opened before the episode, so a bad path or a missing display fails in one line at once.
         name = f"{args.category} seed {args.seed} [{args.estimator}]" + (" disturbed" if args.disturb else "")
         try:
-            observer = episode_observer(save=args.record, spawn=args.spawn, name=name)
+            recorder = episode_observer(save=args.record, spawn=args.spawn, name=name)
         except OSError as exc:  # e.g. the folder is a file: one line, not a traceback
             raise ValueError(str(exc)) from None
+    # Phases as they run; --json prints one object only.
+    observer = recorder if args.json else ObserverGroup(PhasePrinter(), recorder)
     try:
         result = run_episode(args.category, args.seed, args.estimator, disturb=args.disturb, observer=observer,
                              config=config,
                              checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     finally:
-        if observer is not None:
-            observer.close()
+        if recorder is not None:
+            recorder.close()
     if result.reason.value == "bad_input" and not args.json:
         raise ValueError(result.detail)
     if args.json:

@@ -114,6 +114,29 @@ class EpisodeObserver:
     def on_outcome(self, result: EpisodeResult) -> None: ...
 
 
+class ObserverGroup:
+    """Several observers as one: each hook goes to every member that has it, in their order."""
+
+    def __init__(self, *observers: Any):
+        self.observers = [o for o in observers if o is not None]
+
+    @property
+    def wants_trace(self) -> bool:
+        """Whether any member asks for the estimator's sampler trace (the rerun recorder does)."""
+        return any(getattr(o, "wants_trace", False) for o in self.observers)
+
+    def __getattr__(self, hook: str):
+        fns = [getattr(o, hook) for o in self.__dict__.get("observers", ()) if hasattr(o, hook)]
+        if not hook.startswith("on_") or not fns:
+            raise AttributeError(hook)
+
+        def call(*args: Any) -> None:
+            for fn in fns:
+                fn(*args)
+
+        return call
+
+
 def medoid_index(T: np.ndarray, rad_m: float) -> int:
     """Index of the pose nearest all the others: (V, 4, 4) poses, distance = metres + `rad_m` x radians."""
     d = np.linalg.norm(T[:, None, :3, 3] - T[None, :, :3, 3], axis=-1)
@@ -604,4 +627,4 @@ class _Episode:
         self.ctl.wait(0.3)
 
 
-__all__ = ["EpisodeConfig", "EpisodeObserver", "run_episode", "run_attempt", "shared_ik"]
+__all__ = ["EpisodeConfig", "EpisodeObserver", "ObserverGroup", "run_episode", "run_attempt", "shared_ik"]

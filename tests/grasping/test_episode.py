@@ -191,3 +191,30 @@ def test_medoid_rejects_one_outlier_view():
             poses = np.stack([a, b, outlier])[order]
             assert order[medoid_index(poses, 0.05)] != 2
     assert medoid_index(a[None], 0.05) == 0
+
+
+def test_an_observer_group_passes_every_hook_to_each_member_that_has_it():
+    from grasping.episode import ObserverGroup, _call
+
+    seen = []
+
+    class Phases:
+        def on_phase(self, name, result):
+            seen.append(("phases", name))
+
+    class Recorder:
+        wants_trace = True
+
+        def on_phase(self, name, result):
+            seen.append(("recorder", name))
+
+        def on_outcome(self, result):
+            seen.append(("recorder", "outcome"))
+
+    group = ObserverGroup(Phases(), None, Recorder())
+    _call(group, "on_phase", "lift", None)
+    _call(group, "on_outcome", None)
+    _call(group, "on_step", None)  # no member has it: nothing happens
+    assert seen == [("phases", "lift"), ("recorder", "lift"), ("recorder", "outcome")]
+    assert group.wants_trace and not ObserverGroup(Phases()).wants_trace
+    assert getattr(group, "on_step", None) is None and getattr(group, "close", None) is None

@@ -45,6 +45,10 @@ def episode(tmp_path_factory):
             code = main(["episode", "--category", CATEGORY, "--seed", str(SEED), "--record", str(rrd)])
     assert code == 0, out.getvalue()
     assert f"recording: {rrd}" in out.getvalue()
+    # The phases print as they run, one line per phase the recorder saw.
+    printed = [line for line in out.getvalue().splitlines() if line.startswith("  ") and line.split()[0] in
+               ("open", "pregrasp", "approach", "close", "lift", "hold", "transfer", "release", "retreat")]
+    assert len(printed) == calls["on_phase"] >= 4, out.getvalue()
     return rrd, read_recording(rrd), calls
 
 
