@@ -25,12 +25,12 @@ from sim.geometry import look_at, transform_points
 from sim.seeding import make_rng
 from sim.world import World, WorldConfig
 
-DEFAULT_CACHE_DIR = Path("data") / "objects"
-
-
 def default_cache_dir() -> Path:
-    """Where episode instances are built: $FLOW6D_OBJECTS, else ./data/objects."""
-    return Path(os.environ.get("FLOW6D_OBJECTS", DEFAULT_CACHE_DIR))
+    """Where episode instances are built: $FLOW6D_OBJECTS, else the user's cache folder
+    ($XDG_CACHE_HOME, else ~/.cache, then flow6d/objects), never the working directory."""
+    if os.environ.get("FLOW6D_OBJECTS"):
+        return Path(os.environ["FLOW6D_OBJECTS"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flow6d" / "objects"
 
 
 @dataclass(frozen=True)
