@@ -155,10 +155,12 @@ class _Workspace:
     front of one. One per thread, shared by every encoder (calls in a thread run one at a time)."""
 
     def __init__(self) -> None:
-        self.buffers: dict[tuple[str, torch.dtype, torch.device], Tensor] = {}
+        self.buffers: dict[tuple[str, torch.dtype, torch.device, bool], Tensor] = {}
 
     def get(self, name: str, shape: tuple[int, ...], like: Tensor) -> Tensor:
-        key = (name, like.dtype, like.device)
+        # Buffers made under torch.inference_mode are inference tensors, which may not be written
+        # outside it (e.g. under no_grad): each mode keeps its own.
+        key = (name, like.dtype, like.device, torch.is_inference_mode_enabled())
         n = 1
         for d in shape:
             n *= int(d)

@@ -42,3 +42,24 @@ def test_inference_pooling_equals_training_pooling(samples):
         assert torch.equal(max_pool(x, 2), x.max(dim=2).values)
     g = torch.autograd.grad(with_grad.sum(), next(enc.parameters()))[0]
     assert torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+def test_inference_buffers_serve_inference_mode_and_no_grad_calls_in_either_order():
+    from perception.config import EncoderConfig
+    from perception.encoder import PointNet2Encoder, release_workspace
+    from perception.processor import compute_grouping
+
+    torch.manual_seed(0)
+    cfg = EncoderConfig()
+    enc = PointNet2Encoder(cfg).eval()
+    pts = torch.rand(2, cfg.num_points, 3) * 0.1
+    groups = [compute_grouping(p.numpy(), cfg) for p in pts]
+    args = [torch.as_tensor(np.stack([getattr(g, k) for g in groups])) for k in ("idx1", "nbr1", "idx2", "nbr2")]
+    release_workspace()
+    with torch.inference_mode():
+        a = enc(pts, *args)
+    with torch.no_grad():  # buffers from inference mode may not be written here
+        b = enc(pts, *args)
+    with torch.inference_mode():
+        c = enc(pts, *args)
+    assert torch.equal(a, b) and torch.equal(a, c)
