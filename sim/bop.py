@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing
 import os
 import shutil
 import xml.etree.ElementTree as ET
@@ -46,7 +45,7 @@ from sim.categories import build_instance, get_category
 from sim.categories.instance import Instance
 from sim.categories.registry import SPLIT_IDS
 from sim.dataset import write_bytes_atomic
-from sim.generate import GENERATOR_VERSION, resolve_instances, shard_samples
+from sim.generate import GENERATOR_VERSION, map_shards, resolve_instances, shard_samples
 from sim.geometry import invert_transform, make_transform, matrix_to_quat
 from sim.observe import visible_fraction
 from sim.png import encode_png
@@ -563,16 +562,7 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
             if progress:
                 progress(config.shard_count(k))
 
-    if workers <= 1 or len(jobs) <= 1:
-        _worker_init(config)
-        try:
-            finished(_worker_run(job) for job in jobs)
-        finally:
-            _worker_close()
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init, initargs=(config, os.getpid())) as pool:
-            finished(pool.imap_unordered(_worker_run, jobs))
+    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _worker_close))
     _write_models_index(out, config, cache, done)
     manifest = _manifest(config, done, True)
     write_bytes_atomic(out / BOP_MANIFEST, _dumps(manifest).encode())

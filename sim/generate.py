@@ -262,19 +262,26 @@ def generate(
             if progress:
                 progress(count)
 
-    if workers <= 1 or len(jobs) <= 1:
-        _worker_init(config)
-        try:
-            finished(_worker_run(job) for job in jobs)
-        finally:
-            _close_worker()
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init, initargs=(config, os.getpid())) as pool:
-            finished(pool.imap_unordered(_worker_run, jobs))
+    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _close_worker))
     manifest = _manifest(config, done, complete=True)
     dataset.write_json_atomic(out / dataset.MANIFEST, manifest)
     return manifest
+
+
+def map_shards(jobs: list, config: GenerationConfig, workers: int, init: Callable[..., None],
+               run: Callable[[Any], Any], close: Callable[[], None]) -> Iterator[Any]:
+    """`run` over `jobs`, in this process (in order) or in a pool of `workers` spawned processes (as
+    they finish); each process calls `init(config, parent_pid)` first, this one `close()` after."""
+    if workers <= 1 or len(jobs) <= 1:
+        init(config)
+        try:
+            yield from (run(job) for job in jobs)
+        finally:
+            close()
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(min(workers, len(jobs)), initializer=init, initargs=(config, os.getpid())) as pool:
+            yield from pool.imap_unordered(run, jobs)
 
 
 def _close_worker() -> None:
