@@ -9,3 +9,67 @@ SUBCOMMANDS: dict[str, str] = {
     "episode": "run one closed-loop grasp episode",
     "benchmark": "success rates of many seeded grasp episodes",
 }
+
+
+def clutter_range(text: str) -> tuple[int, int]:
+    """`--clutter`: "K" or "LO-HI" -> (fewest, most) neighbours; argparse reports a bad value in one line."""
+    import argparse
+
+    parts = text.split("-")
+    try:
+        lo, hi = (int(parts[0]), int(parts[-1])) if len(parts) <= 2 else (None, None)
+    except ValueError:
+        lo = hi = None
+    if lo is None or hi is None or not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected K or LO-HI with 0 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def _frame(text: str) -> tuple[float, ...]:
+    import argparse
+
+    try:
+        values = tuple(float(v) for v in text.replace(",", " ").split())
+    except ValueError:
+        values = ()
+    if len(values) != 6:
+        raise argparse.ArgumentTypeError(f"--object-frame needs 6 numbers 'x y z roll pitch yaw'. Got {text!r}.")
+    return values
+
+
+def add_object_arguments(p, use: str) -> None:
+    """`--object`, `--object-frame`, `--object-scale`: a user's URDF or mesh as the category's
+    instance (`use` says where it goes, for the help text)."""
+    from pathlib import Path
+
+    p.add_argument("--object", type=Path, default=None,
+                   help=f"a user URDF or mesh (OBJ/STL/PLY) to use as {use}")
+    p.add_argument("--object-frame", type=_frame, default=(0.0,) * 6, metavar='"X Y Z ROLL PITCH YAW"',
+                   help="pose of the category's canonical frame in the file's coordinates (m, rad)")
+    p.add_argument("--object-scale", type=float, default=1.0,
+                   help="metres per file unit, e.g. 0.001 for millimetres (default: 1)")
+
+
+def user_object(args):
+    """The `UserObject` of `add_object_arguments`' flags, or None without `--object`."""
+    if args.object_scale <= 0:
+        raise ValueError(f"--object-scale must be positive. Got {args.object_scale}.")
+    if args.object is None:
+        return None
+    from sim.categories import UserObject
+
+    return UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
+
+
+def load_user_object(args, categories):
+    """Episodes' `--object`: its `UserObject`, built once into the episode cache now so that a bad
+    file fails in one line before any episode runs; None without `--object`."""
+    user = user_object(args)
+    if user is None:
+        return None
+    if len(categories) != 1:
+        raise ValueError(f"--object stands for one category's instances; give one --categories, not {len(categories)}.")
+    from grasping.scene import default_cache_dir
+
+    user.load(categories[0], default_cache_dir())
+    return user

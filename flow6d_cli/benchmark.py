@@ -2,7 +2,7 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, load_user_object
 
 import argparse
 import json
@@ -44,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "resumes from it (default: OUT with .jsonl)")
     p.add_argument("--workers", type=int, default=1, help="episode processes (default: 1)")
     p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
+    add_object_arguments(p, "the object of every episode (one category)")
+    p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
+                   help="episodes: rigid neighbours around each object, K or drawn from LO-HI per episode, "
+                        "e.g. 2-4 for opening amid clutter (default: 0)")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR",
                    help="write success-rate charts (PNG, Wilson 95%% intervals, failures by reason) to DIR")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
@@ -62,8 +66,10 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
     from grasping.episode import EpisodeConfig
+    from grasping.scene import SceneConfig
 
-    config = EpisodeConfig(hypotheses=args.hypotheses)
+    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=load_user_object(args, categories)),
+                           hypotheses=args.hypotheses)
     log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(categories) * args.episodes, unit="episode", desc=f"benchmark {args.estimator}") as bar:

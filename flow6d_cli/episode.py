@@ -1,7 +1,7 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, load_user_object
 
 import argparse
 import json
@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
+    add_object_arguments(p, "the episode's object")
+    p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
+                   help="rigid neighbours placed around the object, K or drawn from LO-HI (default: 0)")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.rrd",
                    help="write a rerun recording: robot, object, camera, estimates, grasps, plan, phases")
     p.add_argument("--spawn", action="store_true", help="stream the recording to a rerun viewer (needs a display)")
@@ -51,7 +54,11 @@ class PhasePrinter:
 def run(args: argparse.Namespace) -> int:
     from grasping.episode import EpisodeConfig, ObserverGroup, run_episode
 
-    config = EpisodeConfig(hypotheses=args.hypotheses)  # refuses a bad count before any recording opens
+    from grasping.scene import SceneConfig
+
+    # Refuses a bad count before any recording opens.
+    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=load_user_object(args, [args.category])),
+                           hypotheses=args.hypotheses)
 
     recorder = None
     if args.record is not None or args.spawn:

@@ -1,7 +1,7 @@
 """`flow6d generate`: render a labelled synthetic dataset of one category."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, user_object
 
 import argparse
 import dataclasses
@@ -11,20 +11,10 @@ from typing import Callable
 from tqdm import tqdm
 
 from sim.categories import CATEGORIES, get_category
-from sim.generate import GenerationConfig, RenderedSample, UserObject, generate, hard_config, prepare_output
+from sim.generate import GenerationConfig, RenderedSample, generate, hard_config, prepare_output
 from sim.masks import MaskErrorConfig
 from sim.noise import DepthNoiseConfig
 from sim.scene import ClutterConfig
-
-
-def _frame(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.replace(",", " ").split())
-    except ValueError:
-        values = ()
-    if len(values) != 6:
-        raise argparse.ArgumentTypeError(f"--object-frame needs 6 numbers 'x y z roll pitch yaw'. Got {text!r}.")
-    return values
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -66,11 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "as open tasks start (default: 0, all uniform)")
     p.add_argument("--cache-dir", type=Path, default=None,
                    help="where instance URDFs and meshes are cached (default: OUT/objects)")
-    p.add_argument("--object", type=Path, default=None,
-                   help="a user URDF or mesh (OBJ/STL/PLY) to use as the category's only instance")
-    p.add_argument("--object-frame", type=_frame, default=(0.0,) * 6, metavar='"X Y Z ROLL PITCH YAW"',
-                   help="pose of the category's canonical frame in the file's coordinates (m, rad)")
-    p.add_argument("--object-scale", type=float, default=1.0, help="scale applied to the user object (default: 1)")
+    add_object_arguments(p, "the category's only instance")
     p.add_argument("--format", choices=("npz", "bop"), default="npz",
                    help="npz: labelled point-cloud shards (training data); bop: the same scenes as BOP "
                         "scenes (RGB, 16-bit depth, masks, NOCS maps, poses of every object part, models in mm; "
@@ -82,13 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.object_scale <= 0:
-        raise ValueError(f"--object-scale must be positive. Got {args.object_scale}.")
+    user = user_object(args)
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
-    user = None
-    if args.object is not None:
-        user = UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
     if args.scene == "single" and (args.toppled_fraction is not None or args.objects is not None):
         raise ValueError("--toppled-fraction and --objects apply to --scene hard only.")
     make = hard_config if args.scene == "hard" else GenerationConfig

@@ -316,6 +316,15 @@ def summarize(lines: Iterable[dict[str, Any]], categories: Sequence[str], estima
         per[c] = {"episodes": n, "successes": s, "success_rate": 100.0 * s / n if n else 0.0,
                   "ci95": [lo, hi], "failures": dict(sorted(failures.items())),
                   "task": get_category(c).task}
+        crowded = [r for r in rows if r.get("info", {}).get("neighbours")]
+        if crowded:  # episodes amid clutter: what became of the neighbours
+            per[c]["neighbours"] = {
+                "episodes": len(crowded),
+                "successes_with_one_off_table": sum(1 for r in crowded if r["success"]
+                                                    and r["info"].get("neighbours_off_table", 0) > 0),
+                "episodes_with_one_off_table": sum(1 for r in crowded if r["info"].get("neighbours_off_table", 0) > 0),
+                "successes_with_one_moved_2cm": sum(1 for r in crowded if r["success"]
+                                                    and r["info"].get("neighbours_moved_cm", 0.0) > 2.0)}
         total_n += n
         total_s += s
     lo, hi = wilson_interval(total_s, total_n)

@@ -350,6 +350,8 @@ class _Episode:
             j = self.scene.target_joint
             self.info.update(joint_initial=float(self.initial_states[j]), joint_final=float(world.joint_states()[j]))
         self.info["tilt_deg"] = self.scene.object_tilt_deg()
+        if self.scene.neighbours:
+            self.info.update(self.scene.neighbour_report())
         return EpisodeResult(reason is Reason.SUCCESS, reason, self.seed, dict(self.timings), detail, self.info)
 
     def _loop(self) -> tuple[Reason, str]:

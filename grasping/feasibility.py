@@ -1,5 +1,6 @@
 """Path feasibility over a kinematics model, no simulator: reachability of grasps, IK of the whole
-approach, lift and opening motion, and the arm's clearance from the table.
+approach, lift and opening motion, the arm's clearance from the table, and the hand's and the
+arm's from the observed points of everything else (`Clutter`).
 
 `Kinematics` is what the checks ask of the arm; `ArmModel` is the Panda's, from `PandaIK`
 (pytorch-kinematics FK and Jacobians of the URDF) in a base frame. The episode builds one around
@@ -8,7 +9,7 @@ tests build one from the URDF alone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
@@ -17,7 +18,7 @@ import torch
 from grasping.actuation import actuation_waypoints
 from grasping.control import ControllerConfig, MotionResult, plan_line
 from grasping.estimators import ObjectEstimate
-from grasping.gripper import flipped, lowest_hand_z, raised, retreat
+from grasping.gripper import flipped, hand_hits, lowest_hand_z, raised, retreat
 from grasping.ik import IKResult, PandaIK
 from grasping.plan_types import Candidate, PlanFailure, PlannerConfig
 from grasping.robot import HOME_Q, MAX_WIDTH
@@ -26,6 +27,7 @@ from sim.geometry import invert_transform
 
 UPPER_ARM = ("panda_link3", "panda_link4", "panda_link5")  # shoulder to wrist: the forearm's centre line
 WRIST = ("panda_link5", "panda_link7", "panda_link8")  # wrist to the hand's flange
+ARM_LINE = UPPER_ARM + WRIST[1:]  # shoulder to flange: the arm's centre line against obstacles
 
 
 class Kinematics(Protocol):
@@ -136,6 +138,69 @@ def path_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig, wrist_f
     return bool(arm.min() >= config.arm_clearance and wrist.min() >= limit and hand.min() >= hand_limit)
 
 
+def _empty() -> np.ndarray:
+    return np.zeros((0, 3))
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """Observed points the motions must miss, world frame.
+
+    Attributes:
+        others: (M, 3) everything but the target (`Observation.obstacles`): no motion may touch it.
+        target: (N, 3) the target's own points: the free motions up to the pre-grasp must miss
+            them too (the approach, the lift and the opening motion close on it by design).
+    """
+
+    others: np.ndarray = field(default_factory=_empty)
+    target: np.ndarray = field(default_factory=_empty)
+
+
+def segment_distances(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance from each point to each segment: a, b (..., 3) segment ends, points (N, 3) ->
+    (..., N)."""
+    ab = b - a
+    ap = points - a[..., None, :]
+    t = np.clip(np.einsum("...nj,...j->...n", ap, ab) / np.maximum(np.sum(ab * ab, -1), 1e-12)[..., None], 0.0, 1.0)
+    return np.linalg.norm(ap - t[..., None] * ab[..., None, :], axis=-1)
+
+
+def arm_hits(kin: Kinematics, path: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    """Points within `radius` of the arm's centre line (shoulder to flange) per configuration of
+    a joint path (K, 7): (K,) int64."""
+    q = np.asarray(path, dtype=np.float64).reshape(-1, 7)
+    if len(points) == 0:
+        return np.zeros(len(q), dtype=np.int64)
+    R, t = kin.T_world_base[:3, :3], kin.T_world_base[:3, 3]
+    links = np.stack([p @ R.T + t for p in kin.link_positions(q, ARM_LINE)], axis=1)  # (K, L, 3) world
+    d = segment_distances(links[:, :-1], links[:, 1:], np.asarray(points, dtype=np.float64))  # (K, L-1, N)
+    return np.sum(d.min(axis=1) < radius, axis=-1)
+
+
+def clutter_hits(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutter, config: PlannerConfig,
+                 free: bool) -> int:
+    """The most observed points the open hand and the arm hold at any configuration of a joint
+    path (K, 7): of the others (the hand grown by `obstacle_margin`, its closing region included)
+    and, for a free motion (`free`), of the target's as well (the hand as it is)."""
+    q = np.asarray(path, dtype=np.float64).reshape(-1, 7)
+    if len(clutter.others) == 0 and not (free and len(clutter.target)):
+        return 0
+    T = kin.T_world_tcp_of(q)
+    hits = (hand_hits(T, width, clutter.others, margin=config.obstacle_margin, between=True)
+            + arm_hits(kin, q, clutter.others, config.arm_radius))
+    if free and len(clutter.target):
+        hits = hits + hand_hits(T, width, clutter.target) + arm_hits(kin, q, clutter.target, config.arm_radius)
+    return int(hits.max())
+
+
+def _hits_clutter(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutter, config: PlannerConfig,
+                  free: bool, what: str) -> PlanFailure | None:
+    n = clutter_hits(kin, path, width, clutter, config, free)
+    if n > config.obstacle_tolerance:
+        return PlanFailure(Reason.COLLISION, f"{what} would hit an observed object ({n} points in the way)")
+    return None
+
+
 def posture_cost(kin: Kinematics, q: np.ndarray) -> np.ndarray:
     """(..., 7) -> (...): low for relaxed configurations, steep near joint limits.
 
@@ -196,10 +261,15 @@ class Reach:
 
 
 def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: PlannerConfig,
-                staged: bool) -> Reach | PlanFailure:
+                staged: bool, clutter: Clutter = Clutter()) -> Reach | PlanFailure:
     """Free motion (via a pose above if the arm would sweep the table) to the pre-grasp (from a
-    staging pose `staging_distance` further back if `staged`), then the straight approach."""
+    staging pose `staging_distance` further back if `staged`), then the straight approach; every
+    motion clear of the clutter (the target's points too, up to the pre-grasp)."""
     cfg = config
+
+    def blocked(path: np.ndarray, free: bool, what: str) -> PlanFailure | None:
+        return _hits_clutter(kin, path, c.width, clutter, cfg, free, f"{c.label}: {what}")
+
     T_pre = retreat(c.T_world_tcp, cfg.pregrasp_distance)
     T_first = retreat(T_pre, cfg.staging_distance) if staged else T_pre
     # An approach from below (a low handle) puts the pre-grasp and staging poses lower still.
@@ -213,7 +283,11 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
     q_now = kin.current_q()
     phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
     first, role = ("staging", PhaseRole.MOTION) if staged else ("pregrasp", PhaseRole.PREGRASP)
-    if path_clear(kin, np.linspace(q_now, q, 20), cfg):
+    direct = np.linspace(q_now, q, 20)
+    if path_clear(kin, direct, cfg):
+        hit = blocked(direct, True, "the free motion to it")
+        if hit is not None:
+            return hit
         phases.append(Phase(first, PhaseKind.MOVE, T_world_tcp=T_first, role=role))
     else:  # the free motion would sweep the arm through the table: go via a pose above
         T_via = raised(T_first, cfg.via_height)
@@ -223,6 +297,10 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
         path, failure = kin.plan_linear(T_first, q_start=rv.q[0])
         if failure is not None or not path_clear(kin, path, cfg):
             return PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
+        hit = (blocked(np.linspace(q_now, rv.q[0], 20), True, "the free motion above it")
+               or blocked(path, True, "the descent to it"))
+        if hit is not None:
+            return hit
         q_first = rv.q[0]
         q = path[-1]
         phases += [Phase("via", PhaseKind.MOVE, T_world_tcp=T_via),
@@ -233,6 +311,9 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
             return PlanFailure(failure.reason, f"{c.label} to the pre-grasp: {failure.detail}")
         if not path_clear(kin, np.concatenate([[q], path]), cfg):
             return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the way to the pre-grasp")
+        hit = blocked(path, True, "the way to the pre-grasp")
+        if hit is not None:
+            return hit
         q = path[-1]
         phases.append(Phase("pregrasp", PhaseKind.LINEAR, T_world_tcp=T_pre, role=PhaseRole.PREGRASP))
     path, failure = kin.plan_linear(c.T_world_tcp, q_start=q)
@@ -240,22 +321,28 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
         return PlanFailure(failure.reason, f"{c.label} approach: {failure.detail}")
     if not path_clear(kin, np.concatenate([[q_first], path]), cfg):
         return PlanFailure(Reason.COLLISION, f"{c.label}: the arm would touch the table on the approach")
+    hit = blocked(path, False, "the approach")
+    if hit is not None:
+        return hit
     phases.append(Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp, role=PhaseRole.APPROACH))
     return Reach(tuple(phases), q_first, path[-1])
 
 
-def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerConfig) -> np.ndarray | PlanFailure:
-    """The (4, 4) pose `lift_height` straight above the grasp, if a straight line gets there."""
+def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerConfig,
+               clutter: Clutter = Clutter()) -> np.ndarray | PlanFailure:
+    """The (4, 4) pose `lift_height` straight above the grasp, if a straight line clear of the
+    clutter gets there."""
     T_lift = raised(c.T_world_tcp, config.lift_height)
-    _, failure = kin.plan_linear(T_lift, q_start=q_at)
+    path, failure = kin.plan_linear(T_lift, q_start=q_at)
     if failure is not None:
         return PlanFailure(failure.reason, f"{c.label} lift: {failure.detail}")
-    return T_lift
+    hit = _hits_clutter(kin, path, c.width, clutter, config, False, f"{c.label}: the lift")
+    return T_lift if hit is None else hit
 
 
 def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int,
-              target: float, enough: float, follows: tuple[float, ...], config: PlannerConfig
-              ) -> tuple[float | PlanFailure, float, bool]:
+              target: float, enough: float, follows: tuple[float, ...], config: PlannerConfig,
+              clutter: Clutter = Clutter()) -> tuple[float | PlanFailure, float, bool]:
     """The joint state to drive to, the hand's follow fraction and whether the arc falls short
     of the goal (a regrasp must finish it), from IK along the whole opening motion.
 
@@ -287,6 +374,9 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
             if not path_clear(kin, path, cfg, wrist_floor):
                 failure = PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
                 break
+            failure = _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}")
+            if failure is not None:
+                break
             q, reached = path[-1], s_k
         if failure is None and reached >= enough:
             return reached, follow, False
@@ -304,5 +394,5 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
     return first_failure, 1.0, False
 
 
-__all__ = ["Kinematics", "ArmModel", "arm_height", "path_clear", "posture_cost", "reachable_grasps", "Reach",
+__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "path_clear", "posture_cost", "reachable_grasps", "Reach",
            "check_reach", "check_lift", "check_arc"]

@@ -66,21 +66,41 @@ def horizontal(v: np.ndarray) -> np.ndarray:
 # Clearance ------------------------------------------------------------------------------------
 
 
-def finger_collisions(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray, sweep: float) -> int:
-    """Observed points inside either open finger or the hand, swept back `sweep` along the approach.
+def hand_hits(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray, sweep: float = 0.0,
+              margin: float = 0.0, between: bool = False) -> np.ndarray:
+    """Points inside the open fingers or the hand of each pose, swept back `sweep` along its approach.
 
     Args:
-        T_world_tcp: (4, 4) the grasp. width: the opening (m). points_world: (N, 3). sweep: metres.
+        T_world_tcp: (..., 4, 4) hand poses. width: the opening (m). points_world: (N, 3).
+        sweep: how far back along the approach the boxes extend (m): the corridor of a straight
+            approach ending at the pose.
+        margin: every box grown by this much on each side (m).
+        between: count the closing region between the pads too (a neighbour there is closed on).
+
+    Returns:
+        (...) int64 counts.
     """
-    if len(points_world) == 0:
-        return 0
-    p = transform_points(invert_transform(T_world_tcp), points_world)
-    in_x = np.abs(p[:, 0]) < FINGER_HALF_X
-    in_z = (p[:, 2] < FINGER_TIP) & (p[:, 2] > -FINGER_BACK - sweep)
-    in_y = (np.abs(p[:, 1]) > width / 2) & (np.abs(p[:, 1]) < width / 2 + FINGER_THICKNESS)
-    hand = ((np.abs(p[:, 0]) < HAND_HALF[0]) & (np.abs(p[:, 1]) < HAND_HALF[1])
-            & (p[:, 2] < -HAND_FRONT) & (p[:, 2] > -HAND_FRONT - HAND_DEPTH - sweep))
-    return int(np.sum((in_x & in_y & in_z) | hand))
+    T = np.asarray(T_world_tcp, dtype=np.float64)
+    batch = T.shape[:-2]
+    pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(batch, dtype=np.int64)
+    T = T.reshape(-1, 4, 4)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    p = np.einsum("kji,knj->kni", R, pts[None] - t[:, None])  # (K, N, 3) in each TCP frame
+    x, y, z = np.abs(p[..., 0]), np.abs(p[..., 1]), p[..., 2]
+    inner = -1.0 if between else width / 2 - margin
+    fingers = ((x < FINGER_HALF_X + margin) & (y > inner) & (y < width / 2 + FINGER_THICKNESS + margin)
+               & (z < FINGER_TIP + margin) & (z > -FINGER_BACK - sweep - margin))
+    hand = ((x < HAND_HALF[0] + margin) & (y < HAND_HALF[1] + margin)
+            & (z < -HAND_FRONT + margin) & (z > -HAND_FRONT - HAND_DEPTH - sweep - margin))
+    return np.sum(fingers | hand, axis=-1).reshape(batch)
+
+
+def finger_collisions(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray, sweep: float) -> int:
+    """Observed points inside either open finger or the hand of a (4, 4) grasp, swept back
+    `sweep` along the approach (the object's own points: those between the pads do not count)."""
+    return int(hand_hits(T_world_tcp, width, points_world, sweep))
 
 
 def points_between(T_world_tcp: np.ndarray, width: float, points_world: np.ndarray) -> int:
@@ -119,5 +139,5 @@ def lowest_hand_z(T_world_tcp: np.ndarray, width: float) -> np.ndarray:
 
 
 __all__ = ["FINGER_TIP", "FINGER_HALF_X", "FINGER_THICKNESS", "FINGER_BACK", "HAND_HALF", "HAND_FRONT", "HAND_DEPTH",
-           "UP", "tcp_pose", "retreat", "raised", "flipped", "horizontal", "finger_collisions", "points_between",
+           "UP", "tcp_pose", "retreat", "raised", "flipped", "horizontal", "hand_hits", "finger_collisions", "points_between",
            "hand_corners", "lowest_z", "lowest_finger_z", "lowest_hand_z"]

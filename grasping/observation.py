@@ -7,10 +7,11 @@ reach the estimator; they only hide part of the object. Ground truth rides along
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from grasping.obstacles import ObstacleConfig, obstacle_points
 from grasping.scene import EpisodeScene, ObjectEstimate
 from sim.geometry import transform_points
 from sim.masks import MaskErrorConfig
@@ -32,6 +33,8 @@ class Observation:
         part_labels: (N,) part index per point, -1 for a point off the object (a mask error),
             when the segmentation knows parts (simulator).
         time: simulated seconds at which the frame was taken.
+        obstacles: (M, 3) float64 world-frame points of everything else in view: not the object
+            (as masked), the robot or the table (`grasping.obstacles`); what motions must miss.
         truth: simulator ground truth at `time` (world frame); only the oracle may read it.
     """
 
@@ -42,6 +45,7 @@ class Observation:
     mask: np.ndarray
     part_labels: np.ndarray | None = None
     time: float = 0.0
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     truth: ObjectEstimate | None = None
 
     @property
@@ -54,7 +58,8 @@ class Observation:
 
 
 def observe(scene: EpisodeScene, rng: np.random.Generator, noise: DepthNoiseConfig | None = None,
-            time: float = 0.0, mask_errors: MaskErrorConfig | None = None) -> Observation:
+            time: float = 0.0, mask_errors: MaskErrorConfig | None = None,
+            obstacles: ObstacleConfig | None = None) -> Observation:
     """Render the scene's camera now and cut out the object through `sim.observe.observe_object`,
     the pipeline the training data went through.
 
@@ -65,15 +70,20 @@ def observe(scene: EpisodeScene, rng: np.random.Generator, noise: DepthNoiseConf
             in training); `DepthNoiseConfig(enabled=False)` gives clean depth.
         time: sim time stamp to store.
         mask_errors: the instance-mask error model; None: the exact mask.
+        obstacles: how the rest of the frame becomes obstacle points; None: the defaults.
     """
     render = scene.render()
     config = ObservationConfig(noise=noise if noise is not None else DepthNoiseConfig(),
                                mask_errors=mask_errors if mask_errors is not None else MaskErrorConfig())
     obj = scene.world.object
-    view = observe_object(render, obj.body_id, obj.part_links, scene.camera.intrinsics.K, rng, config)
+    K = scene.camera.intrinsics.K
+    view = observe_object(render, obj.body_id, obj.part_links, K, rng, config)
+    T_world_cam = np.asarray(render.T_world_cam)
+    others = obstacle_points(view.depth, K, T_world_cam, view.mask, render.seg_body == scene.robot.uid,
+                             obstacles if obstacles is not None else ObstacleConfig())
     return Observation(
-        depth=view.depth, intrinsics=scene.camera.intrinsics.K, T_world_cam=np.asarray(render.T_world_cam),
-        points=view.points, mask=view.mask, part_labels=view.part_labels, time=float(time), truth=scene.truth(),
+        depth=view.depth, intrinsics=K, T_world_cam=T_world_cam, points=view.points, mask=view.mask,
+        part_labels=view.part_labels, time=float(time), obstacles=others, truth=scene.truth(),
     )
 
 

@@ -57,6 +57,12 @@ class PlannerConfig:
     # a free motion that would dip lower goes through a pose `via_height` above its goal.
     arm_clearance: float = 0.07
     via_height: float = 0.15
+    # Observed obstacles (grasping.obstacles): every motion keeps the hand's boxes grown by
+    # `obstacle_margin` and the arm's centre line (shoulder to flange, `arm_radius` thick) off
+    # them; up to `obstacle_tolerance` points inside (depth noise, a thin mask ring) are allowed.
+    obstacle_margin: float = 0.005
+    arm_radius: float = 0.065
+    obstacle_tolerance: int = 2
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ simulator: everything comes from the estimate (part poses, box sizes, joints, wo
 observed points and a kinematics model of the arm. Its parts:
 - `grasping.rules`: the per-category grasp rules, a registry `{category: rule}`;
 - `grasping.gripper`: the hand's geometry, to drop candidates in the table or in observed points;
-- `grasping.feasibility`: IK of the approach, lift and opening motion, arm-to-table clearance;
+- `grasping.feasibility`: IK of the approach, lift and opening motion, the arm's clearance from
+  the table and from the observed points of everything else (`grasping.obstacles`);
 - `grasping.success`: the success rule that the opening goals are counted from.
 See docs/planner.md.
 """
@@ -19,8 +20,8 @@ import numpy as np
 from grasping.actuation import actuation_waypoints
 from grasping.estimators import ObjectEstimate
 from grasping.control import Controller
-from grasping.feasibility import ArmModel, Kinematics, check_arc, check_lift, check_reach, reachable_grasps
-from grasping.gripper import finger_collisions, flipped, lowest_finger_z
+from grasping.feasibility import ArmModel, Clutter, Kinematics, check_arc, check_lift, check_reach, reachable_grasps
+from grasping.gripper import finger_collisions, flipped, hand_hits, lowest_finger_z
 from grasping.observation import Observation
 from grasping.plan_types import Candidate, GraspPlan, PlanFailure, PlannerConfig
 from grasping.rules import RuleContext, rule_for
@@ -76,7 +77,8 @@ class GraspPlanner:
         """A checked plan for the object as estimated, or why there is none.
 
         Args:
-            observation: gives the points for clearance checks and handle location.
+            observation: gives the object's points (clearance checks, handle location) and the
+                obstacle points of everything else that every motion must miss.
             estimate: the object's estimate in the world frame.
             joint: open tasks: which joint to open (default: the first).
             exclude: labels of candidates that already failed in this episode.
@@ -89,16 +91,25 @@ class GraspPlanner:
             if len(estimate.joint_type) <= joint:
                 return PlanFailure(Reason.ESTIMATOR_ERROR, f"estimate has {len(estimate.joint_type)} joints; "
                                                            f"the task needs joint {joint}")
-        every = self.candidates(estimate, points, joint)
+        clutter = Clutter(observation.obstacles, points)
+        every = self.candidates(estimate, points, joint, clutter.others)
         candidates = [c for c in every if c.label not in exclude]
         if not candidates:
             return PlanFailure(Reason.NO_GRASP, f"no {self.category} grasp candidate passes the clearance checks",
                                tuple(every))
-        chosen = self._choose(candidates, estimate, joint, start_state)
+        chosen = self._choose(candidates, estimate, joint, start_state, clutter)
         return dataclasses.replace(chosen, candidates=tuple(every))
 
-    def candidates(self, estimate: ObjectEstimate, points: np.ndarray, joint: int | None = None) -> list[Candidate]:
-        """The rule's candidates for this estimate, filtered by table and finger clearance, best first."""
+    def candidates(self, estimate: ObjectEstimate, points: np.ndarray, joint: int | None = None,
+                   obstacles: np.ndarray | None = None) -> list[Candidate]:
+        """The rule's candidates for this estimate, filtered by table and finger clearance, best first.
+
+        Args:
+            estimate: the object in the world frame. points: (N, 3) its observed world points.
+            joint: open tasks: the joint to open.
+            obstacles: (M, 3) observed points of everything else: the hand's approach corridor
+                (the open hand swept back by the pre-grasp distance) must miss them.
+        """
         cfg = self.config
         base = self.kinematics.T_world_base if self.kinematics is not None else np.eye(4)
         raw = self.rule(estimate, points, RuleContext(cfg, base, joint if self.spec.task == "open" else None))
@@ -110,6 +121,9 @@ class GraspPlanner:
             if lowest_finger_z(c.T_world_tcp, c.width) < clearance - 1e-6:
                 continue
             if finger_collisions(c.T_world_tcp, c.width, points, cfg.pregrasp_distance) > 2:
+                continue
+            if obstacles is not None and hand_hits(c.T_world_tcp, c.width, obstacles, cfg.pregrasp_distance,
+                                                   cfg.obstacle_margin, between=True) > cfg.obstacle_tolerance:
                 continue
             out.append(c)
         return sorted(out, key=lambda c: -c.score)
@@ -138,7 +152,7 @@ class GraspPlanner:
         return open_goal(j.type, state, j.upper, margin, self.success)
 
     def _choose(self, candidates: list[Candidate], estimate: ObjectEstimate, joint: int | None,
-                start_state: float | None = None) -> GraspPlan | PlanFailure:
+                start_state: float | None = None, clutter: Clutter = Clutter()) -> GraspPlan | PlanFailure:
         """The best-ranked reachable candidate whose whole path checks out; else the longest
         partial opening (a regrasp finishes it); else the last reason a path failed."""
         options = reachable_grasps(self.kinematics, candidates, self.config)
@@ -151,7 +165,7 @@ class GraspPlanner:
             c = candidates[i]
             T = c.T_world_tcp if twin == 0 else flipped(c.T_world_tcp)
             c = Candidate(T, c.width, c.score, c.label, c.part)
-            checked = self._check_paths(c, q_grasp, estimate, joint, start_state)
+            checked = self._check_paths(c, q_grasp, estimate, joint, start_state, clutter)
             if isinstance(checked, GraspPlan) and not checked.partial:
                 return checked
             if isinstance(checked, GraspPlan):
@@ -165,12 +179,12 @@ class GraspPlanner:
         return last
 
     def _check_paths(self, c: Candidate, q_grasp: np.ndarray, estimate: ObjectEstimate, joint: int | None,
-                     start_state: float | None = None) -> GraspPlan | PlanFailure:
+                     start_state: float | None = None, clutter: Clutter = Clutter()) -> GraspPlan | PlanFailure:
         cfg, kin = self.config, self.kinematics
         # Staging is for a level approach to a shut front; a door already turned down (a regrasp)
         # would put the staging pose under the handle, towards the table.
         staged = self.category in STAGED and abs(float(c.T_world_tcp[2, 2])) < np.sin(np.radians(15.0))
-        reach = check_reach(kin, c, q_grasp, cfg, staged)
+        reach = check_reach(kin, c, q_grasp, cfg, staged, clutter)
         if isinstance(reach, PlanFailure):
             return reach
         phases = list(reach.phases)
@@ -180,7 +194,7 @@ class GraspPlanner:
         T_part_tcp = invert_transform(estimate.T_world_part[c.part]) @ c.T_world_tcp
         grasp = Grasp(c.T_world_tcp, c.width, c.score)
         if self.spec.task == "pick":
-            T_lift = check_lift(kin, c, reach.q_at, cfg)
+            T_lift = check_lift(kin, c, reach.q_at, cfg, clutter)
             if isinstance(T_lift, PlanFailure):
                 return T_lift
             phases += [Phase("lift", PhaseKind.LINEAR, T_world_tcp=T_lift, role=PhaseRole.LIFT),
@@ -191,7 +205,8 @@ class GraspPlanner:
         follows = cfg.hand_follow if revolute and self.category in SLIDING_GRASP else (1.0,)
         enough = self.sufficient_state(estimate, joint, start_state)
         target, follow, partial = check_arc(kin, c, reach.q_at, estimate, joint,
-                                            self.target_state(estimate, joint, start_state), enough, follows, cfg)
+                                            self.target_state(estimate, joint, start_state), enough, follows, cfg,
+                                            clutter)
         if isinstance(target, PlanFailure):
             return target
         step = cfg.arc_step if revolute else cfg.line_step

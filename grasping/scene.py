@@ -20,8 +20,9 @@ import numpy as np
 
 from grasping.robot import Panda, PandaConfig
 from sim.camera import Camera, CameraConfig, RenderResult
-from sim.categories import CategorySpec, Instance, build_instance, get_category, instance_ids
+from sim.categories import CategorySpec, Instance, UserObject, build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
+from sim.scene import ClutterConfig, SceneObject, off_table, place_around
 from sim.seeding import make_rng
 from sim.world import World, WorldConfig
 
@@ -72,11 +73,28 @@ class SceneConfig:
     camera_jitter_deg: float = 5.0
     solver_iterations: int = 150
     cache_dir: str | None = None  # None: default_cache_dir()
+    # Clutter: rigid neighbours, as many as drawn from the range (categories drawn uniformly from
+    # `neighbour_categories`, shapes from the same split), placed around the object by `sim.scene.place_around`, off the
+    # table space its parts sweep between their joint limits, and, for an open task, off the
+    # `front_access` metres in front of it that the hand needs to reach its handle or lid; a
+    # third are dropped toppled.
+    # A user's URDF or mesh as the object of every episode (None: the split's instances).
+    user_object: UserObject | None = None
+    clutter: tuple[int, int] = (0, 0)  # (fewest, most) neighbours; the count is drawn per episode
+    neighbour_categories: tuple[str, ...] = ("bottle", "bowl", "can", "mug", "box")
+    front_access: float = 0.12
+    neighbours: ClutterConfig = field(default_factory=lambda: ClutterConfig(x_range=(-0.15, 0.40),
+                                                                            y_range=(-0.35, 0.35)))
 
     def __post_init__(self) -> None:
         if self.settle_time < 0 or not 0 < self.camera_distance_range[0] <= self.camera_distance_range[1]:
             raise ValueError(f"settle_time must be >= 0 and 0 < camera_distance_range low <= high. Got "
                              f"{self.settle_time}, {self.camera_distance_range}.")
+        if not 0 <= self.clutter[0] <= self.clutter[1]:
+            raise ValueError(f"clutter must be (fewest, most) neighbours with 0 <= fewest <= most. Got {self.clutter}.")
+        for name in self.neighbour_categories:
+            if get_category(name).articulated:
+                raise ValueError(f"neighbour_categories must be rigid categories. Got {name!r}.")
         if self.num_instances < 1:
             raise ValueError(f"num_instances must be >= 1. Got {self.num_instances}.")
 
@@ -117,11 +135,12 @@ class EpisodeScene:
         T_world_cam: (4, 4) the camera viewpoint (fixed for the episode).
         target_joint: the joint an open task must open (drawer: the seed's drawer), else None.
         rng: the episode's RNG (noise, IK restarts, disturbance), derived from the seed.
+        neighbours: the other objects on the table (`SceneConfig.clutter`), as placed.
     """
 
     def __init__(self, world: World, robot: Panda, camera: Camera, spec: CategorySpec, instance: Instance,
                  T_world_cam: np.ndarray, target_joint: int | None, rng: np.random.Generator,
-                 config: SceneConfig):
+                 config: SceneConfig, neighbours: list[SceneObject] | None = None):
         self.world = world
         self.robot = robot
         self.camera = camera
@@ -132,6 +151,8 @@ class EpisodeScene:
         self.target_joint = target_joint
         self.rng = rng
         self.config = config
+        self.neighbours = list(neighbours or [])
+        self.neighbour_start = [self.world.object_pose(o.body) for o in self.neighbours]
 
     @property
     def client(self):
@@ -168,6 +189,20 @@ class EpisodeScene:
     def points_world(self, points_cam: np.ndarray) -> np.ndarray:
         return transform_points(self.T_world_cam, points_cam)
 
+    def neighbour_report(self) -> dict[str, float]:
+        """How the neighbours fared since the scene was built: how many left the table, and the
+        largest horizontal shift (cm) of one that stayed."""
+        off, moved = 0, 0.0
+        for obj, T0 in zip(self.neighbours, self.neighbour_start):
+            if obj.body.body_id not in {o.body_id for o in self.world.objects}:
+                continue  # taken off by the caller (a declutter pick)
+            if off_table(self.world, obj.body):
+                off += 1
+                continue
+            moved = max(moved, float(np.linalg.norm(self.world.object_pose(obj.body)[:2, 3] - T0[:2, 3])) * 100)
+        return {"neighbours": float(len(self.neighbours)), "neighbours_off_table": float(off),
+                "neighbours_moved_cm": moved}
+
     def __enter__(self) -> "EpisodeScene":
         return self
 
@@ -188,19 +223,22 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
         category: a `sim.categories` name.
         seed: the episode seed; it chooses the instance, pose, joint states, camera jitter.
         config: placement and camera.
-        instance: use this instance instead of the seed's (e.g. a user object).
+        instance: use this instance instead of the seed's or `config.user_object`.
     """
     cfg = config if config is not None else SceneConfig()
     spec = get_category(category)
     rng = make_rng("episode", category, int(seed))
     if instance is None:
         cache = Path(cfg.cache_dir) if cfg.cache_dir is not None else default_cache_dir()
-        instance = build_instance(category, pick_instance(category, rng, cfg), cache)
+        drawn = pick_instance(category, rng, cfg)  # drawn either way: a user object changes nothing else
+        instance = (cfg.user_object.load(category, cache) if cfg.user_object is not None
+                    else build_instance(category, drawn, cache))
     world = World(WorldConfig())
     try:
         world.client.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations)
         world.load_object(instance)
         target_joint = _place(world, spec, instance, rng, cfg)
+        neighbours = _crowd(world, category, int(seed), cfg) if cfg.clutter[1] else []
         # Open tasks grasp handles fixed to a heavy body: coupled fingers would stop as soon as one
         # touches an off-centre handle, so each finger closes on its own there.
         robot = Panda(world.client, PandaConfig(base_position=cfg.robot_base, couple_fingers=spec.task == "pick"))
@@ -211,7 +249,39 @@ def build_scene(category: str, seed: int, config: SceneConfig | None = None, ins
     except Exception:
         world.close()
         raise
-    return EpisodeScene(world, robot, camera, spec, instance, T_world_cam, target_joint, rng, cfg)
+    return EpisodeScene(world, robot, camera, spec, instance, T_world_cam, target_joint, rng, cfg, neighbours)
+
+
+def sweep_rectangle(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """The table rectangle (lo (2,), hi (2,)) the primary object covers with its joints at either
+    limit (a door folded down, drawers pulled out), grown by nothing; its joints are restored."""
+    states = world.joint_states()
+    limits = world.object.instance.joint_limits.reshape(-1, 2)
+    lo, hi = world.object_aabb()
+    for side in (0, 1):
+        world.set_joint_states(limits[:, side])
+        a, b = world.object_aabb()
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    world.set_joint_states(states)
+    return np.asarray(lo[:2], dtype=np.float64), np.asarray(hi[:2], dtype=np.float64)
+
+
+def _crowd(world: World, category: str, seed: int, cfg: SceneConfig) -> list[SceneObject]:
+    """`cfg.clutter` rigid neighbours around the primary object, from a stream of their own (the
+    object's placement and the camera draw as without them)."""
+    rng = make_rng("episode-clutter", category, seed)
+    cache = Path(cfg.cache_dir) if cfg.cache_dir is not None else default_cache_dir()
+    instances = []
+    for _ in range(int(rng.integers(cfg.clutter[0], cfg.clutter[1] + 1))):
+        name = cfg.neighbour_categories[int(rng.integers(len(cfg.neighbour_categories)))]
+        instances.append(build_instance(name, pick_instance(name, rng, cfg), cache))
+    keep_out = []
+    if world.object.instance.joint_limits.size:
+        lo, hi = sweep_rectangle(world)
+        if get_category(category).task == "open":  # the object faces the robot (-x): keep its front reachable
+            lo = lo - np.array([cfg.front_access, 0.0])
+        keep_out.append((lo, hi))
+    return place_around(world, world.object, instances, rng, cfg.neighbours, keep_out)
 
 
 def _place(world: World, spec: CategorySpec, inst: Instance, rng: np.random.Generator, cfg: SceneConfig
@@ -270,4 +340,5 @@ def viewpoint(world: World, rng: np.random.Generator, cfg: SceneConfig) -> np.nd
     return look_at(eye, target)
 
 
-__all__ = ["SceneConfig", "EpisodeScene", "ObjectEstimate", "build_scene", "default_cache_dir", "viewpoint"]
+__all__ = ["SceneConfig", "EpisodeScene", "ObjectEstimate", "build_scene", "default_cache_dir", "viewpoint",
+           "sweep_rectangle"]

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from sim import dataset
-from sim.categories import build_instance, instance_ids, load_user_object
+from sim.categories import build_instance, instance_ids
 from sim.categories.instance import Instance
 from sim.sampling import GenerationConfig, RenderedSample, SceneSampler, UserObject, hard_config
 from sim.seeding import make_rng
@@ -31,8 +31,7 @@ GENERATOR_VERSION = "1.1"
 def resolve_instances(config: GenerationConfig, cache_dir: Path) -> list[int] | Instance:
     """The split's instance-id pool, or the one user-supplied instance."""
     if config.user_object is not None:
-        uo = config.user_object
-        return load_user_object(config.category, uo.path, cache_dir, object_frame=uo.object_frame, scale=uo.scale)
+        return config.user_object.load(config.category, cache_dir)
     return [int(i) for i in instance_ids(config.split, config.num_instances)]
 
 

@@ -72,7 +72,7 @@ def _disk(radius: int) -> np.ndarray:
     return (r[:, None] ** 2 + r[None, :] ** 2) <= radius * radius
 
 
-def _grow(mask: np.ndarray, radius: int) -> np.ndarray:
+def grow_mask(mask: np.ndarray, radius: int) -> np.ndarray:
     """Dilate (radius > 0) or erode (radius < 0) a boolean mask by a disc of |radius| pixels."""
     if radius == 0:
         return mask
@@ -107,9 +107,9 @@ def corrupt_mask(mask: np.ndarray, config: MaskErrorConfig, rng: np.random.Gener
     win = mask[window]
     rows, cols = rows - window[0].start, cols - window[1].start
     shift = rng.uniform(config.boundary_px_min, config.boundary_px_max) * scale
-    result = _grow(win, int(np.sign(shift)) * _round(abs(shift), rng))
+    result = grow_mask(win, int(np.sign(shift)) * _round(abs(shift), rng))
     if rng.uniform() < config.bleed_probability:
-        ring = _grow(win, _round(rng.uniform(config.bleed_px_min, config.bleed_px_max) * scale, rng)) & ~win
+        ring = grow_mask(win, _round(rng.uniform(config.bleed_px_min, config.bleed_px_max) * scale, rng)) & ~win
         angle = rng.uniform(-np.pi, np.pi)
         rr, cc = np.mgrid[0:win.shape[0], 0:win.shape[1]]
         side = (rr - rows.mean()) * np.sin(angle) + (cc - cols.mean()) * np.cos(angle) > 0
@@ -131,4 +131,4 @@ def corrupt_mask(mask: np.ndarray, config: MaskErrorConfig, rng: np.random.Gener
     return out
 
 
-__all__ = ["MaskErrorConfig", "corrupt_mask"]
+__all__ = ["MaskErrorConfig", "corrupt_mask", "grow_mask"]

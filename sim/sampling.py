@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from sim.camera import Camera, CameraConfig, sample_viewpoint
-from sim.categories import CATEGORIES, build_instance, get_category, instance_ids
+from sim.categories import CATEGORIES, UserObject, build_instance, get_category, instance_ids
 from sim.categories.instance import Instance
 from sim.geometry import invert_transform, transform_points
 from sim.masks import MaskErrorConfig
@@ -29,15 +29,6 @@ from sim.world import ObjectBody, World, WorldConfig
 
 SPLITS = ("train", "test")
 SCENES = ("single", "hard")
-
-
-@dataclass(frozen=True)
-class UserObject:
-    """A user's URDF or mesh standing in for instances of a category."""
-
-    path: str
-    object_frame: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    scale: float = 1.0
 
 
 @dataclass(frozen=True)

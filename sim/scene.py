@@ -17,11 +17,16 @@ A scene is a list of instances placed on the table of a `World`:
    world up (`rest_pose_of`): "upright", "tilted" (leaning, e.g. on a neighbour), "side",
    "upside_down".
 
+`place_around` crowds an object already placed by other rules (an episode's cabinet) with
+neighbours by steps 1 to 4, the object standing for the target, and keeps them off given table
+rectangles (the space its doors sweep).
+
 Everything random comes from the RNG passed in. A single-object scene is the case of one.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 
@@ -102,9 +107,16 @@ def footprint_radius(instance: Instance, toppled: bool) -> float:
     return float(np.linalg.norm(ext if toppled else ext[:2]) / 2)
 
 
+def _rect_distance(xy: np.ndarray, rect: tuple[np.ndarray, np.ndarray]) -> float:
+    """Distance from a table point (2,) to a keep-out rectangle (lo (2,), hi (2,)); 0 inside."""
+    lo, hi = rect
+    return float(np.linalg.norm(xy - np.clip(xy, lo, hi)))
+
+
 def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.random.Generator,
-               cfg: ClutterConfig) -> np.ndarray | None:
-    """A table position for a circle of `radius` clear of `placed` (target first), or None."""
+               cfg: ClutterConfig, keep_out: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> np.ndarray | None:
+    """A table position for a circle of `radius` clear of `placed` (target first) and of the
+    `keep_out` rectangles, or None."""
     for attempt in range(cfg.max_place_attempts):
         if placed and attempt < cfg.max_place_attempts // 2:
             (centre, r0), angle = placed[0], rng.uniform(-np.pi, np.pi)
@@ -112,9 +124,44 @@ def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.ra
             xy = centre + dist * np.array([np.cos(angle), np.sin(angle)])
         else:
             xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
-        if all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed):
+        if (all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed)
+                and all(_rect_distance(xy, rect) >= radius + cfg.gap for rect in keep_out)):
             return xy
     return None
+
+
+def _drop(world: World, inst: Instance, xy: np.ndarray, toppled: bool, states: np.ndarray | None,
+          rng: np.random.Generator, config: ClutterConfig) -> ObjectBody:
+    """Load one object at table position `xy`: upright at a random yaw, or toppled (a random
+    orientation `drop_height` above the table)."""
+    body = world.add_object(inst)
+    world.client.changeDynamics(body.body_id, -1, rollingFriction=config.rolling_friction,
+                                spinningFriction=config.spinning_friction)
+    if states is None:
+        limits = inst.joint_limits.reshape(-1, 2)
+        states = rng.uniform(limits[:, 0], limits[:, 1])
+    world.set_joint_states(states, body)
+    if toppled:
+        T = make_transform(random_rotation(rng), np.array([xy[0], xy[1], 0.0]))
+        world.set_object_pose(T, body)
+        T[2, 3] += rng.uniform(*config.drop_height) - world.object_aabb(body)[0][2]
+        world.set_object_pose(T, body)
+    else:
+        world.rest_on_table(xy, rng.uniform(-np.pi, np.pi), body)
+    return body
+
+
+def _settled(world: World, objects: list[SceneObject], config: ClutterConfig) -> list[SceneObject]:
+    """Settle the objects; those that left the table are removed, the others get their rest pose."""
+    settle(world, [o.body for o in objects], config)
+    kept = []
+    for obj in objects:
+        if off_table(world, obj.body):
+            world.remove_object(obj.body)
+            continue
+        obj.rest_pose = rest_pose_of(world.object_pose(obj.body))
+        kept.append(obj)
+    return kept
 
 
 def place_objects(world: World, instances: list[Instance], rng: np.random.Generator,
@@ -145,33 +192,68 @@ def place_objects(world: World, instances: list[Instance], rng: np.random.Genera
                 xy = np.array([np.mean(config.x_range), np.mean(config.y_range)])
             else:
                 continue
-        body = world.add_object(inst)
-        client = world.client
-        client.changeDynamics(body.body_id, -1, rollingFriction=config.rolling_friction,
-                              spinningFriction=config.spinning_friction)
         states = joint_states[i] if joint_states is not None else None
-        if states is None:
-            limits = inst.joint_limits.reshape(-1, 2)
-            states = rng.uniform(limits[:, 0], limits[:, 1])
-        world.set_joint_states(states, body)
-        if toppled:
-            T = make_transform(random_rotation(rng), np.array([xy[0], xy[1], 0.0]))
-            world.set_object_pose(T, body)
-            T[2, 3] += rng.uniform(*config.drop_height) - world.object_aabb(body)[0][2]
-            world.set_object_pose(T, body)
-        else:
-            world.rest_on_table(xy, rng.uniform(-np.pi, np.pi), body)
+        body = _drop(world, inst, xy, toppled, states, rng, config)
         placed.append((xy, radius))
         objects.append(SceneObject(body, toppled))
-    settle(world, [o.body for o in objects], config)
-    kept = []
-    for obj in objects:
-        if off_table(world, obj.body):
-            world.remove_object(obj.body)
+    return _settled(world, objects, config)
+
+
+def _spot_near(radius: float, near: tuple[np.ndarray, np.ndarray], placed: list[tuple[np.ndarray, float]],
+               rng: np.random.Generator, cfg: ClutterConfig, keep_out: Sequence[tuple[np.ndarray, np.ndarray]]
+               ) -> np.ndarray | None:
+    """A table position for a circle of `radius` within `gap + max_neighbour_gap` of the rectangle
+    `near` (half the draws; then anywhere in the region), clear of `placed` and `keep_out`."""
+    lo, hi = near
+    reach = radius + cfg.gap + cfg.max_neighbour_gap
+    for attempt in range(cfg.max_place_attempts):
+        if attempt < cfg.max_place_attempts // 2:
+            xy = rng.uniform(lo - reach, hi + reach)
+            if _rect_distance(xy, near) > reach:
+                continue
+        else:
+            xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
+        if (all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed)
+                and all(_rect_distance(xy, rect) >= radius + cfg.gap for rect in keep_out)):
+            return xy
+    return None
+
+
+def place_around(world: World, target: ObjectBody, instances: list[Instance], rng: np.random.Generator,
+                 config: ClutterConfig = ClutterConfig(),
+                 keep_out: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> list[SceneObject]:
+    """Place neighbours around an object already on the table, then settle them.
+
+    Half the draws for a neighbour fall within `gap + max_neighbour_gap` of the target's table
+    rectangle (its box's footprint), the others anywhere in the region; a neighbour covers
+    neither the target's rectangle nor a `keep_out` one, nor an earlier neighbour.
+
+    Args:
+        world: the world holding `target`.
+        target: the object the neighbours crowd (it stays where it is; it is not settled here).
+        instances: the neighbours (rigid: articulated ones would need joint states).
+        rng: every draw.
+        config: placement region (the neighbours' centres), toppling, settling.
+        keep_out: table rectangles (lo (2,), hi (2,)) no neighbour may cover, e.g. the space the
+            target's parts sweep as its joints move.
+
+    Returns:
+        The neighbours that found a spot and stayed on the table.
+    """
+    lo, hi = world.object_aabb(target)
+    footprint = (np.asarray(lo[:2], dtype=np.float64), np.asarray(hi[:2], dtype=np.float64))
+    rects = [footprint, *keep_out]
+    placed: list[tuple[np.ndarray, float]] = []
+    objects: list[SceneObject] = []
+    for inst in instances:
+        toppled = rng.uniform() < config.toppled_fraction
+        radius = footprint_radius(inst, toppled)
+        xy = _spot_near(radius, footprint, placed, rng, config, rects)
+        if xy is None:
             continue
-        obj.rest_pose = rest_pose_of(world.object_pose(obj.body))
-        kept.append(obj)
-    return kept
+        objects.append(SceneObject(_drop(world, inst, xy, toppled, None, rng, config), toppled))
+        placed.append((xy, radius))
+    return _settled(world, objects, config)
 
 
 def off_table(world: World, body: ObjectBody) -> bool:
@@ -201,5 +283,5 @@ def settle(world: World, bodies: list[ObjectBody], config: ClutterConfig = Clutt
     return elapsed
 
 
-__all__ = ["ClutterConfig", "SceneObject", "REST_POSES", "place_objects", "settle", "rest_pose_of",
+__all__ = ["ClutterConfig", "SceneObject", "REST_POSES", "place_objects", "place_around", "settle", "rest_pose_of",
            "random_rotation", "footprint_radius", "off_table"]

@@ -44,3 +44,51 @@ def test_only_the_chosen_subcommand_is_built():
     lazy = build_parser("train")
     assert "--category" in options(lazy, "train") and options(lazy, "generate") == {"-h", "--help"}
     assert "--category" in options(build_parser(None), "generate")  # None builds the whole tree
+
+
+def _cylinder(path):
+    import trimesh
+
+    trimesh.creation.cylinder(radius=0.033, height=0.12).export(path)
+    return path
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["episode", "--category", "can", "--object", "{missing}"], "user object file not found"),
+    (["episode", "--category", "laptop", "--object", "{can}"], "category laptop is articulated"),
+    (["episode", "--category", "can", "--object", "{can}", "--object-scale", "0"], "--object-scale must be positive"),
+    (["benchmark", "--categories", "can,box", "--object", "{can}", "--json", "{out}"], "one --categories, not 2"),
+    (["episode", "--category", "can", "--clutter", "4-2"], "expected K or LO-HI"),
+])
+def test_episode_and_benchmark_refuse_a_bad_user_object_or_clutter_in_one_line(argv, message, tmp_path, capsys,
+                                                                                   monkeypatch):
+    monkeypatch.setenv("FLOW6D_OBJECTS", str(tmp_path / "cache"))
+    paths = {"missing": tmp_path / "nope.obj", "can": _cylinder(tmp_path / "can.obj"), "out": tmp_path / "b.json"}
+    try:  # argparse exits (2), a bad value found later returns 2
+        code = main([a.format(**paths) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err.strip().splitlines()[-1] and "Traceback" not in err  # argparse's usage, then one line
+
+
+@pytest.mark.slow
+def test_a_user_mesh_runs_through_episode_and_benchmark(tmp_path, capsys, monkeypatch):
+    import json
+
+    monkeypatch.setenv("FLOW6D_OBJECTS", str(tmp_path / "cache"))
+    can = _cylinder(tmp_path / "can.obj")
+    assert main(["episode", "--category", "can", "--object", str(can), "--seed", "0", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["success"], result
+    out = tmp_path / "b.json"
+    assert main(["benchmark", "--categories", "can", "--object", str(can), "--episodes", "1",
+                 "--estimator", "flow6d", "--json", str(out)]) == 0
+    summary = json.loads(out.read_text())
+    assert summary["per_category"]["can"]["episodes"] == 1
+    # Every episode ran the user's cylinder: the log's instance id is a user object's.
+    from sim.categories.registry import USER_ID_BASE
+
+    line = json.loads((tmp_path / "b.jsonl").read_text().splitlines()[-1])
+    assert line["info"]["instance_id"] >= USER_ID_BASE

@@ -9,7 +9,7 @@ from sim.categories.registry import (
     instance_ids,
 )
 from sim.categories.spec import CategorySpec, JointSpec
-from sim.categories.user_object import load_user_object
+from sim.categories.user_object import UserObject, load_user_object
 
 __all__ = [
     "ARTICULATED",
@@ -22,4 +22,5 @@ __all__ = [
     "get_category",
     "instance_ids",
     "load_user_object",
+    "UserObject",
 ]

@@ -112,6 +112,20 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
     return cached_build(Path(cache_dir) / category / f"user-{key[:16]}", build)
 
 
+@dataclass(frozen=True)
+class UserObject:
+    """A user's URDF or mesh standing in for instances of a category: `load_user_object`'s
+    arguments, as configs (dataset, episode scene) carry them."""
+
+    path: str
+    object_frame: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    scale: float = 1.0
+
+    def load(self, category: str, cache_dir: Path | str) -> Instance:
+        """The instance of `category` it makes (built once into `cache_dir`); see `load_user_object`."""
+        return load_user_object(category, self.path, cache_dir, object_frame=self.object_frame, scale=self.scale)
+
+
 # A user's object may well differ from the procedural instances' sizes, but not by this factor:
 # beyond it the file is in other units (or the scale is wrong), and the camera would not frame it.
 USER_SIZE_FACTOR = 5.0

@@ -39,6 +39,18 @@ def test_summary_structure_and_rates():
     assert s["per_category"]["drawer"]["failures"] == {"ik_failure": 1}
     assert s["overall"]["episodes"] == 5 and s["overall"]["successes"] == 2
     assert s["overall"]["pick_mean_success_rate"] == 50.0 and s["overall"]["open_mean_success_rate"] == 0.0
+    assert "neighbours" not in can  # single-object episodes
+
+
+def test_summary_says_what_became_of_the_neighbours_amid_clutter():
+    def line(success, off, moved):
+        return {"category": "drawer", "success": success, "reason": "success" if success else "stuck",
+                "info": {"neighbours": 3.0, "neighbours_off_table": off, "neighbours_moved_cm": moved}}
+
+    lines = [line(True, 0.0, 0.1), line(True, 1.0, 9.0), line(True, 0.0, 3.0), line(False, 2.0, 0.0)]
+    block = summarize(lines, ["drawer"], "oracle")["per_category"]["drawer"]["neighbours"]
+    assert block == {"episodes": 4, "successes_with_one_off_table": 1, "episodes_with_one_off_table": 2,
+                     "successes_with_one_moved_2cm": 2}
 
 
 def test_categories_and_seeds():

@@ -80,10 +80,11 @@ def test_arm_clearance_follows_the_table(ik):
 
 
 class Points:
-    """The one thing the planner reads of an observation."""
+    """What the planner reads of an observation: the object's points and the obstacles'."""
 
-    def __init__(self, points: np.ndarray):
+    def __init__(self, points: np.ndarray, obstacles: np.ndarray | None = None):
         self.points = points
+        self.obstacles = np.zeros((0, 3)) if obstacles is None else obstacles
 
     def points_world(self) -> np.ndarray:
         return self.points

@@ -4,7 +4,7 @@ import pytest
 
 from sim.categories import build_instance, instance_ids
 from sim.geometry import make_transform
-from sim.scene import ClutterConfig, footprint_radius, place_objects, random_rotation, rest_pose_of
+from sim.scene import ClutterConfig, footprint_radius, place_around, place_objects, random_rotation, rest_pose_of
 from sim.world import World
 
 
@@ -82,3 +82,30 @@ def test_same_seed_same_scene(cache_dir):
             objs = place_objects(world, insts, np.random.default_rng(7), ClutterConfig(toppled_fraction=0.5))
             poses.append(np.stack([world.object_pose(o.body) for o in objs]))
     np.testing.assert_array_equal(poses[0], poses[1])
+
+
+def test_neighbours_crowd_a_placed_object_and_keep_off_its_sweep(cache_dir):
+    insts = _instances(cache_dir, ["box", "can", "mug", "bottle", "bowl"])
+    keep_out = [(np.array([-0.30, -0.05]), np.array([-0.10, 0.05]))]  # e.g. where a door folds down
+    config = ClutterConfig(toppled_fraction=0.0)
+    with World() as world:
+        target = world.load_object(insts[0])
+        world.rest_on_table(np.zeros(2), 0.0)
+        T_target = world.object_pose()
+        neighbours = place_around(world, target, insts[1:], np.random.default_rng(0), config, keep_out)
+        assert len(neighbours) >= 3 and world.object is target
+        np.testing.assert_allclose(world.object_pose(), T_target, atol=5e-3)  # the target stays put (it settles 2 mm)
+        t_lo, t_hi = world.object_aabb(target)
+        near = 0
+        for obj in neighbours:
+            lo, hi = world.object_aabb(obj.body)
+            for a, b in [(t_lo[:2], t_hi[:2]), *keep_out]:  # no footprint overlaps the target's or the sweep
+                assert np.any(lo[:2] > b - 1e-3) or np.any(hi[:2] < a + 1e-3)
+            gap = np.linalg.norm(np.maximum(np.maximum(t_lo[:2] - hi[:2], lo[:2] - t_hi[:2]), 0.0))
+            near += gap < config.gap + config.max_neighbour_gap
+        assert near >= 2  # packed around it, not scattered over the region
+    with World() as world:  # the same draws give the same neighbours
+        target = world.load_object(insts[0])
+        world.rest_on_table(np.zeros(2), 0.0)
+        again = place_around(world, target, insts[1:], np.random.default_rng(0), config, keep_out)
+        assert [o.instance.category for o in again] == [o.instance.category for o in neighbours]
