@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial, appended as trials finish; rerunning the same command "
                         "resumes from it (default: OUT with .jsonl)")
-    p.add_argument("--workers", type=int, default=1, help="episode processes (default: 1)")
+    p.add_argument("--workers", type=int, default=1, help="episode (declutter: round) processes (default: 1)")
     p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
     add_object_arguments(p, "the object of every episode (one category)")
     p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
@@ -118,8 +118,10 @@ def run_declutter(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)  # as a benchmark worker: the IK and the estimator are small, threads only contend
-    if args.workers != 1 or args.disturb or args.plots is not None or args.record is not None:
-        raise ValueError("--task declutter runs in one process, without --disturb, --plots or --record.")
+    if args.disturb or args.plots is not None or args.record is not None:
+        raise ValueError("--task declutter runs without --disturb, --plots or --record.")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
     categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
     config = DeclutterConfig(objects=args.objects, categories=categories,
                              episode=EpisodeConfig(hypotheses=args.hypotheses))
@@ -134,7 +136,8 @@ def run_declutter(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{len(line['removed'])}/{len(line['placed'])} removed, {line['end']}")
 
         summary = declutter(args.rounds, args.seed, args.estimator, config=config, log_path=log, progress=progress,
-                            checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
+                            checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints),
+                            workers=args.workers)
     tmp = args.json.with_name(f".{args.json.name}.tmp")
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     tmp.replace(args.json)

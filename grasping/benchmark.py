@@ -16,19 +16,14 @@ import dataclasses
 import hashlib
 import json
 import math
-import multiprocessing
 import os
-import time
-from collections import deque
 from dataclasses import dataclass
-from multiprocessing.connection import Connection, wait
-from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequence
 
 from grasping.types import EpisodeResult, Reason
+from grasping.workers import map_in_workers
 from sim.dataset import write_bytes_atomic
-from sim.lifetime import exit_with_parent
 from sim.seeding import derive_seed
 
 # The episode machinery (torch, pybullet, the planner) is imported where it is used: a worker
@@ -150,131 +145,8 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     return _line(trial, result)
 
 
-def _worker_main(conn: Connection, initargs: tuple, parent_pid: int) -> None:
-    """A worker's life: trials in over `conn`, log lines out, until None or the driver is gone."""
-    exit_with_parent(parent_pid)
-    _init(*initargs)
-    while True:
-        try:
-            trial = conn.recv()
-        except (EOFError, OSError):
-            return
-        if trial is None:
-            return
-        try:
-            conn.send(run_trial(trial))
-        except (BrokenPipeError, OSError):
-            return
-
-
-# Driver ---------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Worker:
-    proc: BaseProcess
-    conn: Connection
-    trial: Trial | None = None
-
-
-class _WorkerSet:
-    """Worker processes, one trial in flight each, replaced when they die.
-
-    Why not `multiprocessing.Pool` or `concurrent.futures.ProcessPoolExecutor`: a Pool whose
-    worker is killed waits forever for the lost task, and an executor marks itself broken and
-    fails every pending future at once, so it cannot say *which* trial was running in the process
-    that died. Here each worker has its own pipe and holds one trial at a time, so a death
-    (seen as its process sentinel becoming ready without a result on the pipe) is charged to
-    exactly that trial, which is retried in a fresh worker until `MAX_ATTEMPTS` deaths, and the
-    other workers' trials carry on undisturbed.
-    """
-
-    def __init__(self, count: int, initargs: tuple):
-        self._ctx = multiprocessing.get_context("spawn")
-        self._initargs = initargs
-        self.workers = [self._start() for _ in range(count)]
-
-    def _start(self) -> _Worker:
-        ours, theirs = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_worker_main, args=(theirs, self._initargs, os.getpid()), daemon=True)
-        proc.start()
-        theirs.close()
-        return _Worker(proc, ours)
-
-    def replace(self, w: _Worker) -> _Worker:
-        w.conn.close()
-        w.proc.join(timeout=5)
-        fresh = self._start()
-        self.workers[self.workers.index(w)] = fresh
-        return fresh
-
-    def close(self) -> None:
-        for w in self.workers:
-            try:
-                w.conn.send(None)
-            except OSError:
-                pass
-        deadline = time.monotonic() + 5
-        for w in self.workers:
-            w.proc.join(timeout=max(0.0, deadline - time.monotonic()))
-            if w.proc.is_alive():  # interrupted mid-episode: nobody wants its result any more
-                w.proc.kill()
-                w.proc.join()
-            w.conn.close()
-
-
-def _in_workers(todo: Sequence[Trial], workers: int, initargs: tuple) -> Iterator[dict[str, Any]]:
-    queue = deque(todo)
-    deaths: dict[Trial, int] = {}
-    pool = _WorkerSet(min(workers, len(todo)), initargs)
-
-    def assign(w: _Worker) -> None:
-        w.trial = queue.popleft() if queue else None
-        if w.trial is not None:
-            try:
-                w.conn.send(w.trial)
-            except OSError:  # died already: its sentinel reports it on the next wait
-                pass
-
-    try:
-        for w in pool.workers:
-            assign(w)
-        while True:
-            busy = [w for w in pool.workers if w.trial is not None]
-            if not busy:
-                return
-            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
-            for w in busy:
-                if w.conn not in ready and w.proc.sentinel not in ready:
-                    continue
-                trial, line = w.trial, None
-                assert trial is not None
-                try:
-                    if w.conn.poll():
-                        line = w.conn.recv()
-                except (EOFError, OSError):
-                    line = None
-                if line is not None:
-                    yield line
-                    if not w.proc.is_alive():  # died right after answering: not the next trial's fault
-                        w = pool.replace(w)
-                    assign(w)
-                    continue
-                # No result and the process ended (or the pipe broke): the worker died on `trial`.
-                dead = w.proc
-                deaths[trial] = deaths.get(trial, 0) + 1
-                w = pool.replace(w)  # joins the dead one, so its exit code is known
-                code = dead.exitcode
-                if deaths[trial] < MAX_ATTEMPTS:
-                    queue.appendleft(trial)
-                else:
-                    how = f"signal {-code}" if code is not None and code < 0 else f"exit code {code}"
-                    yield _line(trial, EpisodeResult(
-                        False, Reason.WORKER_DIED, trial.seed,
-                        detail=f"the worker process died {deaths[trial]} times running this trial (last: {how})"))
-                assign(w)
-    finally:
-        pool.close()
+def _died(trial: Trial, note: str) -> dict[str, Any]:
+    return _line(trial, EpisodeResult(False, Reason.WORKER_DIED, trial.seed, detail=note.replace("job", "trial")))
 
 
 def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory: EstimatorFactory | None = None,
@@ -284,7 +156,7 @@ def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory:
     """Yield one log line per trial as trials finish (any order).
 
     With `workers` > 1 every trial yields a line even when the process running it dies (see
-    `_WorkerSet`); with one worker the trials run in this process, so a crash of the process
+    `grasping.workers`); with one worker the trials run in this process, so a crash of the process
     ends the benchmark, and rerunning it resumes from the log.
     """
     args = (estimator, factory, checkpoint_dir, disturb, config, episode_fn, planner)
@@ -293,7 +165,7 @@ def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory:
         for t in todo:
             yield run_trial(t)
         return
-    yield from _in_workers(todo, workers, args)
+    yield from map_in_workers(todo, workers, _init, args, run_trial, _died, MAX_ATTEMPTS)
 
 
 def summarize(lines: Iterable[dict[str, Any]], categories: Sequence[str], estimator: str) -> dict[str, Any]:

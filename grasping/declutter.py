@@ -46,6 +46,7 @@ from grasping.planner import PlannerFactory
 from grasping.robot import Panda, PandaConfig
 from grasping.scene import EpisodeScene, SceneConfig, default_cache_dir, viewpoint
 from grasping.types import EpisodeResult, Reason
+from grasping.workers import map_in_workers
 from sim.camera import Camera
 from sim.categories import build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
@@ -57,7 +58,8 @@ from sim.seeding import derive_seed, make_rng
 from sim.world import World, WorldConfig
 
 RIGID: tuple[str, ...] = ("bottle", "bowl", "can", "mug", "box")
-END_REASONS: tuple[str, ...] = ("clear", "failures", "no_grasp")
+# The protocol's three endings, and a round given up after its worker process died twice.
+END_REASONS: tuple[str, ...] = ("clear", "failures", "no_grasp", "worker_died")
 
 EstimatorFactory = Callable[[str], Estimator]
 # `grasping.episode.run_attempt`'s signature: (scene, estimator, seed, config, planner, observer, mask_errors).
@@ -354,11 +356,41 @@ def run_identity(seed: int, estimator: str, config: DeclutterConfig, checkpoint_
             "checkpoints": checkpoint_dir, "config": hashlib.sha256(text.encode()).hexdigest()[:16]}
 
 
+_rounds: dict[str, Any] = {}  # a process's round-running state (`_init_rounds`)
+
+
+def _init_rounds(seed: int, estimator: str, factory: EstimatorFactory | None, checkpoint_dir: str | None,
+                 config: DeclutterConfig, planner: PlannerFactory | None, attempt_fn: AttemptFn,
+                 identity: dict[str, Any], threads: int | None) -> None:
+    """Ready this process to run rounds: one estimator per category, built on first use."""
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)  # one worker per core: intra-op threads would fight over them
+    cache: dict[str, Estimator] = {}
+
+    def estimator_for(category: str) -> Estimator:
+        if category not in cache:
+            cache[category] = factory(category) if factory is not None else make_estimator(
+                estimator, category, checkpoint_dir, hypotheses=config.episode.hypotheses)
+        return cache[category]
+
+    _rounds.update(seed=seed, estimator=estimator, estimator_for=estimator_for, config=config, planner=planner,
+                   attempt_fn=attempt_fn, identity=identity)
+
+
+def _run_round(index: int) -> dict[str, Any]:
+    """Round `index` as its log line (in whichever process `_init_rounds` readied)."""
+    r = _rounds
+    return {"estimator": r["estimator"], "run": r["identity"],
+            **run_round(index, r["seed"], r["estimator_for"], r["planner"], r["config"], r["attempt_fn"])}
+
+
 def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: EstimatorFactory | None = None,
               config: DeclutterConfig = DeclutterConfig(), log_path: str | os.PathLike | None = None,
               checkpoint_dir: str | None = None, planner: PlannerFactory | None = None,
               progress: Callable[[dict[str, Any]], None] | None = None,
-              attempt_fn: AttemptFn = run_attempt) -> dict[str, Any]:
+              attempt_fn: AttemptFn = run_attempt, workers: int = 1) -> dict[str, Any]:
     """Run (or resume) `rounds` declutter rounds and return the summary (`summarize_rounds`).
 
     Args:
@@ -372,31 +404,40 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
         planner: the planner factory (default `GraspPlanner`).
         progress: called with each round's line (read-back ones first).
         attempt_fn: runs one attempt (see `run_round`).
+        workers: processes running rounds at once (`grasping.workers`: a round whose worker dies
+            is retried once, then logged with the ending `worker_died`); with more than one,
+            `factory`, `planner` and `attempt_fn` must pickle. Results do not depend on it.
 
     Raises:
         ValueError: bad counts, a missing checkpoint, or a log of another configuration.
     """
     if rounds < 1:
         raise ValueError(f"--rounds must be at least 1. Got {rounds}.")
-    cache: dict[str, Estimator] = {}
-
-    def estimator_for(category: str) -> Estimator:
-        if category not in cache:
-            cache[category] = factory(category) if factory is not None else make_estimator(
-                estimator, category, checkpoint_dir, hypotheses=config.episode.hypotheses)
-        return cache[category]
-
-    for category in config.categories:  # a missing checkpoint fails now, not rounds later
-        estimator_for(category)
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1. Got {workers}.")
     identity = run_identity(seed, estimator, config, checkpoint_dir)
+    initargs = (seed, estimator, factory, checkpoint_dir, config, planner, attempt_fn, identity,
+                1 if workers > 1 else None)
+    _init_rounds(*initargs)  # this process's estimators: the rounds' when they run here
+    for category in config.categories:  # a missing checkpoint fails now, not rounds later
+        _rounds["estimator_for"](category)
     path = None if log_path is None else Path(log_path)
     done = {} if path is None else read_log(path, identity, key=lambda line: int(line["round"]))
     lines = [done[r] for r in range(rounds) if r in done]
     if progress is not None:
         for line in lines:
             progress(line)
-    new = ({"estimator": estimator, "run": identity, **run_round(r, seed, estimator_for, planner, config, attempt_fn)}
-           for r in range(rounds) if r not in done)
+    todo = [r for r in range(rounds) if r not in done]
+
+    def died(index: int, note: str) -> dict[str, Any]:
+        return {"estimator": estimator, "run": identity, "round": index, "seed": round_seed(seed, index),
+                "placed": [], "attempts": [], "skipped": [], "removed": [], "fell": [], "end": "worker_died",
+                "detail": note.replace("job", "round"), "seconds": 0.0}
+
+    if workers > 1 and len(todo) > 1:
+        new = map_in_workers(todo, workers, _init_rounds, initargs, _run_round, died)
+    else:
+        new = (_run_round(r) for r in todo)
     lines += log_lines(new, path, progress)
     lines.sort(key=lambda line: line["round"])
     summary = summarize_rounds(lines, estimator)

@@ -1,6 +1,6 @@
 """Closed-loop success floors of the shipped checkpoints, checked in CI.
 
-    python -m grasping.floors measure [--cases can:flow6d,laptop:flow6d]
+    python -m grasping.floors measure [--cases can:flow6d,laptop:flow6d,drawer:flow6d:clutter2-4]
 
 Runs `CI_EPISODES` seeded episodes (benchmark seed `CI_SEED`) per (category, estimator) case and
 writes `assets/checkpoints/grasp_floors.json`: the measured successes and a floor one success
@@ -19,34 +19,50 @@ from grasping.benchmark import benchmark
 FLOORS_FILE = CHECKPOINT_DIR / "grasp_floors.json"
 CI_SEED = 1000
 CI_EPISODES = 4
-# A handful of categories: rigid picks, a pick around child parts, and the three open tasks.
-CI_CASES: tuple[tuple[str, str], ...] = (("can", "flow6d"), ("mug", "flow6d"), ("box", "flow6d"),
-                                         ("scissors", "flow6d"), ("laptop", "flow6d"), ("drawer", "flow6d"),
-                                         ("dishwasher", "flow6d"))
+NO_CLUTTER = (0, 0)
+OPEN_CLUTTER = (2, 4)  # neighbours around an open task's object (SceneConfig.clutter)
+# (category, estimator, clutter): rigid picks, a pick around child parts, the three open tasks,
+# and the three open tasks amid 2 to 4 neighbours.
+CI_CASES: tuple[tuple[str, str, tuple[int, int]], ...] = (
+    ("can", "flow6d", NO_CLUTTER), ("mug", "flow6d", NO_CLUTTER), ("box", "flow6d", NO_CLUTTER),
+    ("scissors", "flow6d", NO_CLUTTER), ("laptop", "flow6d", NO_CLUTTER), ("drawer", "flow6d", NO_CLUTTER),
+    ("dishwasher", "flow6d", NO_CLUTTER),
+    ("laptop", "flow6d", OPEN_CLUTTER), ("drawer", "flow6d", OPEN_CLUTTER), ("dishwasher", "flow6d", OPEN_CLUTTER))
 
 
-def case_name(category: str, estimator: str) -> str:
-    return f"{category}:{estimator}"
+def case_name(category: str, estimator: str, clutter: tuple[int, int] = NO_CLUTTER) -> str:
+    return f"{category}:{estimator}" + (f":clutter{clutter[0]}-{clutter[1]}" if clutter[1] else "")
 
 
-def run_case(category: str, estimator: str) -> dict[str, Any]:
-    """The CI episodes of one case: {"successes", "episodes", "failures"}."""
-    s = benchmark([category], CI_EPISODES, CI_SEED, estimator=estimator)["per_category"][category]
-    return {"successes": s["successes"], "episodes": s["episodes"], "failures": s["failures"]}
+def run_case(category: str, estimator: str, clutter: tuple[int, int] = NO_CLUTTER) -> dict[str, Any]:
+    """The CI episodes of one case: {"successes", "episodes", "failures"}, and amid clutter
+    "neighbours_off_in_successes" (successes in which a neighbour left the table)."""
+    config = None
+    if clutter[1]:
+        from grasping.episode import EpisodeConfig
+        from grasping.scene import SceneConfig
+
+        config = EpisodeConfig(scene=SceneConfig(clutter=clutter))
+    s = benchmark([category], CI_EPISODES, CI_SEED, estimator=estimator, config=config)["per_category"][category]
+    out = {"successes": s["successes"], "episodes": s["episodes"], "failures": s["failures"]}
+    if "neighbours" in s:
+        out["neighbours_off_in_successes"] = s["neighbours"]["successes_with_one_off_table"]
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("command", choices=("measure",))
-    ap.add_argument("--cases", default="", help="comma-separated category:estimator subset (default: all CI cases)")
+    ap.add_argument("--cases", default="", help="comma-separated subset of case names, e.g. can:flow6d,"
+                                                "drawer:flow6d:clutter2-4 (default: all CI cases)")
     args = ap.parse_args(argv)
     wanted = set(filter(None, args.cases.split(",")))
     floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
-    for category, estimator in CI_CASES:
-        name = case_name(category, estimator)
+    for case in CI_CASES:
+        name = case_name(*case)
         if wanted and name not in wanted:
             continue
-        result = run_case(category, estimator)
+        result = run_case(*case)
         floors[name] = {**result, "floor": max(0, result["successes"] - 1), "ci_seed": CI_SEED}
         print(name, json.dumps(floors[name]), flush=True)
     FLOORS_FILE.write_text(json.dumps(floors, indent=2, sort_keys=True) + "\n")

@@ -145,7 +145,7 @@ def test_summary_counts_gsr_over_attempts_and_dr_over_placed_objects_with_wilson
     assert s["gsr"] == pytest.approx(40.0) and s["dr"] == pytest.approx(50.0)
     assert s["gsr_ci95"] == list(wilson_interval(2, 5)) and s["dr_ci95"] == list(wilson_interval(2, 4))
     assert s["failures"] == {"empty_grasp": 1, "slip": 2}
-    assert s["ends"] == {"clear": 0, "failures": 1, "no_grasp": 1}
+    assert s["ends"] == {"clear": 0, "failures": 1, "no_grasp": 1, "worker_died": 0}
     can = s["per_category"]["can"]
     assert (can["attempts"], can["successes"], can["placed"], can["removed"]) == (3, 1, 2, 1)
     mug = s["per_category"]["mug"]
@@ -185,3 +185,42 @@ def test_an_oracle_round_removes_objects_and_keeps_its_books():
     assert len(line["removed"]) + len(line["fell"]) <= n
     if line["end"] == "clear":
         assert len(line["removed"]) + len(line["fell"]) == n
+
+
+class Dies:
+    """An attempt whose process is killed (the OOM killer, kill -9) before it can answer."""
+
+    def __call__(self, scene, estimator, seed, config, planner, observer, mask_errors):
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+class Parity:
+    """An attempt that plans and succeeds when its seed is even: an outcome fixed by the round."""
+
+    def __call__(self, scene, estimator, seed, config, planner, observer, mask_errors):
+        observer.on_plan(None)
+        return EpisodeResult(seed % 2 == 0, Reason.SUCCESS if seed % 2 == 0 else Reason.SLIP, seed, detail="parity")
+
+
+@pytest.mark.slow
+def test_rounds_in_two_workers_match_one_process_and_a_dead_round_is_logged(tmp_path):
+    one = declutter(3, 3, "oracle", factory=oracle, config=SMALL, attempt_fn=Parity(), log_path=tmp_path / "1.jsonl")
+    two = declutter(3, 3, "oracle", factory=oracle, config=SMALL, attempt_fn=Parity(), log_path=tmp_path / "2.jsonl",
+                    workers=2)
+
+    def rounds(path):
+        lines = sorted((json.loads(x) for x in path.read_text().splitlines()), key=lambda x: x["round"])
+        for x in lines:
+            x.pop("seconds")
+            for a in x["attempts"]:
+                a.pop("seconds")
+        return lines
+
+    assert rounds(tmp_path / "1.jsonl") == rounds(tmp_path / "2.jsonl")
+    assert {k: v for k, v in one.items()} == {k: v for k, v in two.items()}
+    assert one["attempts"] > 0 and 0 < one["successes"] < one["attempts"]
+    dead = declutter(2, 3, "oracle", factory=oracle, config=SMALL, attempt_fn=Dies(), workers=2)
+    assert dead["rounds"] == 2 and dead["ends"]["worker_died"] == 2 and dead["attempts"] == 0

@@ -15,9 +15,12 @@ def test_every_ci_case_has_a_floor():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("category, estimator", CI_CASES, ids=[case_name(*c) for c in CI_CASES])
-def test_closed_loop_success_meets_its_floor(category, estimator):
-    floor = json.loads(FLOORS_FILE.read_text())[case_name(category, estimator)]["floor"]
-    result = run_case(category, estimator)
-    assert result["successes"] >= floor, (f"{category} with {estimator}: {result['successes']}/{result['episodes']} "
+@pytest.mark.parametrize("category, estimator, clutter", CI_CASES, ids=[case_name(*c) for c in CI_CASES])
+def test_closed_loop_success_meets_its_floor(category, estimator, clutter):
+    name = case_name(category, estimator, clutter)
+    floor = json.loads(FLOORS_FILE.read_text())[name]["floor"]
+    result = run_case(category, estimator, clutter)
+    assert result["successes"] >= floor, (f"{name}: {result['successes']}/{result['episodes']} "
                                           f"successes < floor {floor}; failures {result['failures']}")
+    # Amid clutter, a success must not have knocked a neighbour off the table.
+    assert result.get("neighbours_off_in_successes", 0) == 0, f"{name}: {result}"
