@@ -1,10 +1,11 @@
 """Closed-loop success floors of the shipped checkpoints, checked in CI.
 
-    python -m grasping.floors measure [--cases can:flow6d,laptop:flow6d,drawer:flow6d:clutter2-4]
+    python -m grasping.floors measure [--cases can:flow6d,laptop:flow6d,drawer:flow6d:clutter2-4,declutter:flow6d]
 
 Runs `CI_EPISODES` seeded episodes (benchmark seed `CI_SEED`) per (category, estimator) case and
 writes `assets/checkpoints/grasp_floors.json`: the measured successes and a floor one success
-under them. `tests/grasping/test_success_floors.py` reruns the same episodes (deterministic for
+under them, and the same for `CI_DECLUTTER_ROUNDS` declutter rounds (successful grasps).
+`tests/grasping/test_success_floors.py` reruns the same episodes and rounds (deterministic for
 a seed) and fails below a floor, so a change that breaks grasping cannot land.
 """
 from __future__ import annotations
@@ -50,6 +51,26 @@ def run_case(category: str, estimator: str, clutter: tuple[int, int] = NO_CLUTTE
     return out
 
 
+# Declutter (grasping.declutter): rounds of a few objects, toppled ones and mask errors included.
+CI_DECLUTTER_ROUNDS = 2
+CI_DECLUTTER_OBJECTS = 3
+DECLUTTER_CASES: tuple[str, ...] = ("flow6d",)
+
+
+def declutter_case_name(estimator: str) -> str:
+    return f"declutter:{estimator}"
+
+
+def run_declutter_case(estimator: str) -> dict[str, Any]:
+    """The CI declutter rounds with one estimator: {"successes", "attempts", "removed", "placed", "ends"}."""
+    from grasping.declutter import DeclutterConfig, declutter
+
+    config = DeclutterConfig(objects=CI_DECLUTTER_OBJECTS)
+    s = declutter(CI_DECLUTTER_ROUNDS, CI_SEED, estimator, config=config)
+    return {"successes": s["successes"], "attempts": s["attempts"], "removed": s["removed"], "placed": s["placed"],
+            "ends": s["ends"], "failures": s["failures"]}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("command", choices=("measure",))
@@ -64,6 +85,14 @@ def main(argv: list[str] | None = None) -> None:
             continue
         result = run_case(*case)
         floors[name] = {**result, "floor": max(0, result["successes"] - 1), "ci_seed": CI_SEED}
+        print(name, json.dumps(floors[name]), flush=True)
+    for estimator in DECLUTTER_CASES:
+        name = declutter_case_name(estimator)
+        if wanted and name not in wanted:
+            continue
+        result = run_declutter_case(estimator)
+        floors[name] = {**result, "floor": max(0, result["successes"] - 1), "ci_seed": CI_SEED,
+                        "rounds": CI_DECLUTTER_ROUNDS, "objects": CI_DECLUTTER_OBJECTS}
         print(name, json.dumps(floors[name]), flush=True)
     FLOORS_FILE.write_text(json.dumps(floors, indent=2, sort_keys=True) + "\n")
 
