@@ -42,6 +42,7 @@ import numpy as np
 from grasping.benchmark import log_lines, read_log, wilson_interval
 from grasping.episode import EpisodeConfig, run_attempt
 from grasping.estimators import Estimator, make_estimator
+from grasping.obstacles import obstacle_points
 from grasping.planner import PlannerFactory
 from grasping.robot import Panda, PandaConfig
 from grasping.scene import EpisodeScene, SceneConfig, default_cache_dir, viewpoint
@@ -121,11 +122,13 @@ class SeenObject:
     Attributes:
         index: the object's index in its round. visible_pixels: its observed mask's pixel count.
         centroid: (3,) world mean of its observed points (NaN when none has valid depth).
+        obstacles: what the overview shows besides it, as obstacle points for its attempt.
     """
 
     index: int
     visible_pixels: int
     centroid: np.ndarray
+    obstacles: np.ndarray | None = None  # (M, 3) world points of the rest of the overview (grasping.obstacles)
 
 
 def rank_targets(seen: Sequence[SeenObject], T_world_base: np.ndarray, rule: TargetRule = TargetRule()) -> list[int]:
@@ -173,16 +176,20 @@ def overview_pose(config: DeclutterConfig) -> np.ndarray:
 
 
 def look(world: World, camera: Camera, T_world_cam: np.ndarray, objects: dict[int, SceneObject],
-         rng: np.random.Generator, config: DeclutterConfig) -> list[SeenObject]:
-    """Render the overview and pass each object's mask through the observation pipeline."""
+         rng: np.random.Generator, config: DeclutterConfig, robot_id: int | None = None) -> list[SeenObject]:
+    """Render the overview and pass each object's mask through the observation pipeline; each
+    seen object also gets the overview's obstacle points around it (the robot, `robot_id`,
+    filtered out as in `grasping.obstacles`)."""
     render = camera.render(world.client, T_world_cam)
     obs_cfg = ObservationConfig(mask_errors=config.mask_errors)
+    robot = render.seg_body == robot_id if robot_id is not None else None
     seen = []
     for k, obj in objects.items():
         view = observe_object(render, obj.body.body_id, obj.body.part_links, camera.intrinsics.K, rng, obs_cfg)
         pts = transform_points(T_world_cam, view.points)
         centroid = pts.mean(axis=0) if len(pts) else np.full(3, np.nan)
-        seen.append(SeenObject(k, int(view.mask.sum()), centroid))
+        others = obstacle_points(view.depth, camera.intrinsics.K, T_world_cam, view.mask, robot)
+        seen.append(SeenObject(k, int(view.mask.sum()), centroid, others))
     return seen
 
 
@@ -253,14 +260,14 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
             if not remaining:
                 line["end"] = "clear"
                 break
-            seen = {s.index: s for s in look(world, camera, T_overview, remaining, view_rng, config)}
+            seen = {s.index: s for s in look(world, camera, T_overview, remaining, view_rng, config, robot.uid)}
             attempted = False
             for k in rank_targets(list(seen.values()), robot.T_world_base, config.target):
                 obj = remaining[k]
                 world.object = obj.body  # the episode loop acts on the world's primary object
                 spec = get_category(obj.instance.category)
                 scene = EpisodeScene(world, robot, camera, spec, obj.instance, viewpoint(world, view_rng, scfg),
-                                     None, view_rng, scfg)
+                                     None, view_rng, scfg, prior_obstacles=seen[k].obstacles)
                 watcher = _PlanWatcher()
                 aseed = derive_seed("declutter-attempt", rseed, calls) % 2**31
                 calls += 1

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grasping.obstacles import ObstacleConfig, obstacle_points
+from grasping.obstacles import ObstacleConfig, obstacle_points, thin_points
 from grasping.scene import EpisodeScene, ObjectEstimate
 from sim.geometry import transform_points
 from sim.masks import MaskErrorConfig
@@ -79,8 +79,10 @@ def observe(scene: EpisodeScene, rng: np.random.Generator, noise: DepthNoiseConf
     K = scene.camera.intrinsics.K
     view = observe_object(render, obj.body_id, obj.part_links, K, rng, config)
     T_world_cam = np.asarray(render.T_world_cam)
-    others = obstacle_points(view.depth, K, T_world_cam, view.mask, render.seg_body == scene.robot.uid,
-                             obstacles if obstacles is not None else ObstacleConfig())
+    ocfg = obstacles if obstacles is not None else ObstacleConfig()
+    others = obstacle_points(view.depth, K, T_world_cam, view.mask, render.seg_body == scene.robot.uid, ocfg)
+    if len(scene.prior_obstacles) and ocfg.enabled:
+        others = thin_points(np.concatenate([others, scene.prior_obstacles]), ocfg.voxel)
     return Observation(
         depth=view.depth, intrinsics=K, T_world_cam=T_world_cam, points=view.points, mask=view.mask,
         part_labels=view.part_labels, time=float(time), obstacles=others, truth=scene.truth(),

@@ -136,11 +136,14 @@ class EpisodeScene:
         target_joint: the joint an open task must open (drawer: the seed's drawer), else None.
         rng: the episode's RNG (noise, IK restarts, disturbance), derived from the seed.
         neighbours: the other objects on the table (`SceneConfig.clutter`), as placed.
+        prior_obstacles: (M, 3) world obstacle points seen before the episode (a declutter
+            overview), added to every observation's own.
     """
 
     def __init__(self, world: World, robot: Panda, camera: Camera, spec: CategorySpec, instance: Instance,
                  T_world_cam: np.ndarray, target_joint: int | None, rng: np.random.Generator,
-                 config: SceneConfig, neighbours: list[SceneObject] | None = None):
+                 config: SceneConfig, neighbours: list[SceneObject] | None = None,
+                 prior_obstacles: np.ndarray | None = None):
         self.world = world
         self.robot = robot
         self.camera = camera
@@ -152,6 +155,7 @@ class EpisodeScene:
         self.rng = rng
         self.config = config
         self.neighbours = list(neighbours or [])
+        self.prior_obstacles = np.zeros((0, 3)) if prior_obstacles is None else np.asarray(prior_obstacles)
         self.neighbour_start = [self.world.object_pose(o.body) for o in self.neighbours]
 
     @property

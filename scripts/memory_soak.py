@@ -32,7 +32,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed (default: 0)")
     parser.add_argument("--warmup", type=int, default=10, help="episodes before the slope is fitted (default: 10)")
     parser.add_argument("--json", type=Path, default=None, help="write every sample here")
+    parser.add_argument("--trim", action="store_true", help="malloc_trim(0) after every episode (glibc)")
+    parser.add_argument("--tracemalloc", action="store_true", help="print the Python allocation sites that grew")
     args = parser.parse_args()
+    trim = None
+    if args.trim:
+        import ctypes
+
+        trim = ctypes.CDLL("libc.so.6").malloc_trim
+    if args.tracemalloc:
+        import tracemalloc
+
+        tracemalloc.start(8)
+    baseline = None
 
     from grasping.benchmark import _init, parse_categories, run_trial, trials
 
@@ -44,6 +56,10 @@ def main() -> None:
     start = rss_mib()
     for n, trial in enumerate(todo, 1):
         line = run_trial(trial)
+        if trim is not None:
+            trim(0)
+        if args.tracemalloc and n == args.warmup:
+            baseline = tracemalloc.take_snapshot()
         samples.append({"episode": n, "category": trial.category, "rss_mib": rss_mib(), "success": line["success"]})
     rss = np.array([s["rss_mib"] for s in samples])
     after = rss[min(args.warmup, len(rss) - 1):]
@@ -53,6 +69,10 @@ def main() -> None:
                "rss_peak_mib": round(float(rss.max()), 1), "slope_kib_per_episode": round(slope * 1024, 2),
                "successes": int(sum(s["success"] for s in samples))}
     print(json.dumps(summary))
+    if baseline is not None:
+        for stat in tracemalloc.take_snapshot().compare_to(baseline, "traceback")[:8]:
+            print(f"{stat.size_diff / 1024:+9.1f} KiB in {stat.count_diff:+d} blocks at")
+            print("    " + "\n    ".join(stat.traceback.format()[-4:]))
     if args.json is not None:
         args.json.write_text(json.dumps({"summary": summary, "samples": samples}, indent=1) + "\n")
 

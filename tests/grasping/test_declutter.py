@@ -62,7 +62,8 @@ class Scripted:
     def __call__(self, scene, estimator, seed, config, planner, observer, mask_errors):
         outcome = self.outcomes.pop(0) if self.outcomes else None
         self.calls.append({"body": scene.world.object.body_id, "objects": len(scene.world.objects),
-                           "category": scene.spec.name, "mask_errors": mask_errors.enabled})
+                           "category": scene.spec.name, "mask_errors": mask_errors.enabled,
+                           "prior_obstacles": len(scene.prior_obstacles)})
         if outcome is None:
             return EpisodeResult(False, Reason.NO_GRASP, seed, detail="scripted: no plan")
         observer.on_plan(None)
@@ -89,6 +90,9 @@ def test_round_ends_when_the_table_is_clear_and_each_view_lacks_the_removed_obje
     assert [c["objects"] for c in script.calls] == list(range(n, 0, -1))  # one fewer in the world each time
     assert len({c["body"] for c in script.calls}) == n  # never the same object twice
     assert all(c["mask_errors"] for c in script.calls)  # every view through the mask-error model
+    # The overview's obstacle points go with each attempt: the others while there are others,
+    # nothing once the target is alone (its own points, the robot's and the table's never count).
+    assert [c["prior_obstacles"] > 0 for c in script.calls] == [c["objects"] > 1 for c in script.calls]
     placed = {p["index"]: p["category"] for p in line["placed"]}
     assert [a["category"] for a in line["attempts"]] == [placed[a["index"]] for a in line["attempts"]]
 
