@@ -24,6 +24,7 @@ from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, Sequenc
 from grasping.types import EpisodeResult, Reason
 from grasping.workers import map_in_workers
 from sim.dataset import write_bytes_atomic
+from sim.lifetime import release_freed_heap
 from sim.seeding import derive_seed
 
 # The episode machinery (torch, pybullet, the planner) is imported where it is used: a worker
@@ -142,6 +143,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
                                     checkpoint_dir=_job["checkpoint_dir"], **extra)
     except Exception as exc:  # the benchmark outlives any one episode's bug, and says so
         result = EpisodeResult(False, Reason.BAD_INPUT, trial.seed, detail=f"crashed: {type(exc).__name__}: {exc}")
+    release_freed_heap()  # the episode's simulator is gone: keep RSS flat over many trials
     return _line(trial, result)
 
 

@@ -55,6 +55,7 @@ from sim.masks import MaskErrorConfig
 from sim.observe import ObservationConfig, observe_object
 from sim.sampling import HARD_MASK_ERRORS
 from sim.scene import ClutterConfig, SceneObject, off_table, place_objects, rest_pose_of, settle
+from sim.lifetime import release_freed_heap
 from sim.seeding import derive_seed, make_rng
 from sim.world import World, WorldConfig
 
@@ -389,8 +390,9 @@ def _init_rounds(seed: int, estimator: str, factory: EstimatorFactory | None, ch
 def _run_round(index: int) -> dict[str, Any]:
     """Round `index` as its log line (in whichever process `_init_rounds` readied)."""
     r = _rounds
-    return {"estimator": r["estimator"], "run": r["identity"],
-            **run_round(index, r["seed"], r["estimator_for"], r["planner"], r["config"], r["attempt_fn"])}
+    line = run_round(index, r["seed"], r["estimator_for"], r["planner"], r["config"], r["attempt_fn"])
+    release_freed_heap()
+    return {"estimator": r["estimator"], "run": r["identity"], **line}
 
 
 def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: EstimatorFactory | None = None,

@@ -93,4 +93,25 @@ def remove_stale_temps(folder: str | os.PathLike, pattern: str = ".*.tmp-*") -> 
     return removed
 
 
-__all__ = ["exit_with_parent", "remove_stale_temps"]
+_malloc_trim = None
+
+
+def release_freed_heap() -> None:
+    """Hand the heap's freed pages back to the system (glibc `malloc_trim(0)`; a no-op elsewhere).
+
+    A long-lived process that builds and drops a simulator per episode otherwise keeps its peak
+    heap: RSS grows in steps although nothing is live (scripts/memory_soak.py, docs/faults.md).
+    """
+    global _malloc_trim
+    if _malloc_trim is None:
+        try:
+            import ctypes
+
+            _malloc_trim = ctypes.CDLL("libc.so.6").malloc_trim
+        except (OSError, AttributeError):
+            _malloc_trim = False
+    if _malloc_trim:
+        _malloc_trim(0)
+
+
+__all__ = ["exit_with_parent", "remove_stale_temps", "release_freed_heap"]
