@@ -113,10 +113,16 @@ def _rect_distance(xy: np.ndarray, rect: tuple[np.ndarray, np.ndarray]) -> float
     return float(np.linalg.norm(xy - np.clip(xy, lo, hi)))
 
 
+def _is_free(xy: np.ndarray, radius: float, placed: list[tuple[np.ndarray, float]],
+             keep_out: Sequence[tuple[np.ndarray, np.ndarray]], gap: float) -> bool:
+    """Whether a circle of `radius` at `xy` keeps `gap` from every placed circle and keep-out rectangle."""
+    return (all(np.linalg.norm(xy - c) >= radius + r + gap for c, r in placed)
+            and all(_rect_distance(xy, rect) >= radius + gap for rect in keep_out))
+
+
 def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.random.Generator,
-               cfg: ClutterConfig, keep_out: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> np.ndarray | None:
-    """A table position for a circle of `radius` clear of `placed` (target first) and of the
-    `keep_out` rectangles, or None."""
+               cfg: ClutterConfig) -> np.ndarray | None:
+    """A table position for a circle of `radius` clear of `placed` (target first), or None."""
     for attempt in range(cfg.max_place_attempts):
         if placed and attempt < cfg.max_place_attempts // 2:
             (centre, r0), angle = placed[0], rng.uniform(-np.pi, np.pi)
@@ -124,8 +130,7 @@ def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.ra
             xy = centre + dist * np.array([np.cos(angle), np.sin(angle)])
         else:
             xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
-        if (all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed)
-                and all(_rect_distance(xy, rect) >= radius + cfg.gap for rect in keep_out)):
+        if _is_free(xy, radius, placed, (), cfg.gap):
             return xy
     return None
 
@@ -213,8 +218,7 @@ def _spot_near(radius: float, near: tuple[np.ndarray, np.ndarray], placed: list[
                 continue
         else:
             xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
-        if (all(np.linalg.norm(xy - c) >= radius + r + cfg.gap for c, r in placed)
-                and all(_rect_distance(xy, rect) >= radius + cfg.gap for rect in keep_out)):
+        if _is_free(xy, radius, placed, keep_out, cfg.gap):
             return xy
     return None
 
