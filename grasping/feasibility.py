@@ -284,23 +284,22 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
     phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
     first, role = ("staging", PhaseRole.MOTION) if staged else ("pregrasp", PhaseRole.PREGRASP)
     direct = np.linspace(q_now, q, 20)
-    if path_clear(kin, direct, cfg):
-        hit = blocked(direct, True, "the free motion to it")
-        if hit is not None:
-            return hit
+    on_table = not path_clear(kin, direct, cfg)
+    hit = None if on_table else blocked(direct, True, "the free motion to it")
+    if not on_table and hit is None:
         phases.append(Phase(first, PhaseKind.MOVE, T_world_tcp=T_first, role=role))
-    else:  # the free motion would sweep the arm through the table: go via a pose above
+    else:  # the free motion would sweep the arm through the table or an object: go via a pose above
         T_via = raised(T_first, cfg.via_height)
         rv = kin.solve_ik(T_via, q_seed=q, num_restarts=0)
         if not rv.success[0] or not path_clear(kin, np.linspace(q_now, rv.q[0], 20), cfg):
-            return PlanFailure(Reason.COLLISION, f"{c.label}: the free motion to it would hit the table")
+            return hit or PlanFailure(Reason.COLLISION, f"{c.label}: the free motion to it would hit the table")
         path, failure = kin.plan_linear(T_first, q_start=rv.q[0])
         if failure is not None or not path_clear(kin, path, cfg):
-            return PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
-        hit = (blocked(np.linspace(q_now, rv.q[0], 20), True, "the free motion above it")
-               or blocked(path, True, "the descent to it"))
-        if hit is not None:
-            return hit
+            return hit or PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
+        via_hit = (blocked(np.linspace(q_now, rv.q[0], 20), True, "the free motion above it")
+                   or blocked(path, True, "the descent to it"))
+        if via_hit is not None:
+            return hit or via_hit
         q_first = rv.q[0]
         q = path[-1]
         phases += [Phase("via", PhaseKind.MOVE, T_world_tcp=T_via),

@@ -177,3 +177,18 @@ def test_the_planner_steers_round_a_neighbour_in_the_way(arm):
     # The obstacles are a planner input like any other: the same call without them plans again.
     again = planner(Points(np.zeros((0, 3))), dataclasses.replace(box_estimate()))
     assert isinstance(again, GraspPlan) and again.candidate.label == free.candidate.label
+
+
+def test_a_free_motion_blocked_low_goes_round_above(ik):
+    arm = ArmModel(ik, rng=np.random.default_rng(0))  # its own IK restarts: the paths below are these
+    c = Candidate(tcp_pose(np.array([0.5, 0.0, 0.05]), DOWN, Y), 0.05, 1.0, "top")
+    (_, _, _, q_grasp), *_ = reachable_grasps(arm, [c], CONFIG)
+    direct = check_reach(arm, c, q_grasp, CONFIG, False)
+    assert [p.name for p in direct.phases] == ["open", "pregrasp", "approach"]
+    # A neighbour where the joint-space swing from home dips low on its way to the pre-grasp.
+    blob = np.array([0.43, -0.031, 0.098]) + np.random.default_rng(0).uniform(-0.01, 0.01, (30, 3))
+    path = np.linspace(arm.current_q(), direct.q_first, 20)
+    assert clutter_hits(arm, path, c.width, Clutter(others=blob), CONFIG, free=True) > CONFIG.obstacle_tolerance
+    around = check_reach(arm, c, q_grasp, CONFIG, False, Clutter(others=blob))
+    assert not isinstance(around, PlanFailure), around.detail
+    assert [p.name for p in around.phases] == ["open", "via", "pregrasp", "approach"]
