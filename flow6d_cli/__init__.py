@@ -61,7 +61,7 @@ def user_object(args):
     return UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
 
 
-def load_user_object(args, categories):
+def episode_user_object(args, categories):
     """Episodes' `--object`: its `UserObject`, built once into the episode cache now so that a bad
     file fails in one line before any episode runs; None without `--object`."""
     user = user_object(args)

@@ -2,7 +2,7 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, load_user_object
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object
 
 import argparse
 import json
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from grasping.episode import EpisodeConfig
     from grasping.scene import SceneConfig
 
-    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=load_user_object(args, categories)),
+    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, categories)),
                            hypotheses=args.hypotheses)
     log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, load_user_object
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object
 
 import argparse
 import json
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from grasping.scene import SceneConfig
 
     # Refuses a bad count before any recording opens.
-    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=load_user_object(args, [args.category])),
+    config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, [args.category])),
                            hypotheses=args.hypotheses)
 
     recorder = None

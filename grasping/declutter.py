@@ -49,7 +49,7 @@ from grasping.scene import EpisodeScene, SceneConfig, default_cache_dir, viewpoi
 from grasping.types import EpisodeResult, Reason
 from grasping.workers import map_in_workers
 from sim.camera import Camera
-from sim.categories import build_instance, get_category, instance_ids
+from sim.categories import RIGID, build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
 from sim.masks import MaskErrorConfig
 from sim.observe import ObservationConfig, observe_object
@@ -59,7 +59,6 @@ from sim.lifetime import release_freed_heap
 from sim.seeding import derive_seed, make_rng
 from sim.world import World, WorldConfig
 
-RIGID: tuple[str, ...] = ("bottle", "bowl", "can", "mug", "box")
 # The protocol's three endings, and a round given up after its worker process died twice.
 END_REASONS: tuple[str, ...] = ("clear", "failures", "no_grasp", "worker_died")
 

@@ -186,11 +186,12 @@ def clutter_hits(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutt
     if len(clutter.others) == 0 and not (free and len(clutter.target)):
         return 0
     T = kin.T_world_tcp_of(q)
-    hits = (hand_hits(T, width, clutter.others, margin=config.obstacle_margin, between=True)
-            + arm_hits(kin, q, clutter.others, config.arm_radius))
+    hits = hand_hits(T, width, clutter.others, margin=config.obstacle_margin, between=True)
+    arm_points = clutter.others
     if free and len(clutter.target):
-        hits = hits + hand_hits(T, width, clutter.target) + arm_hits(kin, q, clutter.target, config.arm_radius)
-    return int(hits.max())
+        hits = hits + hand_hits(T, width, clutter.target)
+        arm_points = np.concatenate([clutter.others, clutter.target])
+    return int((hits + arm_hits(kin, q, arm_points, config.arm_radius)).max())
 
 
 def _hits_clutter(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutter, config: PlannerConfig,

@@ -20,7 +20,7 @@ import numpy as np
 
 from grasping.robot import Panda, PandaConfig
 from sim.camera import Camera, CameraConfig, RenderResult
-from sim.categories import CategorySpec, Instance, UserObject, build_instance, get_category, instance_ids
+from sim.categories import RIGID, CategorySpec, Instance, UserObject, build_instance, get_category, instance_ids
 from sim.geometry import look_at, transform_points
 from sim.scene import ClutterConfig, SceneObject, off_table, place_around
 from sim.seeding import make_rng
@@ -73,15 +73,15 @@ class SceneConfig:
     camera_jitter_deg: float = 5.0
     solver_iterations: int = 150
     cache_dir: str | None = None  # None: default_cache_dir()
-    # Clutter: rigid neighbours, as many as drawn from the range (categories drawn uniformly from
-    # `neighbour_categories`, shapes from the same split), placed around the object by `sim.scene.place_around`, off the
-    # table space its parts sweep between their joint limits, and, for an open task, off the
-    # `front_access` metres in front of it that the hand needs to reach its handle or lid; a
-    # third are dropped toppled.
     # A user's URDF or mesh as the object of every episode (None: the split's instances).
     user_object: UserObject | None = None
+    # Clutter: rigid neighbours, as many as drawn from the range (categories drawn uniformly from
+    # `neighbour_categories`, shapes from the same split), placed around the object by
+    # `sim.scene.place_around`, off the table space its parts sweep between their joint limits,
+    # and, for an open task, off the `front_access` metres in front of it that the hand needs to
+    # reach its handle or lid; a third are dropped toppled.
     clutter: tuple[int, int] = (0, 0)  # (fewest, most) neighbours; the count is drawn per episode
-    neighbour_categories: tuple[str, ...] = ("bottle", "bowl", "can", "mug", "box")
+    neighbour_categories: tuple[str, ...] = RIGID
     front_access: float = 0.12
     neighbours: ClutterConfig = field(default_factory=lambda: ClutterConfig(x_range=(-0.15, 0.40),
                                                                             y_range=(-0.35, 0.35)))
