@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "become strays (seeded by --seed; see perception/perturb.py)")
     p.add_argument("--min-visib", type=float, default=None, metavar="F",
                    help="score only objects whose visible fraction (visib_fract) is at least F, e.g. 0.3")
+    p.add_argument("--preprocess", action="append", default=[], metavar="FIELD=VALUE",
+                   help="clean clouds differently from the checkpoint, without retraining: "
+                        "support_margin=METRES or outlier_factor=F (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stochastic samplers (default: 0)")
     p.add_argument("--plots", type=Path, default=None, help="write error-CDF plots (PNG) to this folder")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
@@ -53,9 +56,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def parse_preprocessing(items: Sequence[str]) -> dict[str, float]:
+    """["outlier_factor=4", ...] -> {"outlier_factor": 4.0}; a one-line error for anything else."""
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"--preprocess needs FIELD=NUMBER, e.g. outlier_factor=4. Got {item!r}.")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from perception.config import PREPROCESSING_FIELDS
     from perception.estimator import Flow6DEstimator
     from perception.evaluate import VisibleSubset, evaluate, format_table, plot_error_cdfs, write_json, write_predictions
     from sim.dataset import load
@@ -67,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.checkpoint.is_file():
         raise FileNotFoundError(f"no checkpoint at {args.checkpoint}")
     estimator = Flow6DEstimator.from_checkpoint(args.checkpoint)
+    if args.preprocess:
+        estimator.set_preprocessing(**parse_preprocessing(args.preprocess))
     data = load(args.data)
     if data.category != estimator.category:
         raise ValueError(f"{args.checkpoint} is a {estimator.category!r} model but {args.data} holds {data.category!r}")
@@ -90,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
                           seed=args.seed, progress=True, hypotheses=args.hypotheses)
-        result.report.update(perturbation=args.perturb, min_visib=args.min_visib)
+        enc = estimator.config.encoder
+        result.report.update(perturbation=args.perturb, min_visib=args.min_visib,
+                             preprocessing={name: getattr(enc, name) for name in PREPROCESSING_FIELDS})
         print(format_table(result.report))
         if args.json:
             write_json(result.report, args.json)

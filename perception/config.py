@@ -19,6 +19,8 @@ MSE_FORMS: tuple[str, ...] = ("mean", "expected")
 SYMMETRIC_TARGETS: tuple[str, ...] = ("hypothesis", "anchor")
 CFM_OUTPUTS: tuple[str, ...] = ("velocity", "endpoint", "endpoint-offset")
 MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
+# The EncoderConfig fields that only clean the input cloud: changing them needs no retraining.
+PREPROCESSING_FIELDS: tuple[str, ...] = ("support_margin", "outlier_factor")
 
 C = TypeVar("C")
 
@@ -84,10 +86,18 @@ class EncoderConfig(_Serializable):
     # robot knows), are dropped before resampling: a mask that bleeds onto the table brings them
     # (`sim.masks`). 0 keeps every point; needs T_world_cam. Not the paper's: its masks are exact.
     support_margin: float = 0.0
+    # Isolated points are dropped after resampling and replaced by repeats of the others: a point
+    # whose distance to its nearest reference points (`processor.drop_isolated`) is more than this
+    # many times the cloud's median such distance. Stray mask pixels (background, a neighbour
+    # seen past the object's edge) land far from the surface the other points sample. 0 keeps
+    # every point. Not the paper's: its masks are exact.
+    outlier_factor: float = 0.0
 
     def __post_init__(self) -> None:
         if self.support_margin < 0:
             raise ValueError(f"support_margin must be >= 0. Got {self.support_margin}.")
+        if self.outlier_factor < 0 or 0 < self.outlier_factor <= 1:
+            raise ValueError(f"outlier_factor must be 0 (off) or above 1. Got {self.outlier_factor}.")
         for name in ("num_points", "sa1_centroids", "sa1_neighbors", "sa2_centroids", "sa2_neighbors"):
             _positive(name, getattr(self, name))
         if not self.sa2_centroids <= self.sa1_centroids <= self.num_points:

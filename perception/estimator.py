@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -18,7 +19,7 @@ from torch import nn
 
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
-from perception.config import Flow6DConfig, RegressionConfig
+from perception.config import PREPROCESSING_FIELDS, Flow6DConfig, RegressionConfig
 from perception.frames import work_rotation
 from perception.hypotheses import pool_hypotheses
 from perception.processor import check_extent, check_points, prepare_cloud, symmetry_order, to_torch
@@ -118,6 +119,16 @@ class Flow6DEstimator:
         """Load a checkpoint (refusing another category or format version) and wrap it."""
         loaded = ckpt_io.load(path, category=category, device="cpu")
         return cls(loaded.model, device, seed)
+
+    def set_preprocessing(self, **fields: float) -> None:
+        """Change how clouds are cleaned before the network sees them, without retraining:
+        `support_margin` and `outlier_factor` (`EncoderConfig`). The model's weights and every
+        other field stay; the checkpoint on disk is untouched."""
+        bad = sorted(set(fields) - set(PREPROCESSING_FIELDS))
+        if bad:
+            raise ValueError(f"preprocessing fields are {PREPROCESSING_FIELDS}. Got {bad}.")
+        encoder = dataclasses.replace(self.config.encoder, **fields)
+        self.config = dataclasses.replace(self.config, encoder=encoder)  # type: ignore[type-var]
 
     @property
     def category(self) -> str:

@@ -14,9 +14,7 @@ import math
 import torch
 from torch import Tensor
 
-# Near gimbal lock |sin(pitch)| ~ 1 and roll/yaw are not separable; below this distance from 1
-# the decomposition puts the whole z-rotation into yaw (roll = 0), as sim/geometry.py does.
-GIMBAL_EPS = 1e-9
+from sim.geometry import GIMBAL_EPS  # one lock threshold for the numpy and torch decompositions
 
 
 def euler_to_matrix(rpy: Tensor) -> Tensor:

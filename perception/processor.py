@@ -151,6 +151,35 @@ def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float
     return points_cam[keep] if keep.sum() >= MIN_POINTS else points_cam
 
 
+# `drop_isolated`: distances are measured to the first OUTLIER_REFERENCE points of the resampled
+# (randomly ordered) cloud, a quarter of it, which costs a quarter of an all-pairs kNN and still
+# spaces the references a few millimetres apart on an object's surface.
+OUTLIER_REFERENCE = 256
+OUTLIER_NEIGHBOURS = 2
+
+
+def isolation(points: np.ndarray) -> np.ndarray:
+    """(N, 3) -> (N,) distance from each point to its OUTLIER_NEIGHBOURS-th nearest among the
+    first OUTLIER_REFERENCE points (the second nearest, so a reference point's zero distance to
+    itself does not count)."""
+    p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32))
+    d = torch.cdist(p, p[:OUTLIER_REFERENCE])
+    k = min(OUTLIER_NEIGHBOURS, d.shape[1])
+    return d.topk(k, dim=-1, largest=False).values[:, k - 1].numpy()
+
+
+def drop_isolated(points: np.ndarray, factor: float, rng: np.random.Generator) -> np.ndarray:
+    """(N, 3) randomly ordered cloud -> (N, 3): the points whose `isolation` exceeds `factor` times
+    its median replaced by random repeats of the others (the cloud keeps its size, as the encoder
+    needs). Unchanged when nothing is isolated or fewer than MIN_POINTS would remain."""
+    dist = isolation(points)
+    keep = np.flatnonzero(dist <= factor * np.median(dist))
+    if len(keep) == len(points) or len(keep) < MIN_POINTS:
+        return points
+    fill = rng.choice(keep, len(points) - len(keep), replace=True)
+    return points[np.concatenate([keep, fill])]
+
+
 def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """One camera-frame cloud -> network input.
@@ -169,6 +198,8 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
     if cfg.support_margin > 0 and T_world_cam is not None:
         p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
     p = resample(p, cfg.num_points, rng)
+    if cfg.outlier_factor > 0:
+        p = drop_isolated(p, cfg.outlier_factor, rng)
     centroid = p.mean(0)
     R_wc = R_work_cam if R_work_cam is not None else \
         work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+# Below this cos(pitch) the Euler decomposition is at gimbal lock: roll and yaw are not separable
+# and the whole z-rotation goes into yaw (roll = 0). Shared with `perception.geometry`.
+GIMBAL_EPS = 1e-9
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(..., 3, 3), (..., 3) -> (..., 4, 4)."""
@@ -112,16 +115,20 @@ def euler_to_matrix(rpy: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_euler(R: np.ndarray) -> np.ndarray:
-    """Inverse of `euler_to_matrix`; pitch in [-pi/2, pi/2]. At gimbal lock roll is set to 0."""
+    """(..., 3, 3) -> (..., 3) roll, pitch, yaw; the inverse of `euler_to_matrix`, pitch in [-pi/2, pi/2].
+
+    The same decomposition as `perception.geometry.matrix_to_euler` (torch), which the tests hold
+    it to: pitch from atan2(-R20, hypot(R21, R22)), which keeps float64 round trips exact up to
+    the gimbal lock (asin loses half the digits near +-pi/2); at the lock roll is set to 0 and
+    yaw read from the second column.
+    """
     R = np.asarray(R, dtype=np.float64)
-    sp = np.clip(-R[..., 2, 0], -1.0, 1.0)
-    pitch = np.arcsin(sp)
-    locked = np.abs(sp) > 1 - 1e-12
-    roll = np.where(locked, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
-    yaw_free = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    # At pitch = +-pi/2 only yaw -+ roll is defined; with roll = 0 read yaw from the first row.
-    yaw_locked = np.arctan2(-R[..., 0, 1], R[..., 1, 1])
-    yaw = np.where(locked, yaw_locked, yaw_free)
+    r20, r21, r22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
+    cp = np.sqrt(r21 * r21 + r22 * r22)
+    pitch = np.arctan2(-r20, cp)
+    locked = cp < GIMBAL_EPS
+    roll = np.where(locked, 0.0, np.arctan2(r21, r22))
+    yaw = np.where(locked, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), np.arctan2(R[..., 1, 0], R[..., 0, 0]))
     return np.stack([roll, pitch, yaw], axis=-1)
 
 

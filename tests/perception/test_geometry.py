@@ -133,3 +133,18 @@ def test_flip_symmetry_forgives_upside_down_and_nothing_else():
     # Without `up` the flip is left alone (the nearest-member use passes its own up).
     c = canonical_symmetric_rotation(upside_down, ref, symmetry_code(0, True))
     assert float(c[2, 2]) < 0
+
+
+@pytest.mark.parametrize("pitch", [None, math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-7, -math.pi / 2 + 1e-12])
+def test_numpy_and_torch_euler_agree_in_float64(pitch):
+    """sim.geometry (numpy) and perception.geometry (torch) are one convention and one formula."""
+    rng = np.random.default_rng(5)
+    rpy = rng.uniform(-math.pi, math.pi, (200, 3))
+    if pitch is not None:
+        rpy[:, 1] = pitch
+    R_np = sg.euler_to_matrix(rpy)
+    R_t = g.euler_to_matrix(torch.from_numpy(rpy))
+    np.testing.assert_allclose(R_t.numpy(), R_np, atol=1e-15)
+    np.testing.assert_allclose(g.matrix_to_euler(R_t).numpy(), sg.matrix_to_euler(R_np), atol=1e-12)
+    # Within GIMBAL_EPS of the lock roll is folded into yaw: the round trip is exact to about that.
+    np.testing.assert_allclose(sg.euler_to_matrix(sg.matrix_to_euler(R_np)), R_np, atol=2 * sg.GIMBAL_EPS)

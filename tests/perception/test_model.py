@@ -204,3 +204,31 @@ def test_endpoint_outputs_and_what_a_silent_network_does(samples, predict):
     torch.testing.assert_close(v, expected)
     loss, info = model.compute_loss(to_torch(data))
     assert torch.isfinite(loss) and info["cfm"] >= 0
+
+
+def test_set_preprocessing_changes_cleaning_only(trained_ckpt, samples):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    s = samples[0]
+    before = est.estimate(s["points"], T_world_cam=s["T_world_cam"], seed=1)
+    weights = {k: v.clone() for k, v in est.model.state_dict().items()}
+    est.set_preprocessing(outlier_factor=4.0, support_margin=0.006)
+    assert est.config.encoder.outlier_factor == 4.0 and est.config.encoder.support_margin == 0.006
+    assert est.model.config.encoder.outlier_factor == 0.0  # the loaded model's own config is untouched
+    assert all(torch.equal(v, est.model.state_dict()[k]) for k, v in weights.items())
+    est.set_preprocessing(outlier_factor=0.0, support_margin=0.0)
+    again = est.estimate(s["points"], T_world_cam=s["T_world_cam"], seed=1)
+    np.testing.assert_array_equal(before.R, again.R)
+    with pytest.raises(ValueError, match="preprocessing fields are"):
+        est.set_preprocessing(num_points=12)
+    with pytest.raises(ValueError, match="outlier_factor must be"):
+        est.set_preprocessing(outlier_factor=0.5)
+
+
+def test_evaluate_preprocess_flag_parses_numbers_only():
+    from flow6d_cli.evaluate import parse_preprocessing
+
+    assert parse_preprocessing(["outlier_factor=4", "support_margin=0.006"]) == {"outlier_factor": 4.0,
+                                                                                 "support_margin": 0.006}
+    for bad in ("outlier_factor", "outlier_factor=four"):
+        with pytest.raises(ValueError, match="--preprocess needs FIELD=NUMBER"):
+            parse_preprocessing([bad])

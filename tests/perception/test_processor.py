@@ -84,3 +84,56 @@ def test_support_margin_drops_table_points_only_when_asked():
                         support_margin=0.006)
     cloud = prepare_cloud(np.r_[obj, table], T_world_cam, "gravity", cfg, np.random.default_rng(1))
     np.testing.assert_allclose(cloud["centroid"][2], obj[:, 2].mean(), atol=0.01)
+
+
+def _sphere_with_strays(n_surface=1004, n_strays=20, seed=0):
+    """A 5 cm sphere's surface sampled densely, plus strays 4 to 10 cm off it, shuffled together."""
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(n_surface, 3))
+    surface = 0.05 * v / np.linalg.norm(v, axis=1, keepdims=True)
+    d = rng.normal(size=(n_strays, 3))
+    strays = (0.09 + 0.06 * rng.uniform(size=(n_strays, 1))) * d / np.linalg.norm(d, axis=1, keepdims=True)
+    points = np.r_[surface, strays] + np.array([0.0, 0.0, 0.8])
+    is_stray = np.r_[np.zeros(n_surface, bool), np.ones(n_strays, bool)]
+    order = rng.permutation(len(points))
+    return points[order], is_stray[order]
+
+
+def test_drop_isolated_replaces_strays_by_surface_points():
+    from perception.processor import drop_isolated
+
+    points, is_stray = _sphere_with_strays()
+    out = drop_isolated(points, 4.0, np.random.default_rng(0))
+    assert out.shape == points.shape
+    radius = np.linalg.norm(out - np.array([0.0, 0.0, 0.8]), axis=1)
+    np.testing.assert_allclose(radius, 0.05, atol=1e-9)  # every stray is gone, only surface points remain
+    surface = {tuple(p) for p in points[~is_stray]}
+    assert all(tuple(p) in surface for p in out)
+    assert len({tuple(p) for p in out}) >= 0.98 * len(surface)  # the surface itself is kept
+
+
+def test_drop_isolated_leaves_a_clean_cloud_and_a_tiny_one_alone():
+    from perception.processor import MIN_POINTS, drop_isolated
+
+    points, is_stray = _sphere_with_strays(n_strays=0)
+    assert np.array_equal(drop_isolated(points, 4.0, np.random.default_rng(0)), points)
+    few = np.r_[points[: MIN_POINTS - 1], [[1.0, 1.0, 1.0]]]  # dropping the stray would leave too few
+    assert np.array_equal(drop_isolated(few, 4.0, np.random.default_rng(0)), few)
+
+
+def test_outlier_factor_moves_the_centroid_back_onto_the_object():
+    points, _ = _sphere_with_strays(n_surface=1000, n_strays=0, seed=3)
+    rng = np.random.default_rng(4)  # 24 strays scattered on one side, 15 to 45 cm off the centre
+    strays = np.c_[rng.uniform(0.15, 0.45, 24), rng.uniform(-0.15, 0.15, (24, 2))] + np.array([0.0, 0.0, 0.8])
+    points = np.r_[points, strays]
+    cfg = dict(num_points=512, sa1_centroids=32, sa2_centroids=8, sa1_neighbors=8, sa2_neighbors=4)
+    off = prepare_cloud(points, None, "camera", EncoderConfig(**cfg), np.random.default_rng(1))
+    on = prepare_cloud(points, None, "camera", EncoderConfig(**cfg, outlier_factor=4.0), np.random.default_rng(1))
+    assert abs(off["centroid"][0]) > 0.004
+    assert abs(on["centroid"][0]) < 0.002
+
+
+@pytest.mark.parametrize("factor", [-1.0, 0.5, 1.0])
+def test_outlier_factor_must_be_off_or_above_one(factor):
+    with pytest.raises(ValueError, match="outlier_factor"):
+        EncoderConfig(outlier_factor=factor)
