@@ -63,15 +63,20 @@ class EulerODESolver:
         return torch.linspace(0.0, 1.0, n + 1, device=device, dtype=dtype)
 
     @torch.no_grad()
-    def integrate(self, velocity, z0: Tensor, return_trace: bool = False) -> tuple[Tensor, Tensor | None]:
+    def integrate(self, velocity, z0: Tensor, return_trace: bool = False, start_step: int = 0
+                  ) -> tuple[Tensor, Tensor | None]:
         """velocity: callable (z (B, D), t (B,)) -> (B, D); if it also has a method `step(z, i)`
         (e.g. `ConditionedVelocity`), that is called at grid step i instead.
-        Returns z(1) and, if asked, (S + 1, B, D)."""
+
+        `start_step`: z0 is the state at grid time `start_step` (tracking starts late, from a
+        prior it trusts) rather than at 0. Returns z(1) and, if asked, (S + 1 - start_step, B, D)."""
         grid = self.grid(z0.device, z0.dtype)
+        if not 0 <= start_step < len(grid) - 1:
+            raise ValueError(f"start_step must be in 0..{len(grid) - 2}. Got {start_step}.")
         step = getattr(velocity, "step", None)
         z = z0
         traj = [z0]
-        for i in range(len(grid) - 1):
+        for i in range(start_step, len(grid) - 1):
             h = grid[i + 1] - grid[i]
             v = step(z, i) if step is not None else velocity(z, grid[i].expand(z.shape[0]))
             z = z + h * v

@@ -134,6 +134,26 @@ def _read(path: Path) -> Any:
         raise ValueError(f"{path} cannot be read as a Flow6D checkpoint: {type(e).__name__}: {str(e).splitlines()[0]}") from None
 
 
+def set_preprocessing(path: str | os.PathLike, out: str | os.PathLike, **fields: float) -> None:
+    """Copy the checkpoint at `path` to `out` with its input cleaning changed (the EncoderConfig
+    fields in `PREPROCESSING_FIELDS`: they act before the network, so the weights stay valid).
+    The weights, bins and training stats are copied unchanged; the change is listed in the
+    copy's `train_stats["preprocessing_set"]`."""
+    from perception.config import PREPROCESSING_FIELDS
+
+    bad = sorted(set(fields) - set(PREPROCESSING_FIELDS))
+    if bad:
+        raise ValueError(f"preprocessing fields are {PREPROCESSING_FIELDS}. Got {bad}.")
+    ckpt = _read(Path(path))
+    config = upgrade_config(ckpt.get("config", {}) if isinstance(ckpt, dict) else {})
+    config["encoder"] = {**config.get("encoder", {}), **{k: float(v) for k, v in fields.items()}}
+    ckpt = {**ckpt, "config": config,
+            "train_stats": {**ckpt.get("train_stats", {}),
+                            "preprocessing_set": {**ckpt.get("train_stats", {}).get("preprocessing_set", {}), **fields}}}
+    build_from_dict(ckpt, source=str(path))  # refuses a bad value (or a non-checkpoint) before writing
+    atomic_torch_save(ckpt, out)
+
+
 def load(path: str | os.PathLike, category: str | None = None, device: str | torch.device = "cpu") -> LoadedModel:
     """Read a checkpoint without executing pickled code and rebuild its model (in eval mode).
 

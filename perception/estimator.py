@@ -170,6 +170,55 @@ class Flow6DEstimator:
                 centimetres), bad shapes, missing T_world_cam.
         """
         t0 = time.perf_counter()
+        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
+        if H < 1:
+            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
+        if top_n is not None and self.bins is not None and not 1 <= top_n <= self.bins.num_bins:
+            raise ValueError(f"top_n must be in 1..{self.bins.num_bins}. Got {top_n}.")
+        seed = self.seed if seed is None else seed
+        B, batch_np, batch = self._prepare(points, T_world_cam, H, np.random.default_rng(seed))
+        t_pre = (time.perf_counter() - t0) * 1e3
+
+        gen = torch.Generator(device=self.device).manual_seed(seed)
+        with torch.inference_mode():
+            pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
+                                      return_trace=return_trace)  # type: ignore[operator]
+        return self._to_estimate(pred, batch_np, B, H, t0, t_pre, return_trace)
+
+    def refine(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None,
+               T_cam_prior: np.ndarray, start_step: int, seed: int | None = None) -> PoseEstimate:
+        """The continuous stage alone, from a prior root pose per cloud (`Flow6D.refine`): what
+        `perception.tracking` runs for consecutive views of one object.
+
+        Args:
+            points, T_world_cam: as for `estimate` (one resampling per cloud: no pooling).
+            T_cam_prior: (4, 4) or (B, 4, 4) root-part poses in this view's camera frame.
+            start_step: the ODE grid step the prior enters at (0 runs the whole flow).
+            seed: seed of the resampling (the flow itself is deterministic).
+        Returns a PoseEstimate with `hypotheses` 1 and no bins (`top_bins` etc. None).
+        """
+        if self.bins is None:
+            raise ValueError("refining from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
+        t0 = time.perf_counter()
+        B, batch_np, batch = self._prepare(points, T_world_cam, 1, np.random.default_rng(self.seed if seed is None else seed))
+        T_prior = np.asarray(T_cam_prior, dtype=np.float64)
+        if T_prior.shape == (4, 4):
+            T_prior = np.broadcast_to(T_prior, (B, 4, 4))
+        if T_prior.shape != (B, 4, 4) or not np.all(np.isfinite(T_prior)):
+            raise ValueError(f"T_cam_prior must be finite, (4, 4) or (B, 4, 4) with B = {B}. Got shape {T_prior.shape}.")
+        R_wc, c = batch_np["R_work_cam"], batch_np["centroid"]
+        R_prior = R_wc @ T_prior[:, :3, :3]
+        t_prior = (R_wc @ (T_prior[:, :3, 3] - c)[..., None])[..., 0]
+        t_pre = (time.perf_counter() - t0) * 1e3
+        with torch.inference_mode():
+            pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
+                                     start_step=start_step)
+        return self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
+
+    def _prepare(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None, H: int,
+                 rng: np.random.Generator) -> tuple[int, dict[str, np.ndarray], dict[str, torch.Tensor]]:
+        """Checked clouds -> (B, the prepared numpy batch, the same as tensors); row b * H + h is
+        hypothesis h of cloud b."""
         clouds = _as_clouds(points)
         for cloud in clouds:
             check_extent(cloud, self.config.category)
@@ -184,26 +233,17 @@ class Flow6DEstimator:
                 raise ValueError("T_world_cam contains NaN or infinite values.")
         if self.frame == "gravity" and Tw is None:
             raise ValueError("this model works in the gravity-aligned frame: pass T_world_cam (camera extrinsics).")
-        if top_n is not None and self.bins is not None and not 1 <= top_n <= self.bins.num_bins:
-            raise ValueError(f"top_n must be in 1..{self.bins.num_bins}. Got {top_n}.")
-        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
-        if H < 1:
-            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
-        seed = self.seed if seed is None else seed
-        rng = np.random.default_rng(seed)
-        # Row b * H + h is hypothesis h of cloud b.
         R_wc_all = work_rotation(self.frame, Tw)  # (B, 3, 3), or (3, 3) for the camera frame without extrinsics
         rows = [prepare_cloud(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng, checked=True,
                               R_work_cam=R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i])
                 for i, c in enumerate(clouds) for _ in range(H)]
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
-        batch = to_torch(batch_np, self.device)
-        t_pre = (time.perf_counter() - t0) * 1e3
+        return B, batch_np, to_torch(batch_np, self.device)
 
-        gen = torch.Generator(device=self.device).manual_seed(seed)
-        with torch.inference_mode():
-            pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
-                                      return_trace=return_trace)  # type: ignore[operator]
+    def _to_estimate(self, pred, batch_np: dict[str, np.ndarray], B: int, H: int, t0: float, t_pre: float,
+                     return_trace: bool) -> PoseEstimate:
+        """A working-frame `Prediction` over B * H rows -> the camera-frame PoseEstimate of B clouds
+        (hypotheses pooled when H > 1)."""
         t_pool = time.perf_counter()
         R_wc = batch_np["R_work_cam"]  # (B H, 3, 3)
         c = batch_np["centroid"]  # (B H, 3)

@@ -301,6 +301,40 @@ class Flow6D(nn.Module):
             R, T = residual_to_pose(R_a, T_a, z, self.scale)
         size = self._size(g)
         timings["cfm"] = timer.lap()
+        return self._with_parts(points, groups, R, T, timer, timings, extents=size, bins=anchor, top_idx=top_idx,
+                                top_p=top_p, R_anchor=R_a, t_anchor=T_a, dfm_trace=s.trace, cfm_trace=traj)
+
+    @torch.no_grad()
+    def refine(self, batch: dict[str, Tensor], R_prior: Tensor, T_prior: Tensor, start_step: int,
+               return_trace: bool = False) -> Prediction:
+        """Tracking: the continuous stage alone, started from a prior pose instead of the DFM's anchor.
+
+        The cloud is canonicalized by the prior (R_prior (B, 3, 3), T_prior (B, 3): working frame,
+        relative to the centroid, as `predict` returns poses) and the residual ODE runs from
+        z = 0 at grid step `start_step` to t = 1: the prior is taken as the point the flow has
+        reached by then. No randomness: the same cloud and prior give the same pose. Child parts
+        and joints follow from the refined root as in `predict`; `bins` and `top_*` are None.
+        """
+        c = self.config
+        points, groups = batch["points"], self._groups(batch)
+        check_batch_points(points, c.encoder.num_points)
+        timer = _Timer(points.device)
+        timings: dict[str, float] = {"encoder": 0.0, "dfm": 0.0}
+        R_prior = R_prior.to(device=points.device, dtype=torch.float64)
+        T_prior = T_prior.to(device=points.device, dtype=torch.float64)
+        g = self.cfm_encoder(canonicalize(points, R_prior, T_prior), *groups)
+        z0 = torch.zeros(points.shape[0], 6, dtype=points.dtype, device=points.device)
+        velocity_field = ConditionedVelocity(self.velocity, g, self.ode.grid(points.device, z0.dtype), self.ot_path,
+                                             c.cfm.predict)
+        z, traj = self.ode.integrate(velocity_field, z0, return_trace, start_step=start_step)
+        R, T = residual_to_pose(R_prior, T_prior, z, self.scale)
+        timings["cfm"] = timer.lap()
+        return self._with_parts(points, groups, R, T, timer, timings, extents=self._size(g),
+                                R_anchor=R_prior, t_anchor=T_prior, cfm_trace=traj)
+
+    def _with_parts(self, points: Tensor, groups: list[Tensor], R: Tensor, T: Tensor, timer: "_Timer",
+                    timings: dict[str, float], **fields) -> Prediction:
+        """The root pose (B, 3, 3), (B, 3) -> a Prediction with every part (and joint, if any)."""
         R_parts, t_parts = R.unsqueeze(1), T.unsqueeze(1)
         axis = origin = state = None
         if self.joint_head is not None:
@@ -309,6 +343,5 @@ class Flow6D(nn.Module):
             R_parts, t_parts, axis, origin = place(self.joint_head, out, R, T)
             state = out.state.double()
         timings["joints"] = timer.lap() if self.joint_head is not None else 0.0
-        return Prediction(R=R_parts, t=t_parts, extents=size, bins=anchor, top_idx=top_idx, top_p=top_p,
-                          R_anchor=R_a, t_anchor=T_a, timings_ms=timings, dfm_trace=s.trace, cfm_trace=traj,
-                          joint_axis=axis, joint_origin=origin, joint_state=state)
+        return Prediction(R=R_parts, t=t_parts, timings_ms=timings, joint_axis=axis, joint_origin=origin,
+                          joint_state=state, **fields)

@@ -1,0 +1,157 @@
+"""Tracking: re-estimate an object from its previous estimate, for consecutive views of it.
+
+A robot re-observes the same object after every phase. Its previous estimate, held in the world
+frame (a static object stays put while the camera moves), is moved into the new view and replaces
+the discrete stage: the continuous stage starts from it late in its flow (`start_step` of the
+CFM grid's steps are skipped) and runs deterministically, with no mixture draw and one resampling.
+That costs the preprocessing, one canonical-cloud encoder pass and a few velocity steps, against
+the cold start's two encoder passes, ten DFM and ten CFM steps per hypothesis.
+
+A cold start (`Flow6DEstimator.estimate`) runs instead where there is no prior, or where the cloud
+disagrees with it: the refined pose moved further from the prior than `max_rotation_deg` or
+`max_translation_m` (the object was moved, knocked over, or the prior was wrong to begin with).
+Not in the paper, which estimates every frame from scratch.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from perception.estimator import Flow6DEstimator, PoseEstimate
+from perception.geometry import rotation_error
+from sim.geometry import invert_transform
+
+
+@dataclass
+class TrackingConfig:
+    """How far a tracked re-estimate trusts its prior.
+
+    Attributes:
+        start_step: CFM grid step the prior enters the flow at (of 1 / cfm.step_size; 7 of 10
+            leaves 3 steps).
+        max_rotation_deg, max_translation_m: a refined pose further than this from its prior
+            (rotation under the category's symmetry) is refused, and that cloud cold-started.
+    """
+
+    start_step: int = 9
+    max_rotation_deg: float = 10.0
+    max_translation_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.start_step < 0:
+            raise ValueError(f"start_step must be >= 0. Got {self.start_step}.")
+        if not self.max_rotation_deg > 0 or not self.max_translation_m > 0:
+            raise ValueError(f"the refusal bounds must be positive. Got {self.max_rotation_deg} deg, "
+                             f"{self.max_translation_m} m.")
+
+
+@dataclass
+class TrackedEstimate:
+    """A batch's estimates and how each came about.
+
+    Attributes:
+        estimate: the PoseEstimate of all B clouds (camera frame), tracked and cold rows merged;
+            its bins (`top_bins` etc.) are None when any row was tracked.
+        tracked: (B,) True where the prior was refined and kept, False where the cloud was
+            cold-started (no prior, or the refinement moved too far).
+        correction_deg, correction_m: (B,) how far the refinement moved each prior (NaN without one).
+    """
+
+    estimate: PoseEstimate
+    tracked: np.ndarray
+    correction_deg: np.ndarray
+    correction_m: np.ndarray
+
+
+def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,
+          T_world_prior: np.ndarray | None, config: TrackingConfig = TrackingConfig(),
+          seed: int | None = None) -> TrackedEstimate:
+    """Re-estimate B objects from their previous root poses.
+
+    Args:
+        points: (B, N, 3) or a list of (N_i, 3) camera-frame clouds, metres.
+        T_world_cam: (4, 4) or (B, 4, 4) this view's extrinsics.
+        T_world_prior: (B, 4, 4) each object's previous root-part pose in the world, NaN rows (or
+            None for all) where there is none.
+        seed: the resampling seed (default: the estimator's).
+    """
+    clouds = [np.asarray(p) for p in points]
+    B = len(clouds)
+    Tw = np.broadcast_to(np.asarray(T_world_cam, dtype=np.float64), (B, 4, 4))
+    prior = np.full((B, 4, 4), np.nan) if T_world_prior is None else np.asarray(T_world_prior, dtype=np.float64)
+    if prior.shape != (B, 4, 4):
+        raise ValueError(f"T_world_prior must be (B, 4, 4) with B = {B}. Got {prior.shape}.")
+    has_prior = np.isfinite(prior).all(axis=(1, 2))
+    tracked = np.zeros(B, dtype=bool)
+    rot = np.full(B, np.nan)
+    trans = np.full(B, np.nan)
+    rows: dict[int, tuple[PoseEstimate, int]] = {}
+    idx = np.flatnonzero(has_prior)
+    if len(idx):
+        T_cam_prior = invert_transform(Tw[idx]) @ prior[idx]
+        refined = estimator.refine([clouds[i] for i in idx], Tw[idx], T_cam_prior, config.start_step, seed=seed)
+        rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
+                                             estimator.symmetry).numpy())
+        trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
+        ok = (rot[idx] <= config.max_rotation_deg) & (trans[idx] <= config.max_translation_m)
+        tracked[idx] = ok
+        rows.update({int(i): (refined, j) for j, i in enumerate(idx) if ok[j]})
+    cold = np.flatnonzero(~tracked)
+    if len(cold):
+        fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed)
+        rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
+    return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans)
+
+
+def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int, keep_bins: bool) -> PoseEstimate:
+    """Row b of the result is row rows[b][1] of estimate rows[b][0]."""
+    sources = [rows[b] for b in range(B)]
+    first = sources[0][0]
+
+    def take(name: str) -> np.ndarray:
+        return np.stack([getattr(est, name)[j] for est, j in sources])
+
+    def take_optional(name: str) -> np.ndarray | None:
+        return take(name) if keep_bins and getattr(first, name) is not None else None
+
+    timings: dict[str, float] = {}
+    for est in {id(e): e for e, _ in sources}.values():
+        for k, v in est.timings_ms.items():
+            timings[k] = timings.get(k, 0.0) + v
+    return PoseEstimate(
+        R=take("R"), t=take("t"), extents=take("extents"), top_bins=take_optional("top_bins"),
+        top_probs=take_optional("top_probs"), anchor_bins=take_optional("anchor_bins"), joint_type=first.joint_type,
+        joint_axis=take("joint_axis"), joint_origin=take("joint_origin"), joint_state=take("joint_state"),
+        timings_ms=timings, frame=first.frame, R_work_cam=take("R_work_cam"), centroid=take("centroid"),
+        hypotheses=max(est.hypotheses for est, _ in sources),
+    )
+
+
+class ObjectTracker:
+    """One object over consecutive views: the first view is a cold start, each later one is
+    tracked from the estimate before it (or cold-started where `track` refuses the prior).
+
+        tracker = ObjectTracker(estimator)
+        for points, T_world_cam in views:
+            result = tracker.update(points, T_world_cam)   # result.tracked[0]: was it tracked?
+    """
+
+    def __init__(self, estimator: Flow6DEstimator, config: TrackingConfig = TrackingConfig()):
+        self.estimator, self.config = estimator, config
+        self.T_world_obj: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the prior: the next view is a cold start."""
+        self.T_world_obj = None
+
+    def update(self, points: np.ndarray, T_world_cam: np.ndarray, seed: int | None = None) -> TrackedEstimate:
+        prior = None if self.T_world_obj is None else self.T_world_obj[None]
+        result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed)
+        self.T_world_obj = np.asarray(T_world_cam, dtype=np.float64) @ result.estimate.T_cam_part[0, 0]
+        return result
+
+
+__all__ = ["TrackingConfig", "TrackedEstimate", "track", "ObjectTracker"]

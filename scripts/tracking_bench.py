@@ -1,0 +1,135 @@
+"""Tracking against cold starts over consecutive views of static objects.
+
+    python scripts/tracking_bench.py --categories mug,can,box,laptop --objects 20 --views 8 --json runs/tracking.json
+
+Each object is a sample of `data/<category>-test`. Its views are what a camera that moves a
+little between phases sees of a static object: the recorded cloud moved into a camera turned by
+up to `--turn-deg` about a random axis and shifted by `--shift-m` (Gaussian, per axis), with fresh
+depth noise along every ray (`--depth-noise-m`) and a fresh resampling seed per view; the world
+pose of the object stays the same. (Recorded clouds, not re-rendered ones: the visible surface
+does not change between views, only the sensor's sampling of it.)
+
+For every object both run over the same views: cold starts (`Flow6DEstimator.estimate`, the
+checkpoint's pooling) and a `perception.tracking.ObjectTracker` (a cold start on the first view,
+tracked after). Reported per category: the mean rotation and translation errors and 5deg2cm over
+all views, the jitter (mean change of the world-frame estimate from one view to the next:
+rotation under the category's symmetry, translation), the median wall ms per view (tracked: the
+views after the first), and the fraction of later views that were tracked (not refused).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perception.estimator import Flow6DEstimator
+from perception.geometry import rotation_error
+from perception.tracking import ObjectTracker, TrackingConfig
+from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
+from sim.seeding import make_rng
+
+
+def static_views(points: np.ndarray, T_world_cam: np.ndarray, k: int, rng: np.random.Generator, turn_deg: float,
+                 shift_m: float, depth_noise_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """k (cloud (N, 3), T_world_cam (4, 4)) views of one static object from a camera moved a little."""
+    p = np.asarray(points, dtype=np.float64)
+    views = []
+    for _ in range(k):
+        dT = make_transform(axis_angle_to_matrix(rng.normal(size=3), np.radians(rng.uniform(0.0, turn_deg))),
+                            rng.normal(size=3) * shift_m)
+        q = transform_points(invert_transform(dT), p)
+        q = q + q / np.linalg.norm(q, axis=1, keepdims=True) * rng.normal(size=(len(q), 1)) * depth_noise_m
+        views.append((q, T_world_cam @ dT))
+    return views
+
+
+def _angle_deg(R_a: np.ndarray, R_b: np.ndarray, symmetry: int) -> np.ndarray:
+    return np.degrees(rotation_error(torch.from_numpy(np.ascontiguousarray(R_a)), torch.from_numpy(np.ascontiguousarray(R_b)),
+                                     symmetry).numpy())
+
+
+def sequence_metrics(T_world_est: np.ndarray, T_world_gt: np.ndarray, symmetry: int) -> dict[str, float]:
+    """(V, 4, 4) estimates of one static object -> errors against the truth and view-to-view jitter."""
+    rot = _angle_deg(T_world_est[:, :3, :3], np.broadcast_to(T_world_gt[:3, :3], T_world_est[:, :3, :3].shape), symmetry)
+    trans = np.linalg.norm(T_world_est[:, :3, 3] - T_world_gt[:3, 3], axis=1)
+    return {"rot_err_deg": float(rot.mean()), "trans_err_cm": float(trans.mean() * 100),
+            "acc_5deg2cm": float(np.mean((rot < 5) & (trans < 0.02)) * 100),
+            "jitter_rot_deg": float(_angle_deg(T_world_est[1:, :3, :3], T_world_est[:-1, :3, :3], symmetry).mean()),
+            "jitter_trans_cm": float(np.linalg.norm(np.diff(T_world_est[:, :3, 3], axis=0), axis=1).mean() * 100)}
+
+
+def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: argparse.Namespace) -> dict:
+    stride = max(1, len(data) // objects)
+    cold_rows, track_rows, cold_ms, track_ms, tracked = [], [], [], [], []
+    for n in range(objects):
+        s = data[(n * stride) % len(data)]
+        T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
+        seq = static_views(s["points"], s["T_world_cam"], views, make_rng("tracking-bench", est.category, args.seed, n),
+                           args.turn_deg, args.shift_m, args.depth_noise_m)
+        tracker = ObjectTracker(est, TrackingConfig(start_step=args.start_step))
+        cold, trk = [], []
+        for v, (q, Tw) in enumerate(seq):
+            t0 = time.perf_counter()
+            pose = est.estimate(q, T_world_cam=Tw, seed=v)
+            cold_ms.append((time.perf_counter() - t0) * 1e3)
+            cold.append(Tw @ pose.T_cam_part[0, 0])
+            t0 = time.perf_counter()
+            result = tracker.update(q, Tw, seed=v)
+            if v:
+                track_ms.append((time.perf_counter() - t0) * 1e3)
+                tracked.append(bool(result.tracked[0]))
+            trk.append(Tw @ result.estimate.T_cam_part[0, 0])
+        cold_rows.append(sequence_metrics(np.stack(cold), T_world_gt, est.symmetry))
+        track_rows.append(sequence_metrics(np.stack(trk), T_world_gt, est.symmetry))
+
+    def mean(rows: list[dict]) -> dict:
+        return {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}
+
+    return {"objects": objects, "views": views, "cold": {**mean(cold_rows), "ms_median": round(float(np.median(cold_ms)), 2)},
+            "tracked": {**mean(track_rows), "ms_median": round(float(np.median(track_ms)), 2),
+                        "tracked_fraction": round(float(np.mean(tracked)), 3)}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--categories", default="mug,can,box,laptop")
+    ap.add_argument("--checkpoints", type=Path, default=Path("assets/checkpoints"))
+    ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test (default: data)")
+    ap.add_argument("--objects", type=int, default=20)
+    ap.add_argument("--views", type=int, default=8)
+    ap.add_argument("--turn-deg", type=float, default=2.0)
+    ap.add_argument("--shift-m", type=float, default=0.005)
+    ap.add_argument("--depth-noise-m", type=float, default=0.001)
+    ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    from sim.dataset import load
+
+    report = {"settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "json"}}
+    print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}")
+    for category in args.categories.split(","):
+        data_dir = args.data / f"{category}-test"
+        if not data_dir.is_dir():
+            raise SystemExit(f"error: no test set at {data_dir} (scripts/generate_training_data.sh makes it)")
+        est = Flow6DEstimator.from_checkpoint(args.checkpoints / f"{category}.pt")
+        row = bench_category(est, load(data_dir), args.objects, args.views, args)
+        report[category] = row
+        for mode in ("cold", "tracked"):
+            r = row[mode]
+            print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
+                  f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
+                  f"{r.get('tracked_fraction', float('nan')):>9.2f}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()

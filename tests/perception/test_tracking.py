@@ -1,0 +1,117 @@
+"""Tracking: the continuous stage from a prior, and the policy that falls back to a cold start."""
+import numpy as np
+import pytest
+
+from perception import checkpoint as ckpt_io
+from perception.estimator import Flow6DEstimator
+from perception.tracking import ObjectTracker, TrackingConfig, track
+from sim.geometry import axis_angle_to_matrix, make_transform
+
+
+def test_refine_is_deterministic_and_keeps_the_estimate_contract(trained_ckpt, samples):
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    s = samples[0]
+    prior = s["T_cam_part"][0]
+    a = est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=3)
+    b = est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=3)
+    np.testing.assert_array_equal(a.R, b.R)
+    np.testing.assert_array_equal(a.t, b.t)
+    assert a.R.shape == (1, 1, 3, 3) and a.hypotheses == 1 and a.top_bins is None
+    np.testing.assert_allclose(a.R[0, 0] @ a.R[0, 0].T, np.eye(3), atol=1e-9)
+    # Batched rows equal their single-cloud runs.
+    both = est.refine([samples[0]["points"], samples[1]["points"]], np.stack([samples[0]["T_world_cam"], samples[1]["T_world_cam"]]),
+                      np.stack([prior, samples[1]["T_cam_part"][0]]), start_step=9, seed=3)
+    np.testing.assert_allclose(both.R[0], a.R[0], atol=1e-5)
+    with pytest.raises(ValueError, match="start_step must be in 0..9"):
+        est.refine(s["points"], s["T_world_cam"], prior, start_step=10)
+    with pytest.raises(ValueError, match="T_cam_prior must be finite"):
+        est.refine(s["points"], s["T_world_cam"], np.full((4, 4), np.nan), start_step=9)
+
+
+def test_refine_refuses_a_regression_checkpoint(samples, tmp_path):
+    from perception.train import train
+    from tests.perception.conftest import tiny_train
+
+    out = tmp_path / "reg.pt"
+    train(tiny_train(out, model="regression", max_steps=1), samples=samples)
+    est = Flow6DEstimator(ckpt_io.load(out).model)
+    with pytest.raises(ValueError, match="needs a Flow6D checkpoint"):
+        est.refine(samples[0]["points"], samples[0]["T_world_cam"], np.eye(4), start_step=9)
+
+
+class ScriptedEstimator:
+    """Stands in for a Flow6DEstimator: `refine` moves each prior by a scripted offset (metres,
+    along camera x); `estimate` returns the identity rotation at a fixed point. Records its calls."""
+
+    symmetry = 1
+
+    def __init__(self, refine_offsets):
+        self.refine_offsets = list(refine_offsets)
+        self.calls: list[tuple[str, int]] = []
+        self._real = None
+
+    def _estimate(self, R, t):
+        from perception.estimator import PoseEstimate
+
+        B = len(R)
+        return PoseEstimate(R=R[:, None], t=t[:, None], extents=np.ones((B, 1, 3)), top_bins=None, top_probs=None,
+                            anchor_bins=None, joint_type=(), joint_axis=np.zeros((B, 0, 3)),
+                            joint_origin=np.zeros((B, 0, 3)), joint_state=np.zeros((B, 0)), timings_ms={"total": 1.0},
+                            frame="gravity", R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy(),
+                            centroid=np.zeros((B, 3)))
+
+    def refine(self, points, T_world_cam, T_cam_prior, start_step, seed=None):
+        self.calls.append(("refine", len(points)))
+        offsets = np.array([self.refine_offsets.pop(0) for _ in points])
+        t = T_cam_prior[:, :3, 3] + offsets[:, None] * np.array([1.0, 0.0, 0.0])
+        return self._estimate(T_cam_prior[:, :3, :3].copy(), t)
+
+    def estimate(self, points, T_world_cam=None, seed=None):
+        self.calls.append(("estimate", len(points)))
+        return self._estimate(np.broadcast_to(np.eye(3), (len(points), 3, 3)).copy(),
+                              np.tile([0.0, 0.0, 0.7], (len(points), 1)))
+
+
+def _clouds(n):
+    return [np.random.default_rng(i).normal(size=(64, 3)) * 0.05 + [0, 0, 0.7] for i in range(n)]
+
+
+def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order():
+    est = ScriptedEstimator(refine_offsets=[0.005, 0.08])  # the second prior is 8 cm off: refused
+    Tw = np.eye(4)
+    priors = np.stack([make_transform(axis_angle_to_matrix([0, 0, 1.0], 0.3), [0.1, 0.0, 0.6]),
+                       make_transform(np.eye(3), [-0.1, 0.0, 0.6]),
+                       np.full((4, 4), np.nan)])  # no prior: cold
+    out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02))  # type: ignore[arg-type]
+    assert out.tracked.tolist() == [True, False, False]
+    assert est.calls == [("refine", 2), ("estimate", 2)]
+    np.testing.assert_allclose(out.correction_m[:2], [0.005, 0.08])
+    assert np.isnan(out.correction_m[2])
+    np.testing.assert_allclose(out.estimate.t[0, 0], [0.105, 0.0, 0.6])  # refined prior kept
+    np.testing.assert_allclose(out.estimate.t[1, 0], [0.0, 0.0, 0.7])  # cold
+    np.testing.assert_allclose(out.estimate.t[2, 0], [0.0, 0.0, 0.7])
+    np.testing.assert_allclose(out.estimate.R[0, 0], priors[0, :3, :3])
+
+
+def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
+    est = ScriptedEstimator(refine_offsets=[0.0, 0.0])
+    tracker = ObjectTracker(est)  # type: ignore[arg-type]
+    T_world_cam = make_transform(np.eye(3), [0.0, 0.0, 0.1])
+    first = tracker.update(_clouds(1)[0], T_world_cam)
+    assert not first.tracked[0] and est.calls == [("estimate", 1)]
+    np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
+    moved = make_transform(np.eye(3), [0.05, 0.0, 0.1])  # the camera moved 5 cm: the prior follows in its frame
+    second = tracker.update(_clouds(1)[0], moved)
+    assert second.tracked[0] and est.calls[-1] == ("refine", 1)
+    np.testing.assert_allclose(second.estimate.t[0, 0], [-0.05, 0.0, 0.7])
+    np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
+    tracker.reset()
+    tracker.update(_clouds(1)[0], moved)
+    assert est.calls[-1] == ("estimate", 1)
+
+
+def test_tracking_config_is_checked():
+    with pytest.raises(ValueError, match="start_step"):
+        TrackingConfig(start_step=-1)
+    with pytest.raises(ValueError, match="refusal bounds"):
+        TrackingConfig(max_rotation_deg=0.0)
