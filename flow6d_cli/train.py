@@ -49,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from perception.train import train
+    from sim.lifetime import keep_freed_heap
+
+    keep_freed_heap()  # a training step reuses warm heap instead of faulting in fresh pages
 
     spec = get_category(args.category)
     for folder in args.data:

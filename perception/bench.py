@@ -63,6 +63,10 @@ def _clouds(n: int, num_points: int) -> list[dict]:
 # -- training and pieces (the original benchmark) ----------------------------------------------------
 
 def train_bench(args: argparse.Namespace) -> None:
+    if not args.default_heap:
+        from sim.lifetime import keep_freed_heap
+
+        keep_freed_heap()  # as `flow6d train` does
     enc = ENCODERS[args.encoder]
     samples = _clouds(args.batch, enc.num_points)
     pts = samples[0]["points"].astype(np.float32)
@@ -231,6 +235,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
     ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")
     ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test sets (default: data)")
+    ap.add_argument("--default-heap", action="store_true",
+                    help="time the training steps with glibc's default heap settings (flow6d train changes them)")
     ap.add_argument("--repeats", type=int, default=30, help="batch-1 calls per checkpoint for the medians")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)

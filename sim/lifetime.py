@@ -114,4 +114,31 @@ def release_freed_heap() -> None:
         _malloc_trim(0)
 
 
-__all__ = ["exit_with_parent", "remove_stale_temps", "release_freed_heap"]
+# glibc mallopt parameters (malloc.h) and the values `keep_freed_heap` sets.
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+MMAP_THRESHOLD = 32 * 1024 * 1024  # glibc's ceiling for this parameter on 64-bit
+TRIM_THRESHOLD = 256 * 1024 * 1024
+TOP_PAD = 64 * 1024 * 1024
+
+
+def keep_freed_heap() -> bool:
+    """Let glibc reuse freed heap instead of returning it to the system after every free
+    (a no-op elsewhere; returns whether it took effect).
+
+    A training step allocates the same 10 to 50 MB activations every step; by default each is a
+    fresh `mmap` whose pages the kernel faults in (zeroed) on first touch, and `free` unmaps it
+    again. Keeping blocks up to 32 MiB on the heap, and up to 256 MiB of freed top, makes the step
+    reuse warm memory (docs/speed.md, "Training"). For processes whose heap is their working set
+    (training); a process that builds and drops simulators calls `release_freed_heap` instead.
+    """
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return all(mallopt(param, value) == 1 for param, value in
+               ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))
+
+
+__all__ = ["exit_with_parent", "remove_stale_temps", "release_freed_heap", "keep_freed_heap"]

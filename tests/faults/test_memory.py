@@ -30,3 +30,16 @@ def test_freed_heap_below_a_live_block_is_returned():
     after = rss_mib()
     assert before - after > 100, (before, after)
     assert live.sum() == len(live)
+
+
+def test_keep_freed_heap_sets_glibc_parameters_or_says_it_could_not():
+    import ctypes
+
+    from sim.lifetime import keep_freed_heap
+
+    try:
+        ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        assert keep_freed_heap() is False
+        return
+    assert keep_freed_heap() is True
