@@ -5,7 +5,9 @@ frame (a static object stays put while the camera moves), is moved into the new 
 the discrete stage: the continuous stage starts from it late in its flow (`start_step` of the
 CFM grid's steps are skipped) and runs deterministically, with no mixture draw and one resampling.
 That costs the preprocessing, one canonical-cloud encoder pass and a few velocity steps, against
-the cold start's two encoder passes, ten DFM and ten CFM steps per hypothesis.
+the cold start's two encoder passes, ten DFM and ten CFM steps per hypothesis. The kept root pose
+is then a weighted mean of the prior and the refined pose (`prior_weight`; every part and joint
+moves rigidly with the root): for an object that stays put, a running average over its views.
 
 A cold start (`Flow6DEstimator.estimate`) runs instead where there is no prior, or where the cloud
 disagrees with it: the refined pose moved further from the prior than `max_rotation_deg` or
@@ -22,7 +24,7 @@ import torch
 
 from perception.estimator import Flow6DEstimator, PoseEstimate
 from perception.geometry import rotation_error
-from sim.geometry import invert_transform
+from sim.geometry import invert_transform, make_transform, matrix_to_quat, quat_to_matrix
 
 
 @dataclass
@@ -30,19 +32,24 @@ class TrackingConfig:
     """How far a tracked re-estimate trusts its prior.
 
     Attributes:
-        start_step: CFM grid step the prior enters the flow at (of 1 / cfm.step_size; 7 of 10
-            leaves 3 steps).
+        start_step: CFM grid step the prior enters the flow at (of 1 / cfm.step_size; 9 of 10
+            leaves one step: the endpoint head's estimate from the prior).
+        prior_weight: the prior's weight in the kept root pose (rotations by normalized
+            quaternion interpolation); 0 keeps the refined pose as it is.
         max_rotation_deg, max_translation_m: a refined pose further than this from its prior
             (rotation under the category's symmetry) is refused, and that cloud cold-started.
     """
 
     start_step: int = 9
+    prior_weight: float = 0.7
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
 
     def __post_init__(self) -> None:
         if self.start_step < 0:
             raise ValueError(f"start_step must be >= 0. Got {self.start_step}.")
+        if not 0.0 <= self.prior_weight < 1.0:
+            raise ValueError(f"prior_weight must be in [0, 1). Got {self.prior_weight}.")
         if not self.max_rotation_deg > 0 or not self.max_translation_m > 0:
             raise ValueError(f"the refusal bounds must be positive. Got {self.max_rotation_deg} deg, "
                              f"{self.max_translation_m} m.")
@@ -98,12 +105,30 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
         ok = (rot[idx] <= config.max_rotation_deg) & (trans[idx] <= config.max_translation_m)
         tracked[idx] = ok
+        if config.prior_weight > 0:
+            _pull_towards(refined, T_cam_prior, config.prior_weight)
         rows.update({int(i): (refined, j) for j, i in enumerate(idx) if ok[j]})
     cold = np.flatnonzero(~tracked)
     if len(cold):
         fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
     return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans)
+
+
+def _pull_towards(estimate: PoseEstimate, T_cam_prior: np.ndarray, weight: float) -> None:
+    """Move each row's root pose (and rigidly with it every part and joint) to the weighted mean
+    of the prior (B, 4, 4) and itself, in place."""
+    T_root = estimate.T_cam_part[:, 0]
+    q_prior, q_root = matrix_to_quat(T_cam_prior[:, :3, :3]), matrix_to_quat(T_root[:, :3, :3])
+    q_root = np.where((np.sum(q_prior * q_root, -1) < 0)[:, None], -q_root, q_root)  # the same hemisphere
+    q = weight * q_prior + (1 - weight) * q_root
+    target = make_transform(quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True)),
+                            weight * T_cam_prior[:, :3, 3] + (1 - weight) * T_root[:, :3, 3])
+    C = target @ invert_transform(T_root)  # (B, 4, 4) the rigid correction
+    estimate.R = C[:, None, :3, :3] @ estimate.R
+    estimate.t = (C[:, None, :3, :3] @ estimate.t[..., None])[..., 0] + C[:, None, :3, 3]
+    estimate.joint_axis = (C[:, None, :3, :3] @ estimate.joint_axis[..., None])[..., 0]
+    estimate.joint_origin = (C[:, None, :3, :3] @ estimate.joint_origin[..., None])[..., 0] + C[:, None, :3, 3]
 
 
 def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int, keep_bins: bool) -> PoseEstimate:

@@ -70,7 +70,7 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
         T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
         seq = static_views(s["points"], s["T_world_cam"], views, make_rng("tracking-bench", est.category, args.seed, n),
                            args.turn_deg, args.shift_m, args.depth_noise_m)
-        tracker = ObjectTracker(est, TrackingConfig(start_step=args.start_step))
+        tracker = ObjectTracker(est, TrackingConfig(start_step=args.start_step, prior_weight=args.prior_weight))
         cold, trk = [], []
         for v, (q, Tw) in enumerate(seq):
             t0 = time.perf_counter()
@@ -105,6 +105,7 @@ def main() -> None:
     ap.add_argument("--shift-m", type=float, default=0.005)
     ap.add_argument("--depth-noise-m", type=float, default=0.001)
     ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)
+    ap.add_argument("--prior-weight", type=float, default=TrackingConfig.prior_weight)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)

@@ -82,7 +82,7 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
     priors = np.stack([make_transform(axis_angle_to_matrix([0, 0, 1.0], 0.3), [0.1, 0.0, 0.6]),
                        make_transform(np.eye(3), [-0.1, 0.0, 0.6]),
                        np.full((4, 4), np.nan)])  # no prior: cold
-    out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02))  # type: ignore[arg-type]
+    out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02, prior_weight=0.0))  # type: ignore[arg-type]
     assert out.tracked.tolist() == [True, False, False]
     assert est.calls == [("refine", 2), ("estimate", 2)]
     np.testing.assert_allclose(out.correction_m[:2], [0.005, 0.08])
@@ -110,8 +110,33 @@ def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
     assert est.calls[-1] == ("estimate", 1)
 
 
+def test_the_kept_pose_is_the_weighted_mean_of_prior_and_refinement_with_parts_moved_rigidly():
+    from perception.tracking import _pull_towards
+
+    est = ScriptedEstimator([])
+    refined = est._estimate(np.eye(3)[None].copy(), np.array([[0.0, 0.0, 0.7]]))
+    # Give it a child part 10 cm along x and a joint there, and the root a turn of 0.2 rad about z.
+    R_root = axis_angle_to_matrix([0, 0, 1.0], 0.2)
+    refined.R = np.stack([R_root, R_root])[None]
+    refined.t = np.array([[[0.0, 0.0, 0.7], [0.1, 0.0, 0.7]]])
+    refined.joint_axis, refined.joint_origin = np.array([[[0.0, 1.0, 0.0]]]), np.array([[[0.1, 0.0, 0.7]]])
+    T_before = refined.T_cam_part[0].copy()
+    prior = make_transform(np.eye(3), [0.02, 0.0, 0.7])[None]
+    _pull_towards(refined, prior, 0.5)
+    np.testing.assert_allclose(refined.t[0, 0], [0.01, 0.0, 0.7], atol=1e-12)
+    np.testing.assert_allclose(refined.R[0, 0], axis_angle_to_matrix([0, 0, 1.0], 0.1), atol=1e-12)  # halfway
+    # The child keeps its pose relative to the root, and the joint moves with them.
+    T_after = refined.T_cam_part[0]
+    np.testing.assert_allclose(np.linalg.inv(T_after[0]) @ T_after[1], np.linalg.inv(T_before[0]) @ T_before[1], atol=1e-12)
+    C = T_after[0] @ np.linalg.inv(T_before[0])
+    np.testing.assert_allclose(refined.joint_origin[0, 0], (C @ [0.1, 0.0, 0.7, 1.0])[:3], atol=1e-12)
+    np.testing.assert_allclose(refined.joint_axis[0, 0], C[:3, :3] @ [0.0, 1.0, 0.0], atol=1e-12)
+
+
 def test_tracking_config_is_checked():
     with pytest.raises(ValueError, match="start_step"):
         TrackingConfig(start_step=-1)
+    with pytest.raises(ValueError, match="prior_weight"):
+        TrackingConfig(prior_weight=1.0)
     with pytest.raises(ValueError, match="refusal bounds"):
         TrackingConfig(max_rotation_deg=0.0)
