@@ -10,8 +10,12 @@ is then a weighted mean of the prior and the refined pose (`prior_weight`; every
 moves rigidly with the root): for an object that stays put, a running average over its views.
 
 A cold start (`Flow6DEstimator.estimate`) runs instead where there is no prior, or where the cloud
-disagrees with it: the refined pose moved further from the prior than `max_rotation_deg` or
-`max_translation_m` (the object was moved, knocked over, or the prior was wrong to begin with).
+disagrees with it (the object was moved, knocked over, or the prior was wrong to begin with):
+- fewer than `min_inside` of the cloud's points lie in the refined parts' boxes (the estimated
+  extents grown by `box_margin_m`). The continuous stage only corrects what it was trained to,
+  residuals of a few bins: from a prior 5 cm off it moves a few millimetres, so the size of its
+  correction alone cannot tell a moved object;
+- or the refinement moved the prior further than `max_rotation_deg` or `max_translation_m`.
 Not in the paper, which estimates every frame from scratch.
 """
 from __future__ import annotations
@@ -36,18 +40,25 @@ class TrackingConfig:
             leaves one step: the endpoint head's estimate from the prior).
         prior_weight: the prior's weight in the kept root pose (rotations by normalized
             quaternion interpolation); 0 keeps the refined pose as it is.
-        max_rotation_deg, max_translation_m: a refined pose further than this from its prior
-            (rotation under the category's symmetry) is refused, and that cloud cold-started.
+        min_inside, box_margin_m: a refined pose whose parts' boxes, grown by the margin, hold
+            fewer than this fraction of the cloud is refused, and that cloud cold-started.
+        max_rotation_deg, max_translation_m: so is a refined pose further than this from its
+            prior (rotation under the category's symmetry).
     """
 
     start_step: int = 9
     prior_weight: float = 0.7
+    min_inside: float = 0.8
+    box_margin_m: float = 0.01
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
 
     def __post_init__(self) -> None:
         if self.start_step < 0:
             raise ValueError(f"start_step must be >= 0. Got {self.start_step}.")
+        if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0:
+            raise ValueError(f"min_inside must be in [0, 1] and box_margin_m >= 0. Got {self.min_inside}, "
+                             f"{self.box_margin_m}.")
         if not 0.0 <= self.prior_weight < 1.0:
             raise ValueError(f"prior_weight must be in [0, 1). Got {self.prior_weight}.")
         if not self.max_rotation_deg > 0 or not self.max_translation_m > 0:
@@ -65,12 +76,14 @@ class TrackedEstimate:
         tracked: (B,) True where the prior was refined and kept, False where the cloud was
             cold-started (no prior, or the refinement moved too far).
         correction_deg, correction_m: (B,) how far the refinement moved each prior (NaN without one).
+        inside: (B,) the fraction of the cloud in the refined parts' boxes (NaN without a prior).
     """
 
     estimate: PoseEstimate
     tracked: np.ndarray
     correction_deg: np.ndarray
     correction_m: np.ndarray
+    inside: np.ndarray
 
 
 def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,
@@ -95,6 +108,7 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
     tracked = np.zeros(B, dtype=bool)
     rot = np.full(B, np.nan)
     trans = np.full(B, np.nan)
+    inside = np.full(B, np.nan)
     rows: dict[int, tuple[PoseEstimate, int]] = {}
     idx = np.flatnonzero(has_prior)
     if len(idx):
@@ -103,7 +117,9 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
-        ok = (rot[idx] <= config.max_rotation_deg) & (trans[idx] <= config.max_translation_m)
+        inside[idx] = [inside_fraction(clouds[i], refined, j, config.box_margin_m) for j, i in enumerate(idx)]
+        ok = ((inside[idx] >= config.min_inside) & (rot[idx] <= config.max_rotation_deg)
+              & (trans[idx] <= config.max_translation_m))
         tracked[idx] = ok
         if config.prior_weight > 0:
             _pull_towards(refined, T_cam_prior, config.prior_weight)
@@ -112,7 +128,18 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
     if len(cold):
         fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
-    return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans)
+    return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans, inside)
+
+
+def inside_fraction(points: np.ndarray, estimate: PoseEstimate, row: int, margin: float) -> float:
+    """The fraction of a (N, 3) camera-frame cloud inside any of row `row`'s part boxes (each
+    part's pose and extents, grown by `margin` on every side)."""
+    p = np.asarray(points, dtype=np.float64)
+    inside = np.zeros(len(p), dtype=bool)
+    for k in range(estimate.R.shape[1]):
+        local = (p - estimate.t[row, k]) @ estimate.R[row, k]
+        inside |= np.all(np.abs(local) <= estimate.extents[row, k] / 2 + margin, axis=1)
+    return float(inside.mean())
 
 
 def _pull_towards(estimate: PoseEstimate, T_cam_prior: np.ndarray, weight: float) -> None:
@@ -179,4 +206,4 @@ class ObjectTracker:
         return result
 
 
-__all__ = ["TrackingConfig", "TrackedEstimate", "track", "ObjectTracker"]
+__all__ = ["TrackingConfig", "TrackedEstimate", "track", "inside_fraction", "ObjectTracker"]

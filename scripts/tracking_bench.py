@@ -15,6 +15,9 @@ tracked after). Reported per category: the mean rotation and translation errors 
 all views, the jitter (mean change of the world-frame estimate from one view to the next:
 rotation under the category's symmetry, translation), the median wall ms per view (tracked: the
 views after the first), and the fraction of later views that were tracked (not refused).
+`moved refused`: after its views, each object is moved by `--moved-m` (a random horizontal
+direction) and viewed once more from the last camera; the fraction of those views where the
+tracker refused its now stale prior and cold-started.
 """
 from __future__ import annotations
 
@@ -64,7 +67,7 @@ def sequence_metrics(T_world_est: np.ndarray, T_world_gt: np.ndarray, symmetry: 
 
 def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: argparse.Namespace) -> dict:
     stride = max(1, len(data) // objects)
-    cold_rows, track_rows, cold_ms, track_ms, tracked = [], [], [], [], []
+    cold_rows, track_rows, cold_ms, track_ms, tracked, moved = [], [], [], [], [], []
     for n in range(objects):
         s = data[(n * stride) % len(data)]
         T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
@@ -83,6 +86,10 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
                 track_ms.append((time.perf_counter() - t0) * 1e3)
                 tracked.append(bool(result.tracked[0]))
             trk.append(Tw @ result.estimate.T_cam_part[0, 0])
+        a = make_rng("tracking-bench-moved", est.category, args.seed, n).uniform(-np.pi, np.pi)
+        shift = args.moved_m * np.array([np.cos(a), np.sin(a), 0.0])  # world frame
+        q, Tw = seq[-1]
+        moved.append(not tracker.update(q + (invert_transform(Tw)[:3, :3] @ shift), Tw, seed=views).tracked[0])
         cold_rows.append(sequence_metrics(np.stack(cold), T_world_gt, est.symmetry))
         track_rows.append(sequence_metrics(np.stack(trk), T_world_gt, est.symmetry))
 
@@ -91,7 +98,8 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
 
     return {"objects": objects, "views": views, "cold": {**mean(cold_rows), "ms_median": round(float(np.median(cold_ms)), 2)},
             "tracked": {**mean(track_rows), "ms_median": round(float(np.median(track_ms)), 2),
-                        "tracked_fraction": round(float(np.mean(tracked)), 3)}}
+                        "tracked_fraction": round(float(np.mean(tracked)), 3),
+                        "moved_refused": round(float(np.mean(moved)), 3)}}
 
 
 def main() -> None:
@@ -105,6 +113,7 @@ def main() -> None:
     ap.add_argument("--shift-m", type=float, default=0.005)
     ap.add_argument("--depth-noise-m", type=float, default=0.001)
     ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)
+    ap.add_argument("--moved-m", type=float, default=0.05)
     ap.add_argument("--prior-weight", type=float, default=TrackingConfig.prior_weight)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
@@ -114,7 +123,7 @@ def main() -> None:
     from sim.dataset import load
 
     report = {"settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "json"}}
-    print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}")
+    print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}{'moved refused':>15}")
     for category in args.categories.split(","):
         data_dir = args.data / f"{category}-test"
         if not data_dir.is_dir():
@@ -126,7 +135,7 @@ def main() -> None:
             r = row[mode]
             print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
                   f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
-                  f"{r.get('tracked_fraction', float('nan')):>9.2f}")
+                  f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1))

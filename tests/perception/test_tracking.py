@@ -54,7 +54,7 @@ class ScriptedEstimator:
         from perception.estimator import PoseEstimate
 
         B = len(R)
-        return PoseEstimate(R=R[:, None], t=t[:, None], extents=np.ones((B, 1, 3)), top_bins=None, top_probs=None,
+        return PoseEstimate(R=R[:, None], t=t[:, None], extents=np.full((B, 1, 3), getattr(self, "extents", 1.0)), top_bins=None, top_probs=None,
                             anchor_bins=None, joint_type=(), joint_axis=np.zeros((B, 0, 3)),
                             joint_origin=np.zeros((B, 0, 3)), joint_state=np.zeros((B, 0)), timings_ms={"total": 1.0},
                             frame="gravity", R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy(),
@@ -91,6 +91,18 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
     np.testing.assert_allclose(out.estimate.t[1, 0], [0.0, 0.0, 0.7])  # cold
     np.testing.assert_allclose(out.estimate.t[2, 0], [0.0, 0.0, 0.7])
     np.testing.assert_allclose(out.estimate.R[0, 0], priors[0, :3, :3])
+
+
+def test_a_prior_whose_box_misses_the_cloud_is_refused_however_small_the_correction():
+    est = ScriptedEstimator(refine_offsets=[0.0, 0.0])
+    est.extents = 0.1  # 10 cm boxes
+    cloud = np.random.default_rng(0).uniform(-0.04, 0.04, (200, 3)) + [0.0, 0.0, 0.7]
+    priors = np.stack([make_transform(np.eye(3), [0.0, 0.0, 0.7]),     # on the cloud
+                       make_transform(np.eye(3), [0.09, 0.0, 0.7])])   # 9 cm off: the object moved
+    out = track(est, [cloud, cloud], np.eye(4), priors)  # type: ignore[arg-type]
+    assert out.tracked.tolist() == [True, False]
+    assert out.inside[0] == 1.0 and out.inside[1] < 0.2
+    np.testing.assert_allclose(out.correction_m, [0.0, 0.0])
 
 
 def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
@@ -136,6 +148,8 @@ def test_the_kept_pose_is_the_weighted_mean_of_prior_and_refinement_with_parts_m
 def test_tracking_config_is_checked():
     with pytest.raises(ValueError, match="start_step"):
         TrackingConfig(start_step=-1)
+    with pytest.raises(ValueError, match="min_inside"):
+        TrackingConfig(min_inside=1.5)
     with pytest.raises(ValueError, match="prior_weight"):
         TrackingConfig(prior_weight=1.0)
     with pytest.raises(ValueError, match="refusal bounds"):
