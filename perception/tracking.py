@@ -15,7 +15,10 @@ disagrees with it (the object was moved, knocked over, or the prior was wrong to
   extents grown by `box_margin_m`). The continuous stage only corrects what it was trained to,
   residuals of a few bins: from a prior 5 cm off it moves a few millimetres, so the size of its
   correction alone cannot tell a moved object;
-- or the refinement moved the prior further than `max_rotation_deg` or `max_translation_m`.
+- or the refinement moved the prior further than `max_rotation_deg` or `max_translation_m`;
+- and, across views (`ObjectTracker`), when the cloud's median point moved more than
+  `max_centre_shift_m` from where the previous view put it relative to the object: a moved
+  object takes its points along, a prior does not.
 Not in the paper, which estimates every frame from scratch.
 """
 from __future__ import annotations
@@ -44,6 +47,8 @@ class TrackingConfig:
             fewer than this fraction of the cloud is refused, and that cloud cold-started.
         max_rotation_deg, max_translation_m: so is a refined pose further than this from its
             prior (rotation under the category's symmetry).
+        max_centre_shift_m: `ObjectTracker` cold-starts a view whose cloud median (world frame)
+            lies further than this from the previous view's, carried with the object's pose.
     """
 
     start_step: int = 9
@@ -52,10 +57,13 @@ class TrackingConfig:
     box_margin_m: float = 0.01
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
+    max_centre_shift_m: float = 0.02
 
     def __post_init__(self) -> None:
         if self.start_step < 0:
             raise ValueError(f"start_step must be >= 0. Got {self.start_step}.")
+        if not self.max_centre_shift_m > 0:
+            raise ValueError(f"max_centre_shift_m must be positive. Got {self.max_centre_shift_m}.")
         if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0:
             raise ValueError(f"min_inside must be in [0, 1] and box_margin_m >= 0. Got {self.min_inside}, "
                              f"{self.box_margin_m}.")
@@ -194,15 +202,24 @@ class ObjectTracker:
     def __init__(self, estimator: Flow6DEstimator, config: TrackingConfig = TrackingConfig()):
         self.estimator, self.config = estimator, config
         self.T_world_obj: np.ndarray | None = None
+        self.centre_offset: np.ndarray | None = None  # cloud median minus object origin, world frame
 
     def reset(self) -> None:
         """Forget the prior: the next view is a cold start."""
         self.T_world_obj = None
+        self.centre_offset = None
 
     def update(self, points: np.ndarray, T_world_cam: np.ndarray, seed: int | None = None) -> TrackedEstimate:
-        prior = None if self.T_world_obj is None else self.T_world_obj[None]
+        T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
+        centre = T_world_cam[:3, :3] @ np.median(np.asarray(points, dtype=np.float64), axis=0) + T_world_cam[:3, 3]
+        prior = None
+        if self.T_world_obj is not None and self.centre_offset is not None:
+            expected = self.T_world_obj[:3, 3] + self.centre_offset
+            if np.linalg.norm(centre - expected) <= self.config.max_centre_shift_m:
+                prior = self.T_world_obj[None]
         result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed)
-        self.T_world_obj = np.asarray(T_world_cam, dtype=np.float64) @ result.estimate.T_cam_part[0, 0]
+        self.T_world_obj = T_world_cam @ result.estimate.T_cam_part[0, 0]
+        self.centre_offset = centre - self.T_world_obj[:3, 3]
         return result
 
 

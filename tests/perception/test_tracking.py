@@ -113,13 +113,24 @@ def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
     assert not first.tracked[0] and est.calls == [("estimate", 1)]
     np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
     moved = make_transform(np.eye(3), [0.05, 0.0, 0.1])  # the camera moved 5 cm: the prior follows in its frame
-    second = tracker.update(_clouds(1)[0], moved)
+    second = tracker.update(_clouds(1)[0] - [0.05, 0.0, 0.0], moved)  # and so does the static object's cloud
     assert second.tracked[0] and est.calls[-1] == ("refine", 1)
     np.testing.assert_allclose(second.estimate.t[0, 0], [-0.05, 0.0, 0.7])
     np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
     tracker.reset()
     tracker.update(_clouds(1)[0], moved)
     assert est.calls[-1] == ("estimate", 1)
+
+
+def test_object_tracker_cold_starts_when_the_cloud_moved_without_the_camera():
+    est = ScriptedEstimator(refine_offsets=[0.0])
+    tracker = ObjectTracker(est)  # type: ignore[arg-type]
+    cloud = _clouds(1)[0]
+    tracker.update(cloud, np.eye(4))
+    tracker.update(cloud + [0.004, 0.0, 0.0], np.eye(4))  # 4 mm: tracked
+    assert est.calls[-1] == ("refine", 1)
+    pushed = tracker.update(cloud + [0.05, 0.0, 0.0], np.eye(4))  # the object was pushed 5 cm
+    assert not pushed.tracked[0] and est.calls[-1] == ("estimate", 1)
 
 
 def test_the_kept_pose_is_the_weighted_mean_of_prior_and_refinement_with_parts_moved_rigidly():
