@@ -139,11 +139,9 @@ def set_preprocessing(path: str | os.PathLike, out: str | os.PathLike, **fields:
     fields in `PREPROCESSING_FIELDS`: they act before the network, so the weights stay valid).
     The weights, bins and training stats are copied unchanged; the change is listed in the
     copy's `train_stats["preprocessing_set"]`."""
-    from perception.config import PREPROCESSING_FIELDS
+    from perception.config import check_preprocessing_fields
 
-    bad = sorted(set(fields) - set(PREPROCESSING_FIELDS))
-    if bad:
-        raise ValueError(f"preprocessing fields are {PREPROCESSING_FIELDS}. Got {bad}.")
+    check_preprocessing_fields(fields)
     ckpt = _read(Path(path))
     config = upgrade_config(ckpt.get("config", {}) if isinstance(ckpt, dict) else {})
     config["encoder"] = {**config.get("encoder", {}), **{k: float(v) for k, v in fields.items()}}

@@ -22,6 +22,13 @@ MODEL_TYPES: tuple[str, ...] = ("flow6d", "regression")
 # The EncoderConfig fields that only clean the input cloud: changing them needs no retraining.
 PREPROCESSING_FIELDS: tuple[str, ...] = ("support_margin", "outlier_factor")
 
+
+def check_preprocessing_fields(fields: dict[str, Any]) -> None:
+    """Refuse (ValueError, one line) any name that is not in PREPROCESSING_FIELDS."""
+    bad = sorted(set(fields) - set(PREPROCESSING_FIELDS))
+    if bad:
+        raise ValueError(f"preprocessing fields are {PREPROCESSING_FIELDS}. Got {bad}.")
+
 C = TypeVar("C")
 
 

@@ -19,7 +19,7 @@ from torch import nn
 
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
-from perception.config import PREPROCESSING_FIELDS, Flow6DConfig, RegressionConfig
+from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import work_rotation
 from perception.hypotheses import pool_hypotheses
 from perception.processor import check_extent, check_points, prepare_cloud, symmetry_order, to_torch
@@ -124,9 +124,7 @@ class Flow6DEstimator:
         """Change how clouds are cleaned before the network sees them, without retraining:
         `support_margin` and `outlier_factor` (`EncoderConfig`). The model's weights and every
         other field stay; the checkpoint on disk is untouched."""
-        bad = sorted(set(fields) - set(PREPROCESSING_FIELDS))
-        if bad:
-            raise ValueError(f"preprocessing fields are {PREPROCESSING_FIELDS}. Got {bad}.")
+        check_preprocessing_fields(fields)
         encoder = dataclasses.replace(self.config.encoder, **fields)
         self.config = dataclasses.replace(self.config, encoder=encoder)  # type: ignore[type-var]
 

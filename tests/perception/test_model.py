@@ -232,3 +232,17 @@ def test_evaluate_preprocess_flag_parses_numbers_only():
     for bad in ("outlier_factor", "outlier_factor=four"):
         with pytest.raises(ValueError, match="--preprocess needs FIELD=NUMBER"):
             parse_preprocessing([bad])
+
+
+def test_checkpoint_set_preprocessing_writes_a_copy_with_only_the_cleaning_changed(trained_ckpt, tmp_path):
+    out = tmp_path / "copy.pt"
+    ckpt_io.set_preprocessing(trained_ckpt, out, outlier_factor=4.0)
+    before, after = ckpt_io.load(trained_ckpt), ckpt_io.load(out)
+    assert after.config.encoder.outlier_factor == 4.0 and before.config.encoder.outlier_factor == 0.0
+    assert after.train_stats["preprocessing_set"] == {"outlier_factor": 4.0}
+    assert all(torch.equal(v, after.model.state_dict()[k]) for k, v in before.model.state_dict().items())
+    with pytest.raises(ValueError, match="preprocessing fields are"):
+        ckpt_io.set_preprocessing(trained_ckpt, tmp_path / "bad.pt", num_points=4)
+    with pytest.raises(ValueError, match="outlier_factor must be"):
+        ckpt_io.set_preprocessing(trained_ckpt, tmp_path / "bad.pt", outlier_factor=0.5)
+    assert not (tmp_path / "bad.pt").exists()
