@@ -32,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objects", type=int, default=5, help="declutter: objects per round (default: 5)")
     p.add_argument("--toppled-fraction", type=float, default=None, metavar="F",
                    help="declutter: probability that an object is dropped toppled (default: the hard world's, 0.3)")
+    p.add_argument("--all-boxes", action="store_true",
+                   help="declutter: draw every test box, also those too wide for the hand lying flat "
+                        "(default: boxes that fit it in every resting pose)")
     p.add_argument("--seed", type=int, default=0, help="benchmark seed (default: 0)")
     p.add_argument("--estimator", choices=ESTIMATORS, default="oracle", help="pose estimator (default: oracle)")
     p.add_argument("--checkpoints", type=Path, default=None, metavar="DIR",
@@ -58,6 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.task == "declutter":
         return run_declutter(args)
+    if args.all_boxes:
+        raise ValueError("--all-boxes is a declutter setting: add --task declutter.")
     from grasping.benchmark import benchmark, parse_categories
 
     categories = parse_categories(args.categories)
@@ -123,7 +128,7 @@ def run_declutter(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
     categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
-    config = DeclutterConfig(objects=args.objects, categories=categories,
+    config = DeclutterConfig(objects=args.objects, categories=categories, fit_gripper=not args.all_boxes,
                              episode=EpisodeConfig(hypotheses=args.hypotheses))
     if args.toppled_fraction is not None:
         config = dataclasses.replace(config, clutter=dataclasses.replace(config.clutter,

@@ -29,6 +29,7 @@ resumes from it (round r depends only on the seed and r, so more rounds extend a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -44,12 +45,13 @@ from grasping.episode import EpisodeConfig, run_attempt
 from grasping.estimators import Estimator, make_estimator
 from grasping.obstacles import obstacle_points
 from grasping.planner import PlannerFactory
-from grasping.robot import Panda, PandaConfig
+from grasping.robot import MAX_WIDTH, Panda, PandaConfig
 from grasping.scene import EpisodeScene, SceneConfig, default_cache_dir, viewpoint
 from grasping.types import EpisodeResult, Reason
 from grasping.workers import map_in_workers
 from sim.camera import Camera
 from sim.categories import RIGID, build_instance, get_category, instance_ids
+from sim.categories.registry import generate
 from sim.geometry import look_at, transform_points
 from sim.masks import MaskErrorConfig
 from sim.observe import ObservationConfig, observe_object
@@ -85,20 +87,23 @@ class TargetRule:
 class DeclutterConfig:
     """A declutter round: its objects, their placement, the views, the target rule, the ending."""
 
-    # Objects: `objects` drawn uniformly from `categories`, shapes from the split's first `num_instances`.
+    # Objects: `objects` drawn uniformly from `categories`, shapes from the split's first
+    # `num_instances` (with `fit_gripper`, the first `num_instances` that fit: `fits_gripper`).
     objects: int = 5
     categories: tuple[str, ...] = RIGID
     split: str = "test"
     num_instances: int = 50
+    fit_gripper: bool = True
     cache_dir: str | None = None  # None: grasping.scene.default_cache_dir()
     # The hard world's placement and settling, in a 25 x 40 cm patch in the arm's reach.
     clutter: ClutterConfig = field(default_factory=lambda: ClutterConfig(x_range=(-0.05, 0.20), y_range=(-0.2, 0.2)))
     # The hard world's instance-mask errors, on every view (overview and attempts).
     mask_errors: MaskErrorConfig = HARD_MASK_ERRORS
-    # The overview camera: looks at the patch's centre from the robot's left, high enough to see all of it.
+    # The overview cameras: look at the patch's centre from above the robot's left and right
+    # shoulders, high enough to see all of it; each object is judged from the one showing it most.
     overview_distance: float = 0.9
     overview_elevation_deg: float = 60.0
-    overview_azimuth_deg: float = 150.0
+    overview_azimuths_deg: tuple[float, ...] = (150.0, 210.0)
     target: TargetRule = field(default_factory=TargetRule)
     max_consecutive_failures: int = 2
     # Robot, episode camera and the attempt loop: the single-object episode's settings.
@@ -110,6 +115,8 @@ class DeclutterConfig:
             raise ValueError(f"--objects must be at least 1. Got {self.objects}.")
         if self.max_consecutive_failures < 1:
             raise ValueError(f"max_consecutive_failures must be >= 1. Got {self.max_consecutive_failures}.")
+        if not self.overview_azimuths_deg:
+            raise ValueError("overview_azimuths_deg needs at least one overview camera.")
         for c in self.categories:
             if get_category(c).articulated:
                 raise ValueError(f"declutter takes rigid categories only ({', '.join(RIGID)}). Got {c!r}.")
@@ -151,6 +158,55 @@ def rank_targets(seen: Sequence[SeenObject], T_world_base: np.ndarray, rule: Tar
     return [i for _, _, i in sorted(ok)]
 
 
+def why_not_target(s: SeenObject, T_world_base: np.ndarray, rule: TargetRule = TargetRule()) -> str | None:
+    """Why the target rule passes over a seen object: "few_pixels", "no_depth", "out_of_reach",
+    or None when it qualifies (`rank_targets`)."""
+    if s.visible_pixels < rule.min_visible_pixels:
+        return "few_pixels"
+    if not np.all(np.isfinite(s.centroid)):
+        return "no_depth"
+    dist = float(np.linalg.norm(s.centroid[:2] - np.asarray(T_world_base, dtype=np.float64)[:2, 3]))
+    return None if rule.reach[0] <= dist <= rule.reach[1] else "out_of_reach"
+
+
+# The gripper's opening less a centimetre of clearance: a box fits the hand in every resting pose
+# when its middle side is at most this (lying flat, its two longer sides are horizontal).
+FIT_SIDE_M = MAX_WIDTH - 0.01
+
+
+def fits_gripper(category: str, instance_id: int) -> bool:
+    """Whether the parallel-jaw hand can close across the object however it comes to rest.
+
+    Only boxes can fail: a box lying on its largest face shows its middle and longest sides, and
+    no pick rule closes across more than the opening. Bottles, cans (diameters 4-7 cm), mugs
+    (across the body less the handle) and bowls (at the rim) always leave a graspable side.
+    """
+    if category != "box":
+        return True
+    size = np.sort(np.diff(generate(category, int(instance_id)).bounds(), axis=0).ravel())
+    return bool(size[1] <= FIT_SIDE_M)
+
+
+def instance_pool(category: str, config: DeclutterConfig) -> np.ndarray:
+    """(num_instances,) the ids a round draws `category`'s shapes from: the split's first
+    `num_instances`, or with `config.fit_gripper` its first `num_instances` that fit the hand."""
+    if not config.fit_gripper:
+        return instance_ids(config.split, config.num_instances)
+    return _fitting_ids(category, config.split, config.num_instances)
+
+
+@functools.lru_cache(maxsize=None)
+def _fitting_ids(category: str, split: str, count: int) -> np.ndarray:
+    """The split's first `count` ids of `category` that fit the gripper (built once per process:
+    a box takes tens of milliseconds to generate)."""
+    ids = instance_ids(split, 20 * count)
+    pool = [i for i in ids if fits_gripper(category, int(i))][:count]
+    if len(pool) < count:
+        raise ValueError(f"only {len(pool)} {category} shapes of the first {len(ids)} fit the gripper; "
+                         f"lower num_instances below {count}.")
+    return np.asarray(pool, dtype=np.int64)
+
+
 def round_seed(seed: int, index: int) -> int:
     """Round `index` of a declutter run with seed `seed` (its objects, placement, views, attempts)."""
     return derive_seed("declutter", int(seed), int(index)) % 2**31
@@ -166,39 +222,50 @@ class _PlanWatcher:
         self.planned = True
 
 
-def overview_pose(config: DeclutterConfig) -> np.ndarray:
-    """(4, 4) T_world_cam of the overview camera."""
+def overview_poses(config: DeclutterConfig) -> list[np.ndarray]:
+    """(4, 4) T_world_cam of each overview camera (`config.overview_azimuths_deg`)."""
     cx, cy = np.mean(config.clutter.x_range), np.mean(config.clutter.y_range)
     target = np.array([cx, cy, 0.04])
-    el, az = np.radians(config.overview_elevation_deg), np.radians(config.overview_azimuth_deg)
-    eye = target + config.overview_distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    return look_at(eye, target)
+    el = np.radians(config.overview_elevation_deg)
+    poses = []
+    for az in np.radians(config.overview_azimuths_deg):
+        eye = target + config.overview_distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az),
+                                                            np.sin(el)])
+        poses.append(look_at(eye, target))
+    return poses
 
 
-def look(world: World, camera: Camera, T_world_cam: np.ndarray, objects: dict[int, SceneObject],
+def look(world: World, camera: Camera, T_world_cams: Sequence[np.ndarray], objects: dict[int, SceneObject],
          rng: np.random.Generator, config: DeclutterConfig, robot_id: int | None = None) -> list[SeenObject]:
-    """Render the overview and pass each object's mask through the observation pipeline; each
-    seen object also gets the overview's obstacle points around it (the robot, `robot_id`,
-    filtered out as in `grasping.obstacles`)."""
-    render = camera.render(world.client, T_world_cam)
+    """Render the overviews and pass each object's mask through the observation pipeline.
+
+    Each object is seen as the overview that shows it most pixels shows it (its mask and
+    centroid); its obstacle points are what every overview shows besides it (the robot,
+    `robot_id`, filtered out as in `grasping.obstacles`).
+    """
     obs_cfg = ObservationConfig(mask_errors=config.mask_errors)
-    robot = render.seg_body == robot_id if robot_id is not None else None
-    seen = []
-    for k, obj in objects.items():
-        view = observe_object(render, obj.body.body_id, obj.body.part_links, camera.intrinsics.K, rng, obs_cfg)
-        pts = transform_points(T_world_cam, view.points)
-        centroid = pts.mean(axis=0) if len(pts) else np.full(3, np.nan)
-        others = obstacle_points(view.depth, camera.intrinsics.K, T_world_cam, view.mask, robot)
-        seen.append(SeenObject(k, int(view.mask.sum()), centroid, others))
-    return seen
+    best: dict[int, tuple[int, np.ndarray]] = {}
+    obstacles: dict[int, list[np.ndarray]] = {k: [] for k in objects}
+    for T_world_cam in T_world_cams:
+        render = camera.render(world.client, T_world_cam)
+        robot = render.seg_body == robot_id if robot_id is not None else None
+        for k, obj in objects.items():
+            view = observe_object(render, obj.body.body_id, obj.body.part_links, camera.intrinsics.K, rng, obs_cfg)
+            pts = transform_points(T_world_cam, view.points)
+            pixels = int(view.mask.sum())
+            if k not in best or pixels > best[k][0]:
+                best[k] = (pixels, pts.mean(axis=0) if len(pts) else np.full(3, np.nan))
+            obstacles[k].append(obstacle_points(view.depth, camera.intrinsics.K, T_world_cam, view.mask, robot))
+    return [SeenObject(k, best[k][0], best[k][1], np.concatenate(obstacles[k])) for k in objects]
 
 
 def _draw_instances(rng: np.random.Generator, config: DeclutterConfig):
-    ids = instance_ids(config.split, config.num_instances)
+    pools = {c: instance_pool(c, config) for c in config.categories}
     cache = Path(config.cache_dir) if config.cache_dir is not None else default_cache_dir()
     out = []
     for _ in range(config.objects):
         category = config.categories[int(rng.integers(len(config.categories)))]
+        ids = pools[category]
         out.append(build_instance(category, int(ids[int(rng.integers(len(ids)))]), cache))
     return out
 
@@ -231,7 +298,9 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
         {"round", "seed", "placed": [{"index", "category", "instance_id", "rest_pose"}],
         "attempts": [{"index", "category", "rest_pose", "visible_pixels", "success", "reason",
         "detail", "seed", "seconds"}], "skipped": [{"index", "category", "reason", "detail"}],
-        "removed": [index], "fell": [index], "end": one of END_REASONS, "seconds"}. Rest poses
+        "removed": [index], "fell": [index], "end": one of END_REASONS, "seconds"}, and with the
+        ending "no_grasp" "left": [{"index", "category", "visible_pixels", "why"}] (why each object
+        left was not attempted: "no_plan", or the target rule's `why_not_target`). Rest poses
         are the simulator's (an attempt's: as the object lay when it was tried), for the report
         only; no decision reads them.
     """
@@ -250,7 +319,7 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
         robot = Panda(world.client, PandaConfig(base_position=scfg.robot_base, couple_fingers=True))
         settle(world, [o.body for o in placed], config.clutter)
         camera = Camera(scfg.camera)
-        T_overview = overview_pose(config)
+        T_overviews = overview_poses(config)
         remaining = dict(enumerate(placed))
         line["placed"] = [{"index": k, "category": o.instance.category, "instance_id": int(o.instance.instance_id),
                            "rest_pose": o.rest_pose} for k, o in remaining.items()]
@@ -260,7 +329,7 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
             if not remaining:
                 line["end"] = "clear"
                 break
-            seen = {s.index: s for s in look(world, camera, T_overview, remaining, view_rng, config, robot.uid)}
+            seen = {s.index: s for s in look(world, camera, T_overviews, remaining, view_rng, config, robot.uid)}
             attempted = False
             for k in rank_targets(list(seen.values()), robot.T_world_base, config.target):
                 obj = remaining[k]
@@ -299,6 +368,11 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
                 break
             if not attempted:
                 line["end"] = "no_grasp"
+                skipped = {s["index"] for s in line["skipped"]}
+                line["left"] = [{"index": k, "category": o.instance.category, "visible_pixels": seen[k].visible_pixels,
+                                 "why": "no_plan" if k in skipped else why_not_target(seen[k], robot.T_world_base,
+                                                                                      config.target)}
+                                for k, o in remaining.items()]
             elif failures >= config.max_consecutive_failures:
                 line["end"] = "failures"
     finally:
@@ -449,11 +523,12 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
     lines += log_lines(new, path, progress)
     lines.sort(key=lambda line: line["round"])
     summary = summarize_rounds(lines, estimator)
-    summary["config"] = {"rounds": rounds, "seed": seed, "objects": config.objects,
+    summary["config"] = {"rounds": rounds, "seed": seed, "objects": config.objects, "fit_gripper": config.fit_gripper,
                          "toppled_fraction": config.clutter.toppled_fraction,
                          "mask_errors": config.mask_errors.enabled, "hypotheses": config.episode.hypotheses}
     return summary
 
 
-__all__ = ["DeclutterConfig", "TargetRule", "SeenObject", "rank_targets", "round_seed", "overview_pose", "look",
+__all__ = ["DeclutterConfig", "TargetRule", "SeenObject", "rank_targets", "why_not_target", "fits_gripper",
+           "instance_pool", "round_seed", "overview_poses", "look",
            "run_round", "summarize_rounds", "run_identity", "declutter", "RIGID", "END_REASONS"]

@@ -59,6 +59,7 @@ def _cylinder(path):
     (["episode", "--category", "can", "--object", "{can}", "--object-scale", "0"], "--object-scale must be positive"),
     (["benchmark", "--categories", "can,box", "--object", "{can}", "--json", "{out}"], "one --categories, not 2"),
     (["episode", "--category", "can", "--clutter", "4-2"], "expected K or LO-HI"),
+    (["benchmark", "--categories", "can", "--all-boxes", "--json", "{out}"], "--all-boxes is a declutter setting"),
 ])
 def test_episode_and_benchmark_refuse_a_bad_user_object_or_clutter_in_one_line(argv, message, tmp_path, capsys,
                                                                                    monkeypatch):

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from grasping.benchmark import wilson_interval
-from grasping.declutter import (DeclutterConfig, SeenObject, TargetRule, declutter, rank_targets, round_seed,
-                                run_round, summarize_rounds)
+from grasping.declutter import (FIT_SIDE_M, DeclutterConfig, SeenObject, TargetRule, declutter, fits_gripper,
+                                instance_pool, look, overview_poses, rank_targets, round_seed, run_round,
+                                summarize_rounds, why_not_target)
 from grasping.estimators import OracleEstimator
 from grasping.scene import default_cache_dir
 from grasping.types import EpisodeResult, Reason
@@ -43,6 +44,33 @@ def test_target_rule_drops_what_is_out_of_reach_barely_seen_or_without_points():
             seen(4, 800, 0.10)]
     assert rank_targets(objs, BASE, rule) == [4]
     assert rank_targets([], BASE, rule) == []
+
+
+def test_the_target_rule_says_why_it_passes_over_an_object():
+    rule = TargetRule(min_visible_pixels=150, reach=(0.25, 0.75))
+    assert why_not_target(seen(0, 5000, 0.40), BASE, rule) == "out_of_reach"
+    assert why_not_target(seen(1, 100, 0.05), BASE, rule) == "few_pixels"
+    assert why_not_target(SeenObject(2, 4000, np.full(3, np.nan)), BASE, rule) == "no_depth"
+    assert why_not_target(seen(3, 800, 0.10), BASE, rule) is None
+
+
+def test_declutter_boxes_fit_the_gripper_in_every_resting_pose():
+    from sim.categories import instance_ids
+    from sim.categories.registry import generate
+
+    def middle_side(category, i):
+        return float(np.sort(np.diff(generate(category, int(i)).bounds(), axis=0).ravel())[1])
+
+    config = DeclutterConfig(num_instances=6)
+    pool = instance_pool("box", config)
+    assert len(pool) == 6 and all(middle_side("box", i) <= FIT_SIDE_M for i in pool)
+    # The plain pool is the split's prefix; the fitting one skips the boxes too wide lying flat.
+    plain = instance_pool("box", DeclutterConfig(num_instances=6, fit_gripper=False))
+    assert list(plain) == list(instance_ids("test", 6))
+    skipped = [i for i in instance_ids("test", 200) if i < pool[-1] and i not in pool]
+    assert skipped and all(not fits_gripper("box", i) and middle_side("box", i) > FIT_SIDE_M for i in skipped)
+    # Bottles, cans, mugs and bowls always leave a graspable side: their pools are the prefix.
+    assert list(instance_pool("mug", config)) == list(instance_ids("test", 6))
 
 
 def test_target_rule_breaks_ties_nearest_the_base_first():
@@ -112,6 +140,45 @@ def test_round_ends_when_no_seen_object_gives_a_plan():
     # Every ranked object was tried once, in the rule's order, then the round gave up.
     assert 1 <= len(line["skipped"]) <= len(line["placed"])
     assert len({s["index"] for s in line["skipped"]}) == len(line["skipped"])
+    # The log says why each object left was not attempted.
+    why = {x["index"]: x["why"] for x in line["left"]}
+    assert sorted(why) == [p["index"] for p in line["placed"]]
+    assert all(why[s["index"]] == "no_plan" for s in line["skipped"])
+    assert set(why.values()) <= {"no_plan", "few_pixels", "no_depth", "out_of_reach"}
+
+
+def test_each_object_is_seen_from_the_overview_that_shows_it_most():
+    import dataclasses
+
+    from grasping.declutter import _draw_instances
+    from grasping.scene import SceneConfig
+    from sim.camera import Camera
+    from sim.masks import MaskErrorConfig
+    from sim.scene import place_objects, settle
+    from sim.seeding import make_rng
+    from sim.world import World, WorldConfig
+
+    exact = dataclasses.replace(SMALL, mask_errors=MaskErrorConfig(enabled=False))  # masks need no draws
+    rng = make_rng("test-overviews", 0)
+    world = World(WorldConfig())
+    try:
+        placed = place_objects(world, _draw_instances(rng, exact), rng, exact.clutter)
+        settle(world, [o.body for o in placed], exact.clutter)
+        objects = dict(enumerate(placed))
+        camera = Camera(SceneConfig().camera)
+        poses = overview_poses(exact)
+        assert len(poses) == 2 and not np.allclose(poses[0], poses[1])
+        single = [look(world, camera, [T], objects, make_rng("v", 0), exact) for T in poses]
+        both = look(world, camera, poses, objects, make_rng("v", 0), exact)
+    finally:
+        world.close()
+    for k, s in enumerate(both):
+        views = [v[k] for v in single]
+        best = max(views, key=lambda v: v.visible_pixels)
+        assert s.visible_pixels == best.visible_pixels
+        assert np.allclose(s.centroid, best.centroid, atol=2e-3, equal_nan=True)  # depth noise differs by draw
+        # The obstacle points are what both overviews show besides the object.
+        assert abs(len(s.obstacles) - sum(len(v.obstacles) for v in views)) <= 0.02 * len(s.obstacles) + 5
 
 
 def test_a_target_without_a_plan_is_skipped_for_the_next_one():
@@ -176,6 +243,8 @@ def test_bad_declutter_settings_are_one_line_errors():
         DeclutterConfig(categories=("laptop",))
     with pytest.raises(ValueError, match="--objects must be at least 1"):
         DeclutterConfig(objects=0)
+    with pytest.raises(ValueError, match="at least one overview camera"):
+        DeclutterConfig(overview_azimuths_deg=())
     with pytest.raises(ValueError, match="--rounds must be at least 1"):
         declutter(0, 0)
 
