@@ -415,6 +415,10 @@ class TrainConfig(_Serializable):
     log_every: int = 10
     # Use at most this many training samples (0 = all).
     max_samples: int = 0
+    # Add this fraction of the samples again with a straight occluding edge cutting 20-40 % of
+    # the cloud away (`perception.perturb.occluding_edge`; drawn once, before training): partial
+    # views whose centre is not the cloud's.
+    occluded_copies: float = 0.0
     # Start from this checkpoint's weights instead of a fresh model (fine-tuning, e.g. with another
     # loss). Its model must be the one this config builds: same category, sizes and bins.
     init_from: str = ""
@@ -426,6 +430,8 @@ class TrainConfig(_Serializable):
 
     def __post_init__(self) -> None:
         _choice("model", self.model, MODEL_TYPES)
+        if not 0.0 <= self.occluded_copies <= 1.0:
+            raise ValueError(f"occluded_copies must be in [0, 1]. Got {self.occluded_copies}.")
         if self.debug and self.max_steps == 0:
             self.max_steps = 3  # a few steps, for smoke tests
         for name in ("batch_size", "lr", "log_every"):

@@ -26,6 +26,14 @@ def occluding_edge(points: np.ndarray, rng: np.random.Generator, fraction: tuple
     """(N, 3) camera-frame cloud -> (N, 3) cloud with the points beyond a random straight image edge
     removed (a drawn fraction of them) and the rest repeated back to N points."""
     p = np.asarray(points)
+    return p[occluding_edge_indices(p, rng, fraction)]
+
+
+def occluding_edge_indices(points: np.ndarray, rng: np.random.Generator,
+                           fraction: tuple[float, float] = (0.2, 0.4)) -> np.ndarray:
+    """(N,) indices into the (N, 3) camera-frame cloud that `occluding_edge` keeps, in its order
+    (the kept points, then repeats of them), for cutting per-point arrays alike."""
+    p = np.asarray(points)
     f = rng.uniform(*fraction)
     angle = rng.uniform(-np.pi, np.pi)
     # The edge is a line in the image: project onto the image-plane direction (x, y over depth).
@@ -33,7 +41,7 @@ def occluding_edge(points: np.ndarray, rng: np.random.Generator, fraction: tuple
     s = uv @ np.array([np.cos(angle), np.sin(angle)])
     keep = np.flatnonzero(s <= np.quantile(s, 1.0 - f))
     fill = rng.choice(keep, len(p) - len(keep), replace=True)
-    return p[np.concatenate([keep, fill])]
+    return np.concatenate([keep, fill])
 
 
 def stray_points(points: np.ndarray, rng: np.random.Generator, fraction: float = 0.02) -> np.ndarray:
@@ -73,4 +81,4 @@ class PerturbedSamples(Sequence):
         return sample
 
 
-__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "stray_points", "perturb"]
+__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_indices", "stray_points", "perturb"]

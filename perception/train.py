@@ -33,10 +33,11 @@ from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, TrainConfig
 from perception.model import Flow6D
+from perception.perturb import occluding_edge_indices
 from perception.processor import index_batch, prepare_dataset, to_torch
 from perception.regression import RegressionModel
 from sim.lifetime import remove_stale_temps
-from sim.seeding import set_seed
+from sim.seeding import make_rng, set_seed
 
 STATE_SUFFIX = ".state"
 
@@ -155,6 +156,26 @@ class ConcatSamples(Sequence):
         return self.parts[k][i - int(self.offsets[k])]
 
 
+def occluded_copies(samples: Sequence[Mapping[str, Any]], n: int, fraction: float, seed: int
+                    ) -> list[dict[str, Any]]:
+    """round(fraction * n) of the first `n` samples (drawn without replacement), each copied with
+    its cloud (and per-point part labels) cut by an occluding edge (`perception.perturb`); the pose
+    labels are the sample's own. Copy k draws from `make_rng("occluded-copies", seed, k)`."""
+    count = int(round(fraction * n))
+    if count == 0:
+        return []
+    picks = make_rng("occluded-copies", seed).choice(n, count, replace=False)
+    out = []
+    for k, i in enumerate(sorted(int(i) for i in picks)):
+        sample = dict(samples[i])
+        keep = occluding_edge_indices(np.asarray(sample["points"]), make_rng("occluded-copies", seed, k))
+        for key in ("points", "part_labels"):
+            if key in sample:
+                sample[key] = np.asarray(sample[key])[keep]
+        out.append(sample)
+    return out
+
+
 def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:
     """The run's training samples: `data_dir`, then every `extra_data_dirs` folder."""
     from sim.dataset import load
@@ -196,7 +217,10 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if str(samples[0].get("category", mc.category)) != mc.category:
         raise ValueError(f"the training samples are of category {samples[0]['category']!r} but the model is configured for {mc.category!r}.")
     t_prep = time.perf_counter()
-    data = prepare_dataset([samples[i] for i in range(n)], mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
+    chosen = [samples[i] for i in range(n)] + occluded_copies(samples, n, config.occluded_copies, config.seed)
+    data = prepare_dataset(chosen, mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
+    num_clouds = len(chosen)
+    del chosen  # the prepared arrays hold what training reads
     prep_s = time.perf_counter() - t_prep
 
     model = build_model(config, data)
@@ -266,7 +290,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         return float(np.median(step_times)) if step_times else prev_s_per_step
 
     def save_all() -> None:
-        stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "seed": config.seed,
+        stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "num_clouds": num_clouds, "seed": config.seed,
                  "data_dir": str(config.data_dir), "s_per_step": s_per_step(),
                  "batch_size": B, "prep_s": prep_s, "last": info, **init_stats}
         ckpt_io.save(ckpt_path, model, stats)

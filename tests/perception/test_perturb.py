@@ -41,3 +41,43 @@ def test_perturbed_samples_are_deterministic_per_index():
     assert a[1]["category"] == "can"
     with pytest.raises(ValueError, match="--perturb"):
         PerturbedSamples(samples, "fog")
+
+
+def test_occluded_copies_cut_points_and_part_labels_alike_and_keep_the_labels():
+    from perception.train import occluded_copies
+
+    samples = []
+    for i in range(10):
+        p = _cloud(seed=i)
+        samples.append({"points": p, "part_labels": (p[:, 0] > 0).astype(np.int8), "T_cam_part": np.eye(4)[None] * i,
+                        "category": "laptop"})
+    copies = occluded_copies(samples, 10, 0.3, seed=2)
+    assert len(copies) == 3 and occluded_copies(samples, 10, 0.0, seed=2) == []
+    again = occluded_copies(samples, 10, 0.3, seed=2)
+    for c, d in zip(copies, again):
+        assert np.array_equal(c["points"], d["points"])  # drawn once, the same every run
+        src = samples[int(c["T_cam_part"][0, 0, 0])]  # the sample it copies (its labels untouched)
+        assert c["points"].shape == src["points"].shape
+        assert 0.6 * len(src["points"]) - 2 <= len(np.unique(c["points"], axis=0)) <= 0.8 * len(src["points"]) + 2
+        # Every kept point keeps its own part label.
+        for q, label in zip(c["points"][:50], c["part_labels"][:50]):
+            j = np.flatnonzero((src["points"] == q).all(1))[0]
+            assert src["part_labels"][j] == label
+    assert not np.array_equal(copies[0]["points"], samples[0]["points"])
+
+
+def test_a_training_run_with_occluded_copies_trains_on_more_clouds(samples, tmp_path):
+    import dataclasses
+
+    import torch
+
+    from perception.config import TrainConfig
+    from perception.train import train
+    from tests.perception.conftest import tiny_train
+
+    cfg = dataclasses.replace(tiny_train(tmp_path / "mug.pt", debug=True), occluded_copies=0.25)
+    assert train(cfg, samples=samples).steps == 3
+    stats = torch.load(tmp_path / "mug.pt", map_location="cpu", weights_only=False)["train_stats"]
+    assert stats["num_samples"] == len(samples) and stats["num_clouds"] == len(samples) + round(0.25 * len(samples))
+    with pytest.raises(ValueError, match="occluded_copies must be in"):
+        TrainConfig(occluded_copies=1.5)
