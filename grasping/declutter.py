@@ -74,8 +74,9 @@ class TargetRule:
     """Which seen objects may be targets, from the observed masks and points (world frame, metres)."""
 
     min_visible_pixels: int = 150
-    # Horizontal distance from the robot base to the centroid of the object's observed points.
-    reach: tuple[float, float] = (0.25, 0.75)
+    # Horizontal distance from the robot base to the centroid of the object's observed points:
+    # out to the Panda's reach (0.855 m); the planner's IK decides what is reachable within it.
+    reach: tuple[float, float] = (0.25, 0.85)
 
     def __post_init__(self) -> None:
         if self.min_visible_pixels < 1 or not 0 <= self.reach[0] <= self.reach[1]:
