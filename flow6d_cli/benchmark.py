@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="one JSON line per trial, appended as trials finish; rerunning the same command "
                         "resumes from it (default: OUT with .jsonl)")
     p.add_argument("--workers", type=int, default=1, help="episode (declutter: round) processes (default: 1)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the episodes (rounds) as Ray tasks: on a local Ray without ADDRESS, else on the "
+                        "cluster at ADDRESS (pip install -e \".[ray]\"); replaces --workers")
     p.add_argument("--disturb", action="store_true", help="displace objects mid-episode")
     add_object_arguments(p, "the object of every episode (one category)")
     p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
@@ -82,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
             bar.set_postfix_str(f"{line['category']} {'ok' if line['success'] else line['reason']}")
 
-        summary = benchmark(categories, args.episodes, args.seed, args.estimator, workers=args.workers,
+        summary = benchmark(categories, args.episodes, args.seed, args.estimator, workers=args.workers, ray=args.ray,
                             disturb=args.disturb, log_path=log, progress=progress, config=config,
                             checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints))
     tmp = args.json.with_name(f".{args.json.name}.tmp")
@@ -142,7 +145,7 @@ def run_declutter(args: argparse.Namespace) -> int:
 
         summary = declutter(args.rounds, args.seed, args.estimator, config=config, log_path=log, progress=progress,
                             checkpoint_dir=None if args.checkpoints is None else str(args.checkpoints),
-                            workers=args.workers)
+                            workers=args.workers, ray=args.ray)
     tmp = args.json.with_name(f".{args.json.name}.tmp")
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     tmp.replace(args.json)

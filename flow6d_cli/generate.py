@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default: 0)")
     p.add_argument("--out", type=Path, required=True, help="dataset folder (created; resumed if it exists)")
     p.add_argument("--workers", type=int, default=1, help="rendering processes (default: 1)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="render the shards as Ray tasks: on a local Ray without ADDRESS, else on the cluster at "
+                        "ADDRESS, with --out on storage every node sees (pip install -e \".[ray]\"); replaces --workers")
     p.add_argument("--points", type=int, default=None,
                    help="points per sample (default: 1024 rigid, 2048 articulated)")
     p.add_argument("--noise", choices=("on", "off"), default="on", help="depth-noise model (default: on)")
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         on_sample = log_rendered
     with tqdm(total=config.num, unit="sample", desc=f"generate {config.category}/{config.split}") as bar:
         try:
-            manifest = generate(config, args.out, workers=args.workers, cache_dir=cache_dir,
+            manifest = generate(config, args.out, workers=args.workers, cache_dir=cache_dir, ray=args.ray,
                                 on_sample=on_sample, progress=bar.update)
         finally:
             if recorder is not None:
@@ -132,7 +135,8 @@ def _run_bop(args: argparse.Namespace, config: GenerationConfig) -> int:
         raise ValueError("--record and --spawn apply to --format npz only.")
     prepare_bop(config, args.out, args.cache_dir)  # bad input fails before the progress bar
     with tqdm(total=config.num, unit="image", desc=f"generate {config.category}/{config.split} (BOP)") as bar:
-        manifest = export_bop(config, args.out, workers=args.workers, cache_dir=args.cache_dir, progress=bar.update)
+        manifest = export_bop(config, args.out, workers=args.workers, cache_dir=args.cache_dir, progress=bar.update,
+                              ray=args.ray)
     scenes = len(manifest["scenes"])
     print(f"wrote {config.num} images in {scenes} BOP scene{'s' if scenes != 1 else ''} to {args.out}")
     return 0

@@ -154,14 +154,20 @@ def _died(trial: Trial, note: str) -> dict[str, Any]:
 def run_trials(todo: Sequence[Trial], estimator: str | None = "oracle", factory: EstimatorFactory | None = None,
                workers: int = 1, disturb: bool = False, config: EpisodeConfig | None = None,
                checkpoint_dir: str | None = None, episode_fn: EpisodeFn | None = None,
-               planner: PlannerFactory | None = None) -> Iterator[dict[str, Any]]:
+               planner: PlannerFactory | None = None, ray: str | None = None) -> Iterator[dict[str, Any]]:
     """Yield one log line per trial as trials finish (any order).
 
     With `workers` > 1 every trial yields a line even when the process running it dies (see
     `grasping.workers`); with one worker the trials run in this process, so a crash of the process
-    ends the benchmark, and rerunning it resumes from the log.
+    ends the benchmark, and rerunning it resumes from the log. With `ray` (an address, or "local")
+    the trials are Ray tasks (`sim.distributed`), with the same death rule as the workers.
     """
     args = (estimator, factory, checkpoint_dir, disturb, config, episode_fn, planner)
+    if ray is not None:
+        from sim.distributed import map_in_ray
+
+        yield from map_in_ray(todo, _init, args, run_trial, _died, ray, MAX_ATTEMPTS)
+        return
     if workers <= 1 or len(todo) <= 1:
         _init(*args)
         for t in todo:
@@ -299,7 +305,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
               factory: EstimatorFactory | None = None, workers: int = 1, disturb: bool = False,
               log_path: str | os.PathLike | None = None, config: EpisodeConfig | None = None,
               checkpoint_dir: str | None = None, progress: Callable[[dict[str, Any]], None] | None = None,
-              episode_fn: EpisodeFn | None = None, planner: PlannerFactory | None = None) -> dict[str, Any]:
+              episode_fn: EpisodeFn | None = None, planner: PlannerFactory | None = None,
+              ray: str | None = None) -> dict[str, Any]:
     """Run (or resume) the benchmark and return its summary.
 
     Each trial is appended to the log as it finishes (flushed and fsynced); a rerun with the same
@@ -322,6 +329,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
             cheap stand-in in tests; without a factory it gets the estimator's name.
         planner: the planner factory every episode uses (default `GraspPlanner`); picklable
             (a module-level class or function) when workers > 1.
+        ray: run the trials as Ray tasks ("local" or a cluster's address; `sim.distributed`)
+            instead of in `workers` processes; the log and summary are the same.
 
     Raises:
         ValueError: bad counts, or a log written by a benchmark of another configuration.
@@ -340,7 +349,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
             progress(line)
     todo = [t for t in planned if (t.category, t.index) not in done]
     new = ({"estimator": estimator, "run": identity, **line}
-           for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn, planner))
+           for line in run_trials(todo, estimator, factory, workers, disturb, config, checkpoint_dir, episode_fn, planner,
+                                  ray))
     lines += log_lines(new, path, progress)
     order = {c: k for k, c in enumerate(categories)}
     lines.sort(key=lambda r: (order[r["category"]], r["index"]))

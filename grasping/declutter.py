@@ -473,7 +473,7 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
               config: DeclutterConfig = DeclutterConfig(), log_path: str | os.PathLike | None = None,
               checkpoint_dir: str | None = None, planner: PlannerFactory | None = None,
               progress: Callable[[dict[str, Any]], None] | None = None,
-              attempt_fn: AttemptFn = run_attempt, workers: int = 1) -> dict[str, Any]:
+              attempt_fn: AttemptFn = run_attempt, workers: int = 1, ray: str | None = None) -> dict[str, Any]:
     """Run (or resume) `rounds` declutter rounds and return the summary (`summarize_rounds`).
 
     Args:
@@ -490,6 +490,8 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
         workers: processes running rounds at once (`grasping.workers`: a round whose worker dies
             is retried once, then logged with the ending `worker_died`); with more than one,
             `factory`, `planner` and `attempt_fn` must pickle. Results do not depend on it.
+        ray: run the rounds as Ray tasks ("local" or a cluster's address; `sim.distributed`)
+            instead, with the same death rule; the log and summary are the same.
 
     Raises:
         ValueError: bad counts, a missing checkpoint, or a log of another configuration.
@@ -500,7 +502,7 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
         raise ValueError(f"--workers must be at least 1. Got {workers}.")
     identity = run_identity(seed, estimator, config, checkpoint_dir)
     initargs = (seed, estimator, factory, checkpoint_dir, config, planner, attempt_fn, identity,
-                1 if workers > 1 else None)
+                1 if workers > 1 or ray is not None else None)
     _init_rounds(*initargs)  # this process's estimators: the rounds' when they run here
     for category in config.categories:  # a missing checkpoint fails now, not rounds later
         _rounds["estimator_for"](category)
@@ -517,7 +519,11 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
                 "placed": [], "attempts": [], "skipped": [], "removed": [], "fell": [], "end": "worker_died",
                 "detail": note.replace("job", "round"), "seconds": 0.0}
 
-    if workers > 1 and len(todo) > 1:
+    if ray is not None:
+        from sim.distributed import map_in_ray
+
+        new = map_in_ray(todo, _init_rounds, initargs, _run_round, died, ray)
+    elif workers > 1 and len(todo) > 1:
         new = map_in_workers(todo, workers, _init_rounds, initargs, _run_round, died)
     else:
         new = (_run_round(r) for r in todo)

@@ -534,7 +534,7 @@ def prepare_bop(config: GenerationConfig, out: Path, cache_dir: str | os.PathLik
 
 def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: int = 1,
                cache_dir: str | os.PathLike | None = None, progress: Callable[[int], None] | None = None,
-               ) -> dict[str, Any]:
+               ray: str | None = None) -> dict[str, Any]:
     """Write (or finish writing) the BOP export of `config` in `out_dir`; returns the manifest.
 
     Args:
@@ -542,6 +542,7 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
         out_dir: the export's root; rerunning with the same config resumes, keeping finished scenes.
         workers: processes rendering scenes in parallel.
         cache_dir: instance cache (default `<out_dir>/objects`).
+        ray: render the scenes as Ray tasks instead ("local" or a cluster's address).
         progress: called with the number of images just completed.
 
     Raises:
@@ -562,7 +563,7 @@ def export_bop(config: GenerationConfig, out_dir: str | os.PathLike, workers: in
             if progress:
                 progress(config.shard_count(k))
 
-    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _worker_close))
+    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _worker_close, ray))
     _write_models_index(out, config, cache, done)
     manifest = _manifest(config, done, True)
     write_bytes_atomic(out / BOP_MANIFEST, _dumps(manifest).encode())

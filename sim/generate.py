@@ -224,6 +224,7 @@ def generate(
     cache_dir: str | os.PathLike | None = None,
     on_sample: Callable[[int, RenderedSample], None] | None = None,
     progress: Callable[[int], None] | None = None,
+    ray: str | None = None,
 ) -> dict[str, Any]:
     """Generate (or finish generating) a dataset in `out_dir`; returns the final manifest.
 
@@ -236,6 +237,8 @@ def generate(
         on_sample: called in this process with (dataset index, sample with images) for every
             newly generated sample, e.g. to write a recording. Images are only kept when set.
         progress: called with the number of samples just completed.
+        ray: render the shards as Ray tasks instead (`sim.distributed`: "local" or a cluster's
+            address; `workers` is then unused). The shards and manifest are the same bytes.
 
     Raises:
         ValueError: bad input (see `prepare_output`).
@@ -261,17 +264,23 @@ def generate(
             if progress:
                 progress(count)
 
-    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _close_worker))
+    finished(map_shards(jobs, config, workers, _worker_init, _worker_run, _close_worker, ray))
     manifest = _manifest(config, done, complete=True)
     dataset.write_json_atomic(out / dataset.MANIFEST, manifest)
     return manifest
 
 
 def map_shards(jobs: list, config: GenerationConfig, workers: int, init: Callable[..., None],
-               run: Callable[[Any], Any], close: Callable[[], None]) -> Iterator[Any]:
-    """`run` over `jobs`, in this process (in order) or in a pool of `workers` spawned processes (as
-    they finish); each process calls `init(config, parent_pid)` first, this one `close()` after."""
-    if workers <= 1 or len(jobs) <= 1:
+               run: Callable[[Any], Any], close: Callable[[], None], ray: str | None = None) -> Iterator[Any]:
+    """`run` over `jobs`, in this process (in order), in a pool of `workers` spawned processes (as
+    they finish), or as Ray tasks at `ray` (`sim.distributed`; a shard whose worker dies twice is
+    an error, and rerunning resumes); each process calls `init(config[, parent_pid])` first, this
+    one `close()` after."""
+    if ray is not None:
+        from sim.distributed import map_in_ray
+
+        yield from map_in_ray(jobs, init, (config,), run, address=ray)
+    elif workers <= 1 or len(jobs) <= 1:
         init(config)
         try:
             yield from (run(job) for job in jobs)

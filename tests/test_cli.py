@@ -93,3 +93,12 @@ def test_a_user_mesh_runs_through_episode_and_benchmark(tmp_path, capsys, monkey
 
     line = json.loads((tmp_path / "b.jsonl").read_text().splitlines()[-1])
     assert line["info"]["instance_id"] >= USER_ID_BASE
+
+
+def test_ray_without_the_extra_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the ray extra were not installed
+    code = main(["generate", "--category", "can", "--num", "2", "--out", str(tmp_path / "d"), "--ray"])
+    err = capsys.readouterr().err
+    assert code == 2 and 'pip install -e ".[ray]"' in err.strip().splitlines()[-1] and "Traceback" not in err

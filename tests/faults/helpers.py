@@ -33,3 +33,14 @@ def fake_episode(category: str, seed: int, estimator, disturb: bool = False, con
     ok = (seed + len(category)) % 3 != 0
     return EpisodeResult(ok, Reason.SUCCESS if ok else Reason.SLIP, seed, timings={"sim": 0.001},
                          detail="" if ok else "fake slip")
+
+
+def no_setup() -> None:
+    """A worker initializer with nothing to set up."""
+
+
+def double(job: int) -> int:
+    """A job whose bad input is an error of the job itself."""
+    if job < 0:
+        raise ValueError(f"negative job {job}")
+    return 2 * job
