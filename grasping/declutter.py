@@ -96,8 +96,10 @@ class DeclutterConfig:
     num_instances: int = 50
     fit_gripper: bool = True
     cache_dir: str | None = None  # None: grasping.scene.default_cache_dir()
-    # The hard world's placement and settling, in a 25 x 40 cm patch in the arm's reach.
-    clutter: ClutterConfig = field(default_factory=lambda: ClutterConfig(x_range=(-0.05, 0.20), y_range=(-0.2, 0.2)))
+    # The hard world's placement and settling, every object centred in a 25 x 40 cm patch in the
+    # arm's reach (packed around the first, but not past the patch's edge).
+    clutter: ClutterConfig = field(default_factory=lambda: ClutterConfig(x_range=(-0.05, 0.20), y_range=(-0.2, 0.2),
+                                                                          keep_inside=True))
     # The hard world's instance-mask errors, on every view (overview and attempts).
     mask_errors: MaskErrorConfig = HARD_MASK_ERRORS
     # The overview cameras: look at the patch's centre from above the robot's left and right
@@ -300,7 +302,7 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
         "attempts": [{"index", "category", "rest_pose", "visible_pixels", "success", "reason",
         "detail", "seed", "seconds"}], "skipped": [{"index", "category", "reason", "detail"}],
         "removed": [index], "fell": [index], "end": one of END_REASONS, "seconds"}, and with the
-        ending "no_grasp" "left": [{"index", "category", "visible_pixels", "why"}] (why each object
+        ending "no_grasp" "left": [{"index", "category", "visible_pixels", "reach_m", "why"}] (why each object
         left was not attempted: "no_plan", or the target rule's `why_not_target`). Rest poses
         are the simulator's (an attempt's: as the object lay when it was tried), for the report
         only; no decision reads them.
@@ -370,7 +372,9 @@ def run_round(index: int, seed: int, estimator_for: EstimatorFactory, planner: P
             if not attempted:
                 line["end"] = "no_grasp"
                 skipped = {s["index"] for s in line["skipped"]}
+                base = robot.T_world_base[:2, 3]
                 line["left"] = [{"index": k, "category": o.instance.category, "visible_pixels": seen[k].visible_pixels,
+                                 "reach_m": round(float(np.linalg.norm(seen[k].centroid[:2] - base)), 3),
                                  "why": "no_plan" if k in skipped else why_not_target(seen[k], robot.T_world_base,
                                                                                       config.target)}
                                 for k, o in remaining.items()]

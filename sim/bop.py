@@ -45,7 +45,7 @@ from sim.categories import build_instance, get_category
 from sim.categories.instance import Instance
 from sim.categories.registry import SPLIT_IDS
 from sim.dataset import write_bytes_atomic
-from sim.generate import GENERATOR_VERSION, map_shards, resolve_instances, shard_samples
+from sim.generate import GENERATOR_VERSION, map_shards, resolve_instances, shard_samples, with_defaults
 from sim.geometry import invert_transform, make_transform, matrix_to_quat
 from sim.observe import visible_fraction
 from sim.png import encode_png
@@ -434,7 +434,7 @@ def check_bop_out(out: Path, config: GenerationConfig) -> None:
             raise ValueError(f"{manifest} is not valid JSON; delete the folder or use another --out") from None
         defaults = GenerationConfig(category=config.category).to_json()
         if (old.get("bop_export_version") != BOP_EXPORT_VERSION or old.get("generator_version") != GENERATOR_VERSION
-                or {**defaults, **old.get("config", {})} != config.to_json()):
+                or with_defaults(defaults, old.get("config", {})) != config.to_json()):
             raise ValueError(f"{out} already holds a BOP export made with a different configuration; "
                              "use another --out or delete it")
     try:

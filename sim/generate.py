@@ -147,13 +147,25 @@ def _check_out_dir(out_dir: Path, config: GenerationConfig) -> None:
     # A manifest of a run that wrote nothing (it failed on a bad user object, say) holds nothing
     # to protect, so it must not block the corrected command.
     if old is not None and (old.get("shards") or _shard_files(out_dir)):
-        # Fields added since a dataset was made compare at their defaults.
+        # Fields added since a dataset was made compare at their defaults (nested ones too).
         defaults = GenerationConfig(category=config.category).to_json()
-        if old.get("generator_version") != GENERATOR_VERSION or {**defaults, **old["config"]} != config.to_json():
+        if old.get("generator_version") != GENERATOR_VERSION or with_defaults(defaults, old["config"]) != config.to_json():
             raise ValueError(
                 f"{out_dir} already holds a dataset made with a different configuration; "
                 "use another --out or delete it"
             )
+
+
+def with_defaults(defaults: dict[str, Any], stored: dict[str, Any]) -> dict[str, Any]:
+    """`stored` (a config as an older run wrote it) with the fields it lacks taken from
+    `defaults`, at every level of nesting."""
+    out = dict(defaults)
+    for key, value in stored.items():
+        if isinstance(value, dict) and isinstance(defaults.get(key), dict):
+            out[key] = with_defaults(defaults[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def _check_size(config: GenerationConfig, out_dir: Path) -> None:

@@ -47,6 +47,10 @@ class ClutterConfig:
     gap: float = 0.01
     # Neighbours stand close around the target, so that they hide parts of it from many views.
     max_neighbour_gap: float = 0.12
+    # Whether a neighbour drawn close around the target must stand inside the region too (its
+    # centre within x_range, y_range); by default it may stand up to a neighbour's distance past
+    # the region's edge, as in the hard world's data.
+    keep_inside: bool = False
     max_place_attempts: int = 60
     toppled_fraction: float = 0.3
     drop_height: tuple[float, float] = (0.01, 0.06)
@@ -128,11 +132,17 @@ def _free_spot(radius: float, placed: list[tuple[np.ndarray, float]], rng: np.ra
             (centre, r0), angle = placed[0], rng.uniform(-np.pi, np.pi)
             dist = r0 + radius + cfg.gap + rng.uniform(0.0, cfg.max_neighbour_gap)
             xy = centre + dist * np.array([np.cos(angle), np.sin(angle)])
+            if cfg.keep_inside and not _inside(xy, cfg):
+                continue
         else:
             xy = np.array([rng.uniform(*cfg.x_range), rng.uniform(*cfg.y_range)])
         if _is_free(xy, radius, placed, (), cfg.gap):
             return xy
     return None
+
+
+def _inside(xy: np.ndarray, cfg: ClutterConfig) -> bool:
+    return bool(cfg.x_range[0] <= xy[0] <= cfg.x_range[1] and cfg.y_range[0] <= xy[1] <= cfg.y_range[1])
 
 
 def _drop(world: World, inst: Instance, xy: np.ndarray, toppled: bool, states: np.ndarray | None,

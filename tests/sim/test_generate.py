@@ -245,3 +245,17 @@ def test_hard_only_flags_are_refused_for_single_scenes(tmp_path):
     out = subprocess.run([sys.executable, "-m", "flow6d_cli.main", "generate", "--category", "can", "--num", "4",
                           "--out", str(tmp_path / "x"), "--objects", "2", "3"], capture_output=True, text=True)
     assert out.returncode != 0 and "--scene hard only" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_dataset_from_before_a_nested_field_was_added_still_resumes(tmp_path):
+    from sim.generate import with_defaults
+
+    config = GenerationConfig(category="can", num=2, seed=1, shard_size=2, views_per_instance=2, num_instances=1,
+                              noise=DepthNoiseConfig(enabled=False))
+    generate(config, tmp_path / "d", cache_dir=tmp_path / "objects")
+    manifest = json.loads((tmp_path / "d" / "manifest.json").read_text())
+    del manifest["config"]["clutter"]["keep_inside"]  # as a run before the field existed wrote it
+    (tmp_path / "d" / "manifest.json").write_text(json.dumps(manifest))
+    again = generate(config, tmp_path / "d", cache_dir=tmp_path / "objects")  # not "a different configuration"
+    assert again["num_samples"] == 2
+    assert with_defaults({"a": {"x": 1, "y": 2}, "b": 3}, {"a": {"x": 5}}) == {"a": {"x": 5, "y": 2}, "b": 3}

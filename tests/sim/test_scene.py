@@ -109,3 +109,26 @@ def test_neighbours_crowd_a_placed_object_and_keep_off_its_sweep(cache_dir):
         world.rest_on_table(np.zeros(2), 0.0)
         again = place_around(world, target, insts[1:], np.random.default_rng(0), config, keep_out)
         assert [o.instance.category for o in again] == [o.instance.category for o in neighbours]
+
+
+def test_keep_inside_holds_neighbours_packed_around_the_first_object_inside_the_region():
+    from sim.scene import _free_spot
+
+    loose = ClutterConfig(x_range=(-0.05, 0.20), y_range=(-0.2, 0.2))
+    tight = ClutterConfig(x_range=(-0.05, 0.20), y_range=(-0.2, 0.2), keep_inside=True)
+    first = [(np.array([0.18, 0.18]), 0.04)]  # the first object near a corner
+
+    def spots(cfg):
+        out = [_free_spot(0.03, first, np.random.default_rng(seed), cfg) for seed in range(200)]
+        return np.array([xy for xy in out if xy is not None])
+
+    def inside(xy, cfg):
+        return (cfg.x_range[0] <= xy[:, 0]) & (xy[:, 0] <= cfg.x_range[1]) & (cfg.y_range[0] <= xy[:, 1]) & (
+            xy[:, 1] <= cfg.y_range[1])
+
+    assert not inside(spots(loose), loose).all()  # packing reaches past the edge by default
+    held = spots(tight)
+    assert len(held) > 150 and inside(held, tight).all()
+    # Still packed close: most neighbours stand within a neighbour's distance of the first object.
+    near = np.linalg.norm(held - first[0][0], axis=1) <= 0.04 + 0.03 + tight.gap + tight.max_neighbour_gap + 1e-9
+    assert near.mean() > 0.5
