@@ -42,6 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init-new-bins", action="store_true",
                    help="with --init-from: take the bins this run's data gives (e.g. hard-scene data spans "
                         "wider translations) instead of refusing a source with other bins")
+    p.add_argument("--stream", action="store_true",
+                   help="read shards and prepare each batch as it is needed, in bounded memory, instead of "
+                        "preparing every sample first (for datasets larger than memory)")
+    p.add_argument("--stream-workers", type=int, default=1, metavar="N",
+                   help="with --stream: processes preparing the next batches (default: 1; 0: none)")
     p.add_argument("--debug", action="store_true", help="train 3 steps only (smoke test)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -65,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         model=args.model, minutes=args.minutes, init_new_bins=args.init_new_bins,
         max_steps=args.max_steps, batch_size=args.batch_size, seed=args.seed, device=args.device,
         num_threads=args.threads, debug=args.debug, progress=not args.no_progress,
-        init_from=str(args.init_from or ""),
+        init_from=str(args.init_from or ""), stream=args.stream, stream_workers=args.stream_workers,
     ).to_dict()
     if args.init_from is not None:
         from perception.checkpoint import load

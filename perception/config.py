@@ -419,6 +419,13 @@ class TrainConfig(_Serializable):
     # the cloud away (`perception.perturb.occluding_edge`; drawn once, before training): partial
     # views whose centre is not the cloud's.
     occluded_copies: float = 0.0
+    # Stream the data (`perception.stream`): read shards and prepare each batch as it is needed,
+    # in bounded memory, instead of preparing every sample up front. Batch j then depends on
+    # (seed, j) only; the bins and joint priors are fit on `stream_label_samples` samples.
+    stream: bool = False
+    stream_workers: int = 1  # DataLoader processes preparing batches (0: in the training process)
+    stream_group_shards: int = 8  # shards shuffled together (the shuffle buffer)
+    stream_label_samples: int = 4096
     # Start from this checkpoint's weights instead of a fresh model (fine-tuning, e.g. with another
     # loss). Its model must be the one this config builds: same category, sizes and bins.
     init_from: str = ""
@@ -432,6 +439,8 @@ class TrainConfig(_Serializable):
         _choice("model", self.model, MODEL_TYPES)
         if not 0.0 <= self.occluded_copies <= 1.0:
             raise ValueError(f"occluded_copies must be in [0, 1]. Got {self.occluded_copies}.")
+        if self.stream_workers < 0 or self.stream_group_shards < 1 or self.stream_label_samples < 1:
+            raise ValueError("stream_workers must be >= 0, stream_group_shards and stream_label_samples >= 1.")
         if self.debug and self.max_steps == 0:
             self.max_steps = 3  # a few steps, for smoke tests
         for name in ("batch_size", "lr", "log_every"):

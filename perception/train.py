@@ -35,6 +35,7 @@ from perception.config import Flow6DConfig, TrainConfig
 from perception.model import Flow6D
 from perception.perturb import occluding_edge_indices
 from perception.processor import index_batch, prepare_dataset, to_torch
+from perception.stream import BatchPlan, StreamedBatches, label_subset, shard_ranges, stream_batches
 from perception.regression import RegressionModel
 from sim.lifetime import remove_stale_temps
 from sim.seeding import make_rng, set_seed
@@ -60,7 +61,7 @@ def paths_for(out: str | Path) -> tuple[Path, Path, Path]:
 # Fields that may change between a run and its resumption (budget, machinery), not the run itself.
 # `out` too: the state file's location already ties it to the run, and a run's files may be renamed.
 _RESUMABLE = ("minutes", "max_steps", "progress", "debug", "num_threads", "device", "checkpoint_every_s", "log_every",
-              "out")
+              "out", "stream_workers")
 
 
 def _run_identity(d: Mapping[str, Any]) -> dict[str, Any]:
@@ -217,10 +218,16 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     if str(samples[0].get("category", mc.category)) != mc.category:
         raise ValueError(f"the training samples are of category {samples[0]['category']!r} but the model is configured for {mc.category!r}.")
     t_prep = time.perf_counter()
-    chosen = [samples[i] for i in range(n)] + occluded_copies(samples, n, config.occluded_copies, config.seed)
-    data = prepare_dataset(chosen, mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
-    num_clouds = len(chosen)
-    del chosen  # the prepared arrays hold what training reads
+    if config.stream:
+        # Only a subset is prepared now, for the bins and joint priors; batches are prepared as needed.
+        data = prepare_dataset(label_subset(samples, n, config.stream_label_samples, config.seed), mc.frame,
+                               mc.encoder, seed=config.seed)
+        num_clouds = n
+    else:
+        chosen = [samples[i] for i in range(n)] + occluded_copies(samples, n, config.occluded_copies, config.seed)
+        data = prepare_dataset(chosen, mc.frame, mc.encoder, seed=config.seed, progress=config.progress)
+        num_clouds = len(chosen)
+        del chosen  # the prepared arrays hold what training reads
     prep_s = time.perf_counter() - t_prep
 
     model = build_model(config, data)
@@ -262,6 +269,17 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
 
     budget_s = config.minutes * 60.0 if config.minutes > 0 else float("inf")
     B = min(config.batch_size, n)
+    stream = None
+    if config.stream:
+        for part in getattr(samples, "parts", [samples]):
+            if hasattr(part, "keep_shards"):
+                part.keep_shards(2 * config.stream_group_shards)
+        plan = BatchPlan(tuple(shard_ranges(samples)), n, B, config.stream_group_shards, config.seed)
+        # Occluded copies add a fraction f of the samples again; streamed, each sample is cut with
+        # probability f / (1 + f): the same mixture.
+        f = config.occluded_copies
+        batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f))
+        stream = stream_batches(batches, step, config.stream_workers)
     if "batch_perm" in state and len(state["batch_perm"]) == n:
         # The epoch's order and place in it: redrawing the order on resume (as before these were
         # saved) fed the resumed run other batches than the uninterrupted run's.
@@ -305,11 +323,14 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     try:
         while (config.max_steps == 0 or step < config.max_steps) and elapsed < budget_s:
             t0 = time.perf_counter()
-            if pos + B > n:
-                perm, pos = rng.permutation(n), 0
-            idx = np.sort(perm[pos:pos + B])
-            pos += B
-            batch = to_torch(index_batch(data, idx), device)
+            if stream is not None:
+                batch = to_torch(next(stream), device)
+            else:
+                if pos + B > n:
+                    perm, pos = rng.permutation(n), 0
+                idx = np.sort(perm[pos:pos + B])
+                pos += B
+                batch = to_torch(index_batch(data, idx), device)
             if mc.jitter_std > 0:
                 batch["points"] = batch["points"] + mc.jitter_std * torch.randn_like(batch["points"])
             lr = cosine_lr(progress_frac(), config.lr, config.lr_min_factor)

@@ -197,6 +197,14 @@ class ShardedDataset(Sequence):
         for i in range(len(self)):
             yield self[i]
 
+    def shard_ranges(self) -> list[tuple[int, int]]:
+        """(start, stop) sample indices of every shard, in order."""
+        return [(int(a), int(b)) for a, b in zip(self._offsets[:-1], self._offsets[1:])]
+
+    def keep_shards(self, count: int) -> None:
+        """Keep up to `count` shards in memory (reading in shard-local order wants a few more)."""
+        self._cache_shards = max(1, int(count))
+
     def column(self, key: str) -> np.ndarray:
         """One field for all samples, concatenated in dataset order: (M, ...)."""
         parts = []
