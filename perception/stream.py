@@ -95,17 +95,20 @@ class StreamedBatches(torch.utils.data.Dataset):
     """Item j is batch j, prepared: numpy arrays of `prepare_dataset` (for `processor.to_torch`)."""
 
     def __init__(self, samples: Sequence[Mapping[str, Any]], plan: BatchPlan, frame: str, encoder: EncoderConfig,
-                 occluded_fraction: float = 0.0):
+                 occluded_fraction: float = 0.0, share: tuple[int, int] = (0, 1)):
         self.samples, self.plan, self.frame, self.encoder = samples, plan, frame, encoder
         self.occluded_fraction = float(occluded_fraction)
+        self.share = share  # (rank, processes): this process prepares rows rank, rank + processes, ...
 
     def __len__(self) -> int:
         return 2**62  # endless: the sampler says which batches a run takes
 
     def __getitem__(self, j: int) -> dict[str, np.ndarray]:
-        rows = [self.samples[int(i)] for i in self.plan.batch(j)]
+        rank, world = self.share
+        mine = np.arange(self.plan.batch_size) % world == rank
+        rows = [self.samples[int(i)] for i in self.plan.batch(j)[mine]]
         if self.occluded_fraction > 0:
-            rng = make_rng("stream-occlusion", self.plan.seed, int(j))
+            rng = make_rng("stream-occlusion", self.plan.seed, int(j), rank)
             for k, row in enumerate(rows):
                 if rng.uniform() < self.occluded_fraction:
                     row = dict(row)
@@ -114,7 +117,8 @@ class StreamedBatches(torch.utils.data.Dataset):
                         if key in row:
                             row[key] = np.asarray(row[key])[keep]
                     rows[k] = row
-        return prepare_dataset(rows, self.frame, self.encoder, seed=derive_seed("stream-batch", self.plan.seed, int(j)))
+        return prepare_dataset(rows, self.frame, self.encoder,
+                               seed=derive_seed("stream-batch", self.plan.seed, int(j), rank))
 
 
 class _From(torch.utils.data.Sampler):

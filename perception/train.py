@@ -32,13 +32,14 @@ from torch import nn
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, TrainConfig
+from perception.distributed import Ranks
 from perception.model import Flow6D
 from perception.perturb import occluding_edge_indices
 from perception.processor import index_batch, prepare_dataset, to_torch
 from perception.stream import BatchPlan, StreamedBatches, label_subset, shard_ranges, stream_batches
 from perception.regression import RegressionModel
 from sim.lifetime import remove_stale_temps
-from sim.seeding import make_rng, set_seed
+from sim.seeding import derive_seed, make_rng, set_seed
 
 STATE_SUFFIX = ".state"
 
@@ -237,6 +238,9 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         init_stats = {"init_from": config.init_from, "init_steps": src_stats.get("steps"),
                       "init_elapsed_s": src_stats.get("elapsed_s")}
     model = model.to(device)
+    ranks = Ranks.from_env(device)
+    if ranks.world > 1:  # the same model on every rank; from here each draws its own noise
+        torch.manual_seed(derive_seed("train-rank", config.seed, ranks.rank) % 2**63)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     step, elapsed = 0, 0.0
@@ -261,7 +265,10 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         step, elapsed = int(state["step"]), float(state["elapsed_s"])
         prev_s_per_step = state["model"].get("train_stats", {}).get("s_per_step")
         init_stats = {k: v for k, v in state["model"].get("train_stats", {}).items() if k.startswith("init_")}
-        torch.set_rng_state(state["torch_rng"])
+        if int(state.get("world_size", 1)) != ranks.world:
+            raise ValueError(f"{state_path} is a run of {int(state.get('world_size', 1))} training process(es); "
+                             f"resume it with as many (this is {ranks.world}).")
+        torch.set_rng_state(state["torch_rng_ranks"][ranks.rank] if ranks.world > 1 else state["torch_rng"])
         if device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state(state["cuda_rng"], device)  # randn_like on CUDA tensors draws from it
         rng.bit_generator.state = state["numpy_rng"]
@@ -278,7 +285,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         # Occluded copies add a fraction f of the samples again; streamed, each sample is cut with
         # probability f / (1 + f): the same mixture.
         f = config.occluded_copies
-        batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f))
+        batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f), (ranks.rank, ranks.world))
         stream = stream_batches(batches, step, config.stream_workers)
     if "batch_perm" in state and len(state["batch_perm"]) == n:
         # The epoch's order and place in it: redrawing the order on resume (as before these were
@@ -287,11 +294,11 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
     else:
         perm, pos = rng.permutation(n), 0
     csv_path.parent.mkdir(parents=True, exist_ok=True)
-    new_csv = not csv_path.is_file() or step == 0 or not truncate_loss_log(csv_path, step)
-    csv_file = open(csv_path, "w" if new_csv else "a", newline="")
+    new_csv = not csv_path.is_file() or step == 0 or (ranks.leader and not truncate_loss_log(csv_path, step))
+    csv_file = open(csv_path, "w" if new_csv else "a", newline="") if ranks.leader else None
     writer: csv.DictWriter | None = None
     bar = None
-    if config.progress:
+    if config.progress and ranks.leader:
         from tqdm import tqdm
 
         bar = tqdm(total=config.max_steps or None, initial=step, desc=f"train {mc.category}", dynamic_ncols=True)
@@ -308,20 +315,26 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         return float(np.median(step_times)) if step_times else prev_s_per_step
 
     def save_all() -> None:
+        ranks.check_same(model)
+        rngs = ranks.gather(torch.get_rng_state())  # every rank takes part; the leader writes
+        if not ranks.leader:
+            return
         stats = {"steps": step, "elapsed_s": elapsed, "num_samples": n, "num_clouds": num_clouds, "seed": config.seed,
-                 "data_dir": str(config.data_dir), "s_per_step": s_per_step(),
+                 "data_dir": str(config.data_dir), "s_per_step": s_per_step(), "processes": ranks.world,
                  "batch_size": B, "prep_s": prep_s, "last": info, **init_stats}
         ckpt_io.save(ckpt_path, model, stats)
         ckpt_io.atomic_torch_save({
             "train_config": config.to_dict(), "model": ckpt_io.checkpoint_dict(model, stats),
             "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
-            "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
+            "torch_rng": rngs[0], "numpy_rng": rng.bit_generator.state, "world_size": ranks.world,
+            "torch_rng_ranks": rngs if ranks.world > 1 else None,
             "batch_perm": torch.from_numpy(np.asarray(perm, dtype=np.int64)), "batch_pos": pos,
             "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
         }, state_path)
 
     try:
-        while (config.max_steps == 0 or step < config.max_steps) and elapsed < budget_s:
+        # Rank 0's clock decides when to stop and to checkpoint, for every rank.
+        while ranks.agree((config.max_steps == 0 or step < config.max_steps) and elapsed < budget_s):
             t0 = time.perf_counter()
             if stream is not None:
                 batch = to_torch(next(stream), device)
@@ -330,15 +343,16 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
                     perm, pos = rng.permutation(n), 0
                 idx = np.sort(perm[pos:pos + B])
                 pos += B
-                batch = to_torch(index_batch(data, idx), device)
+                batch = to_torch(index_batch(data, ranks.share(idx)), device)
             if mc.jitter_std > 0:
                 batch["points"] = batch["points"] + mc.jitter_std * torch.randn_like(batch["points"])
-            lr = cosine_lr(progress_frac(), config.lr, config.lr_min_factor)
+            lr = ranks.from_leader(cosine_lr(progress_frac(), config.lr, config.lr_min_factor))
             for g in opt.param_groups:
                 g["lr"] = lr
             loss, info = model.compute_loss(batch)  # type: ignore[operator]
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            ranks.average_gradients(model.parameters())
             if config.grad_clip > 0:
                 info["grad_norm"] = float(nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
             opt.step()
@@ -346,22 +360,25 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             elapsed = time.perf_counter() - run_start
             step_times.append(time.perf_counter() - t0)
             if step % config.log_every == 0 or step == 1:
+                info = ranks.mean_info(info)
                 row = {"step": step, "elapsed_s": round(elapsed, 2), "lr": lr, **info}
-                if writer is None:
-                    writer = csv.DictWriter(csv_file, fieldnames=list(row), extrasaction="ignore")
-                    if new_csv:
-                        writer.writeheader()
-                writer.writerow(row)
-                csv_file.flush()
+                if csv_file is not None:
+                    if writer is None:
+                        writer = csv.DictWriter(csv_file, fieldnames=list(row), extrasaction="ignore")
+                        if new_csv:
+                            writer.writeheader()
+                    writer.writerow(row)
+                    csv_file.flush()
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{info['loss']:.3f}", lr=f"{lr:.1e}")
-            if time.perf_counter() - last_ckpt > config.checkpoint_every_s:
+            if ranks.agree(time.perf_counter() - last_ckpt > config.checkpoint_every_s):
                 save_all()
                 last_ckpt = time.perf_counter()
         save_all()
     finally:
-        csv_file.close()
+        if csv_file is not None:
+            csv_file.close()
         if bar is not None:
             bar.close()
     model.eval()
