@@ -330,9 +330,9 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
 
 def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerConfig,
                clutter: Clutter = Clutter()) -> np.ndarray | PlanFailure:
-    """The (4, 4) pose `lift_height` straight above the grasp, if a straight line clear of the
-    clutter gets there."""
-    T_lift = raised(c.T_world_tcp, config.lift_height)
+    """The (4, 4) pose `lift_height` (or the candidate's higher `lift`) straight above the grasp,
+    if a straight line clear of the clutter gets there."""
+    T_lift = raised(c.T_world_tcp, max(config.lift_height, c.lift))
     path, failure = kin.plan_linear(T_lift, q_start=q_at)
     if failure is not None:
         return PlanFailure(failure.reason, f"{c.label} lift: {failure.detail}")

@@ -68,13 +68,15 @@ class PlannerConfig:
 @dataclass(frozen=True)
 class Candidate:
     """A scored grasp and the rule that made it: (4, 4) `T_world_tcp`, opening `width` (m), the
-    rule's `label` (unique within a plan) and the `part` it holds."""
+    rule's `label` (unique within a plan), the `part` it holds, and how far a pick lifts it
+    (`lift`, m; at least the planner's `lift_height`)."""
 
     T_world_tcp: np.ndarray
     width: float
     score: float
     label: str
     part: int = 0
+    lift: float = 0.0
 
 
 @dataclass(frozen=True)

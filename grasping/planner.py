@@ -164,7 +164,7 @@ class GraspPlanner:
         for _, i, twin, q_grasp in options[: self.config.max_checked]:
             c = candidates[i]
             T = c.T_world_tcp if twin == 0 else flipped(c.T_world_tcp)
-            c = Candidate(T, c.width, c.score, c.label, c.part)
+            c = Candidate(T, c.width, c.score, c.label, c.part, c.lift)
             checked = self._check_paths(c, q_grasp, estimate, joint, start_state, clutter)
             if isinstance(checked, GraspPlan) and not checked.partial:
                 return checked

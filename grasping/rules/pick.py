@@ -9,7 +9,8 @@
 - box: top-down across the narrower horizontal side, whichever face the estimate puts up (lying
   boxes too).
 - bowl: top-down pinch of the rim wall, one finger inside, fingers closing radially; upright only
-  (a toppled bowl lies rim down, with no wall a finger can get inside).
+  (a toppled bowl lies rim down, with no wall a finger can get inside). Held at one point of
+  its rim, a bowl may tip and hang from the fingers: its pick lifts it by its diameter.
 - mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle;
   on its side, across the body as a lying can; upside down, top-down across the body.
 - scissors: top-down across the lower (root) blade, where the observed points of that part lie,
@@ -23,6 +24,7 @@ import numpy as np
 from grasping.estimators import ObjectEstimate
 from grasping.gripper import FINGER_TIP, UP, horizontal, tcp_pose
 from grasping.plan_types import Candidate
+from grasping.success import SuccessConfig
 from grasping.rules import (RuleContext, axis_upright, observed_top, part_points, register_rule, root,
                             side_grasps, top_down_ring)
 from sim.geometry import invert_transform, transform_points
@@ -127,8 +129,9 @@ def box(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[
 
 
 def _rim(center: np.ndarray, radius: float, top: float, forbidden: np.ndarray | None, base: np.ndarray,
-         n: int = 16) -> list[Candidate]:
-    """Top-down pinches of a rim of `radius` around `center` at height `top`, closing radially."""
+         n: int = 16, lift: float = 0.0) -> list[Candidate]:
+    """Top-down pinches of a rim of `radius` around `center` at height `top`, closing radially
+    (each lifting at least `lift`)."""
     toward_robot = horizontal(base - center)
     out = []
     for k in range(n):
@@ -139,15 +142,28 @@ def _rim(center: np.ndarray, radius: float, top: float, forbidden: np.ndarray | 
         pos = center + radius * d
         pos[2] = top - 0.012
         score = 1.0 + 0.3 * float(np.dot(d, toward_robot))
-        out.append(Candidate(tcp_pose(pos, -UP, d), 0.036, score, f"rim{k}"))
+        out.append(Candidate(tcp_pose(pos, -UP, d), 0.036, score, f"rim{k}", lift=lift))
     return out
+
+
+# Clearance of a hanging object's lowest point over the success height after the lift.
+HANG_MARGIN = 0.05
+
+
+def hanging_lift(diameter: float, top: float) -> float:
+    """How far to lift an object held at one point of its rim (at height `top`) so that, swung
+    down under the fingers until it hangs from them, its far side (`diameter` away) still clears
+    the pick success height."""
+    return SuccessConfig().pick_height + HANG_MARGIN + diameter - top
 
 
 @register_rule("bowl")
 def bowl(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
     R, c, e = root(estimate)
     top = c[2] + e[2] / 2
-    return _rim(c, max(e[0], e[1]) / 2 - 0.003, top, None, ctx.base)
+    diameter = max(e[0], e[1])
+    # Pinched at one point of a wide rim the bowl tips and hangs: lift it by its diameter.
+    return _rim(c, diameter / 2 - 0.003, top, None, ctx.base, lift=hanging_lift(diameter, top))
 
 
 @register_rule("mug")

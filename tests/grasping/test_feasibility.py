@@ -60,6 +60,11 @@ def test_reach_and_lift_of_a_reachable_grasp(arm):
     np.testing.assert_allclose(arm.T_world_tcp_of(reach.q_first)[:3, 3], [0.5, 0.0, 0.2], atol=1e-3)
     T_lift = check_lift(arm, c, reach.q_at, CONFIG)
     np.testing.assert_allclose(T_lift[:3, 3], [0.5, 0.0, 0.1 + CONFIG.lift_height])
+    # A candidate that asks for more lifts higher; one that asks for less still lifts lift_height.
+    high = check_lift(arm, dataclasses.replace(c, lift=CONFIG.lift_height + 0.05), reach.q_at, CONFIG)
+    np.testing.assert_allclose(high[:3, 3], [0.5, 0.0, 0.1 + CONFIG.lift_height + 0.05])
+    low = check_lift(arm, dataclasses.replace(c, lift=0.05), reach.q_at, CONFIG)
+    np.testing.assert_allclose(low[:3, 3], [0.5, 0.0, 0.1 + CONFIG.lift_height])
 
 
 def test_a_pregrasp_in_the_table_is_rejected(arm):

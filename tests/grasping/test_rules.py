@@ -252,6 +252,9 @@ def test_rim_pinches_close_radially_and_keep_off_the_mug_handle():
             if category == "bowl":
                 assert np.linalg.norm(radial) == pytest.approx(0.08 - 0.003)
                 np.testing.assert_allclose(c.T_world_tcp[:3, 1], radial / np.linalg.norm(radial), atol=1e-9)
+                # Hanging from the pinch, the far rim (16 cm away) must clear the 10 cm success
+                # height with 5 cm to spare: the rim (at 6 cm) rises 0.10 + 0.05 + 0.16 - 0.06.
+                assert c.lift == pytest.approx(0.25)
             else:  # the handle sits at the box's +x
                 assert c.T_world_tcp[:3, 1] @ est.T_world_part[0][:3, 0] <= np.cos(np.radians(60)) + 1e-9
 
