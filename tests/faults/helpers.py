@@ -44,3 +44,12 @@ def double(job: int) -> int:
     if job < 0:
         raise ValueError(f"negative job {job}")
     return 2 * job
+
+
+def wait_for(path: Path, timeout: float = 60.0) -> None:
+    """Wait until `path` exists (a stand-in's signal), failing the test after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{path} never appeared")
+        time.sleep(0.02)

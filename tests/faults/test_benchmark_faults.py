@@ -14,17 +14,9 @@ import pytest
 
 from grasping.benchmark import MAX_ATTEMPTS, benchmark, episode_seed
 from tests.faults import run_benchmark
-from tests.faults.helpers import FAULT_DIR, SLEEP, fake_episode
+from tests.faults.helpers import FAULT_DIR, SLEEP, fake_episode, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _wait_for(path: Path, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{path} never appeared")
-        time.sleep(0.02)
 
 
 def test_worker_killed_externally_is_retried_and_benchmark_finishes(tmp_path, monkeypatch):
@@ -40,14 +32,14 @@ def test_worker_killed_externally_is_retried_and_benchmark_finishes(tmp_path, mo
 
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
-    _wait_for(tmp_path / f"pid-{victim}")
+    wait_for(tmp_path / f"pid-{victim}")
     pid = int((tmp_path / f"pid-{victim}").read_text())
     (tmp_path / f"pid-{victim}").unlink()
     os.kill(pid, signal.SIGKILL)
     (tmp_path / f"block-{victim}").unlink()  # the retry runs normally
     thread.join(timeout=60)
     assert not thread.is_alive(), "the benchmark hung after a worker was killed"
-    _wait_for(tmp_path / f"pid-{victim}")  # the trial did run again
+    wait_for(tmp_path / f"pid-{victim}")  # the trial did run again
     assert int((tmp_path / f"pid-{victim}").read_text()) != pid
     clean = benchmark(["can", "box"], 3, 11, episode_fn=fake_episode)
     assert result["summary"] == clean  # the retried trial's outcome is its normal one

@@ -6,7 +6,6 @@ import filecmp
 import os
 import signal
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -15,7 +14,7 @@ ray = pytest.importorskip("ray")
 
 from grasping.benchmark import benchmark, episode_seed  # noqa: E402
 from sim.distributed import map_in_ray  # noqa: E402
-from tests.faults.helpers import FAULT_DIR, double, fake_episode, no_setup  # noqa: E402
+from tests.faults.helpers import FAULT_DIR, double, fake_episode, no_setup, wait_for  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,14 +37,6 @@ def local_ray(tmp_path_factory):
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
-
-
-def _wait_for(path: Path, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{path} never appeared")
-        time.sleep(0.02)
 
 
 def test_generate_on_ray_writes_the_bytes_of_two_workers(local_ray, tmp_path):
@@ -76,7 +67,7 @@ def test_a_ray_worker_killed_mid_trial_is_retried_and_the_benchmark_matches(loca
 
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
-    _wait_for(faults / f"pid-{victim}")
+    wait_for(faults / f"pid-{victim}", timeout=120.0)
     pid = int((faults / f"pid-{victim}").read_text())
     (faults / f"pid-{victim}").unlink()
     os.kill(pid, signal.SIGKILL)
