@@ -53,3 +53,14 @@ def wait_for(path: Path, timeout: float = 60.0) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"{path} never appeared")
         time.sleep(0.02)
+
+
+def kill_blocked_trial(folder: Path, seed: int, timeout: float = 60.0) -> int:
+    """Kill (SIGKILL) the process running the trial of `seed`, held by its `block-<seed>` file,
+    then lift the block so its retry runs normally; returns the killed pid."""
+    wait_for(folder / f"pid-{seed}", timeout)
+    pid = int((folder / f"pid-{seed}").read_text())
+    (folder / f"pid-{seed}").unlink()
+    os.kill(pid, signal.SIGKILL)
+    (folder / f"block-{seed}").unlink()
+    return pid

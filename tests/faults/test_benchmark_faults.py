@@ -14,7 +14,7 @@ import pytest
 
 from grasping.benchmark import MAX_ATTEMPTS, benchmark, episode_seed
 from tests.faults import run_benchmark
-from tests.faults.helpers import FAULT_DIR, SLEEP, fake_episode, wait_for
+from tests.faults.helpers import FAULT_DIR, SLEEP, fake_episode, kill_blocked_trial, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -32,11 +32,7 @@ def test_worker_killed_externally_is_retried_and_benchmark_finishes(tmp_path, mo
 
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
-    wait_for(tmp_path / f"pid-{victim}")
-    pid = int((tmp_path / f"pid-{victim}").read_text())
-    (tmp_path / f"pid-{victim}").unlink()
-    os.kill(pid, signal.SIGKILL)
-    (tmp_path / f"block-{victim}").unlink()  # the retry runs normally
+    pid = kill_blocked_trial(tmp_path, victim)  # the retry runs normally
     thread.join(timeout=60)
     assert not thread.is_alive(), "the benchmark hung after a worker was killed"
     wait_for(tmp_path / f"pid-{victim}")  # the trial did run again

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import filecmp
 import os
-import signal
 import threading
 from pathlib import Path
 
@@ -14,7 +13,7 @@ ray = pytest.importorskip("ray")
 
 from grasping.benchmark import benchmark, episode_seed  # noqa: E402
 from sim.distributed import map_in_ray  # noqa: E402
-from tests.faults.helpers import FAULT_DIR, double, fake_episode, no_setup, wait_for  # noqa: E402
+from tests.faults.helpers import FAULT_DIR, double, fake_episode, kill_blocked_trial, no_setup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -67,11 +66,7 @@ def test_a_ray_worker_killed_mid_trial_is_retried_and_the_benchmark_matches(loca
 
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
-    wait_for(faults / f"pid-{victim}", timeout=120.0)
-    pid = int((faults / f"pid-{victim}").read_text())
-    (faults / f"pid-{victim}").unlink()
-    os.kill(pid, signal.SIGKILL)
-    (faults / f"block-{victim}").unlink()  # the retry runs normally
+    pid = kill_blocked_trial(faults, victim, timeout=120.0)  # the retry runs normally
     thread.join(timeout=120)
     assert not thread.is_alive(), "the benchmark hung after a Ray worker was killed"
     assert int((faults / f"pid-{victim}").read_text()) != pid  # it ran again, elsewhere
