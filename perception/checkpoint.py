@@ -176,24 +176,3 @@ def set_hypotheses(path: str | os.PathLike, num: int) -> None:
     build_from_dict(ckpt, str(path))  # refuses another format, and validates the edited config
     atomic_torch_save(ckpt, path)
 
-
-def main(argv: list[str] | None = None) -> None:
-    """`python -m perception.checkpoint set-hypotheses N CKPT [CKPT ...]`."""
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Edit a checkpoint's inference settings.")
-    sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("set-hypotheses", help="default pooled hypotheses per cloud (flow6d evaluate --hypotheses)")
-    p.add_argument("num", type=int)
-    p.add_argument("checkpoints", nargs="+", type=Path)
-    args = ap.parse_args(argv)
-    try:
-        for path in args.checkpoints:
-            set_hypotheses(path, args.num)
-            print(f"{path}: hypotheses.num = {args.num}")
-    except (ValueError, FileNotFoundError) as e:
-        raise SystemExit(f"checkpoint: {e}") from None
-
-
-if __name__ == "__main__":
-    main()

@@ -6,7 +6,7 @@
 # Usage: scripts/evaluate_hard.sh [-d CKPT_DIR] [-o OUT_DIR] CATEGORY ...
 #   -d: where the checkpoints are (default assets/checkpoints); -o: where the JSONs go (default runs/hard)
 # Writes OUT_DIR/NAME.{hard,single,edge,stray}.eval.json and OUT_DIR/C-stage1.hard.eval.json;
-# `python -m perception.report --hard OUT_DIR` prints the tables.
+# `python -m tools.pose_report --hard OUT_DIR` prints the tables.
 set -euo pipefail
 ckpts=assets/checkpoints
 out=runs/hard

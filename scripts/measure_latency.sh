@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Batch-1 latency of every shipped checkpoint on its own test data, for the README tables:
 # `flow6d evaluate` on the first 50 test samples (medians over those 50 clouds, batch 1), 2 threads.
-# Run it on an otherwise idle machine. Output: runs/latency/NAME.eval.json (perception.report --latency runs/latency).
+# Run it on an otherwise idle machine. Output: runs/latency/NAME.eval.json (tools.pose_report --latency runs/latency).
 # Usage: scripts/measure_latency.sh [-H HYPOTHESES] [NAME ...]   (checkpoint names, e.g. box can-regression; default: all)
 #   -H: pooled hypotheses per cloud (default: the checkpoint's); output then in runs/latency-hH/
 set -euo pipefail

@@ -1,9 +1,9 @@
-"""Closed-loop success with the shipped checkpoints stays at its floor (grasping.floors)."""
+"""Closed-loop success with the shipped checkpoints stays at its floor (tools.grasp_floors)."""
 import json
 
 import pytest
 
-from grasping.floors import (CI_CASES, DECLUTTER_CASES, FLOORS_FILE, case_name, declutter_case_name, run_case,
+from tools.grasp_floors import (CI_CASES, DECLUTTER_CASES, FLOORS_FILE, case_name, declutter_case_name, run_case,
                              run_declutter_case)
 
 
@@ -11,7 +11,7 @@ def test_every_ci_case_has_a_floor():
     floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
     names = [case_name(*c) for c in CI_CASES] + [declutter_case_name(e) for e in DECLUTTER_CASES]
     missing = [n for n in names if n not in floors]
-    assert not missing, f"run `python -m grasping.floors measure` for {missing}"
+    assert not missing, f"run `python -m tools.grasp_floors measure` for {missing}"
     vacuous = [n for n in names if floors[n]["floor"] < 1]
     assert not vacuous, f"a floor of 0 successes cannot fail: drop {vacuous} from CI_CASES or fix them"
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from perception.shipped import (CI_MIN_VISIB, FLOORS_FILE, category_of, ci_dataset, floors_from, floors_of, measure,
+from tools.pose_floors import (CI_MIN_VISIB, FLOORS_FILE, category_of, ci_dataset, floors_from, floors_of, measure,
                                 shipped_checkpoints, violations)
 
 CHECKPOINTS = shipped_checkpoints()
@@ -13,7 +13,7 @@ CHECKPOINTS = shipped_checkpoints()
 def test_every_shipped_checkpoint_has_a_floor():
     floors = json.loads(FLOORS_FILE.read_text()) if FLOORS_FILE.exists() else {}
     missing = [c.name for c in CHECKPOINTS if c.name not in floors]
-    assert not missing, f"run `python -m perception.shipped measure` for {missing}"
+    assert not missing, f"run `python -m tools.pose_floors measure` for {missing}"
 
 
 @pytest.fixture(scope="module")

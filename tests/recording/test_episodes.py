@@ -270,7 +270,7 @@ def _panda_urdf() -> str:
 
 
 def test_preview_is_drawn_from_the_recording(episode, tmp_path):
-    from recording.render_preview import main
+    from tools.render_preview import main
 
     rrd, _, _ = episode
     png = tmp_path / "episode.png"

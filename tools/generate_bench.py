@@ -1,7 +1,7 @@
 """Benchmark: dataset generation throughput against the bare renderer on the same scenes.
 
-    python -m sim.bench_generate --category mug --num 128 --seed 0
-    python -m sim.bench_generate --category mug --num 128 --seed 0 --scene hard   # no bare replay
+    python -m tools.generate_bench --category mug --num 128 --seed 0
+    python -m tools.generate_bench --category mug --num 128 --seed 0 --scene hard   # no bare replay
 
 Runs `generate` once to warm the instance cache, then, `--repeats` times in alternation, times a
 full generation (one process) and a replay of exactly the same scenes (same instances loaded in

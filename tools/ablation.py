@@ -1,6 +1,6 @@
 """The paper's bins x anchors ablation on one category: K in {24, 36, 60, 100} by N in {1, 3, 5, 10}.
 
-    python -m perception.ablation --train data/box-train --test data/box-test --out runs/ablation-box \\
+    python -m tools.ablation --train data/box-train --test data/box-test --out runs/ablation-box \\
         --minutes 8 [--bins 24 36 60 100] [--top-n 1 3 5 10] [--threads 1]
 
 One Flow6D model is trained per K (`OUT/K{K}.pt`, the same seed, data and time budget for each,

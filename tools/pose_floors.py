@@ -1,6 +1,6 @@
 """Accuracy floors of the shipped checkpoints, checked in CI on freshly generated test data.
 
-    python -m perception.shipped measure [--categories mug,box] [--margin 5] [--scene single|hard]
+    python -m tools.pose_floors measure [--categories mug,box] [--margin 5] [--scene single|hard]
 
 For every checkpoint in `assets/checkpoints/`, generates the CI test set (test split, seed
 `CI_SEED`, `CI_SAMPLES` samples; the same every time), evaluates it, and writes

@@ -1,9 +1,9 @@
 """README tables from the shipped checkpoints and their evaluation JSONs (no hand copying).
 
-    python -m perception.report [--names can can-regression mug ...] [--runs runs] [--tag .h1]
-    python -m perception.report --compare .h1 .h3 .h5      # 5deg2cm and mean errors side by side
-    python -m perception.report --tails --tag .test2k      # 99th-percentile and max errors
-    python -m perception.report --hard runs/hard           # hard world (scripts/evaluate_hard.sh)
+    python -m tools.pose_report [--names can can-regression mug ...] [--runs runs] [--tag .h1]
+    python -m tools.pose_report --compare .h1 .h3 .h5      # 5deg2cm and mean errors side by side
+    python -m tools.pose_report --tails --tag .test2k      # 99th-percentile and max errors
+    python -m tools.pose_report --hard runs/hard           # hard world (scripts/evaluate_hard.sh)
 
 For each name, reads `assets/checkpoints/NAME.pt` (training steps and time from its stats) and
 `RUNS/NAME{TAG}.eval.json` (written by `scripts/train_shipped.sh` or `scripts/evaluate_shipped.sh`,

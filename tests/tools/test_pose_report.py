@@ -1,7 +1,7 @@
 """README tables are built from checkpoints and eval JSONs, not typed by hand."""
 import json
 
-from perception.report import _budget, rigid_means, rows, train_stats
+from tools.pose_report import _budget, rigid_means, rows, train_stats
 
 
 def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
@@ -23,7 +23,7 @@ def test_rows_come_from_the_checkpoint_stats_and_the_eval_json(tmp_path):
 def test_compare_rows_put_the_tags_side_by_side(tmp_path):
     import json
 
-    from perception.report import compare_rows
+    from tools.pose_report import compare_rows
 
     for tag, acc in ((".h1", 91.5), (".h3", 96.25)):
         rep = {"estimator": "flow6d", "hypotheses": int(tag[2:]),
@@ -35,7 +35,7 @@ def test_compare_rows_put_the_tags_side_by_side(tmp_path):
 
 
 def test_tail_rows_show_the_worst_errors_and_skip_reports_without_them(tmp_path):
-    from perception.report import tail_rows
+    from tools.pose_report import tail_rows
 
     m = {"acc_5deg2cm": 100.0, "rot_err_deg_p99": 0.25, "rot_err_deg_max": 0.5, "trans_err_cm_p99": 0.75, "trans_err_cm_max": 1.125}
     (tmp_path / "can.test2k.eval.json").write_text(json.dumps({"estimator": "flow6d", "hypotheses": 3, "num_samples": 2000,
@@ -47,14 +47,14 @@ def test_tail_rows_show_the_worst_errors_and_skip_reports_without_them(tmp_path)
 
 
 def test_a_fine_tuned_checkpoint_shows_both_budgets():
-    from perception.report import _budget
+    from tools.pose_report import _budget
 
     assert _budget({"steps": 686, "elapsed_s": 1200.5}) == "686 | 20"
     assert _budget({"steps": 563, "elapsed_s": 481.0, "init_steps": 686, "init_elapsed_s": 1200.5}) == "686 + 563 | 20 + 8"
 
 
 def test_hard_tables_come_from_the_evaluation_jsons(tmp_path):
-    from perception.report import hard_rows
+    from tools.pose_report import hard_rows
 
     def rep(cat, est, acc, top):
         return {"category": cat, "estimator": est, "num_samples": 10, "parts": [{}],
@@ -75,7 +75,7 @@ def test_hard_tables_come_from_the_evaluation_jsons(tmp_path):
 
 
 def test_part_tables_list_every_part_and_joint_of_articulated_reports(tmp_path):
-    from perception.report import part_rows
+    from tools.pose_report import part_rows
 
     def rep(acc, lid_err):
         return {"category": "laptop", "estimator": "flow6d", "metrics": {"acc_5deg2cm": acc, "acc_10deg5cm": acc + 5},

@@ -1,6 +1,6 @@
 """The README benchmark table is built from benchmark JSONs."""
 from grasping.benchmark import summarize
-from grasping.report import table
+from tools.grasp_report import table
 
 
 def _summary(estimator, outcomes):
@@ -22,7 +22,7 @@ def test_table_puts_estimators_side_by_side_with_task_means():
 
 
 def test_update_replaces_the_rerun_categories_of_the_same_estimator():
-    from grasping.report import apply_updates
+    from tools.grasp_report import apply_updates
 
     base = _summary("flow6d", [("can", "pick", [True, True]), ("drawer", "open", [False, False])])
     rerun = _summary("flow6d", [("drawer", "open", [True, False])])

@@ -1,11 +1,11 @@
 """Train-then-evaluate runs with config overrides, for the comparisons in NOTES.md.
 
-    python -m perception.experiment --train DIR --test DIR --out runs/mug-ce.pt --minutes 3 \\
+    python -m tools.experiment --train DIR --test DIR --out runs/mug-ce.pt --minutes 3 \\
         --set flow6d.dfm.loss=ce --set flow6d.frame=camera [--model regression] [--threads 1]
-    python -m perception.experiment --train DIR --frame-stats      # pitch / tilt per frame
-    python -m perception.experiment --train DIR --test DIR --joints-given-true-root CKPT   # articulated
-    python -m perception.experiment --train DIR --test DIR --cfm-given-true-bins CKPT      # stage 2 alone
-    python -m perception.experiment --train DIR --test DIR --range-end-stats CKPT          # stage-1 "lever" modes
+    python -m tools.experiment --train DIR --frame-stats      # pitch / tilt per frame
+    python -m tools.experiment --train DIR --test DIR --joints-given-true-root CKPT   # articulated
+    python -m tools.experiment --train DIR --test DIR --cfm-given-true-bins CKPT      # stage 2 alone
+    python -m tools.experiment --train DIR --test DIR --range-end-stats CKPT          # stage-1 "lever" modes
 
 Writes `<out>.eval.json` (flow6d and stage1 reports, or the regression report) and prints tables.
 """

@@ -5,7 +5,7 @@ robot links, object mesh, observed points by part, ground-truth and estimated bo
 chosen grasps, planned TCP path), the first depth image and segmentation, and the gripper width and
 object height over simulated time with the phase ends marked.
 
-    python -m recording.render_preview FILE.rrd --out docs/episode.png [--step N]
+    python -m tools.render_preview FILE.rrd --out docs/episode.png [--step N]
 """
 from __future__ import annotations
 
@@ -318,7 +318,7 @@ def _draw_timeline(a, reader: _Reader) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m recording.render_preview", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m tools.render_preview", description=__doc__.splitlines()[0])
     parser.add_argument("rrd", type=Path, help="an episode recording (flow6d episode --record FILE.rrd)")
     parser.add_argument("--out", type=Path, required=True, help="PNG to write")
     parser.add_argument("--step", type=int, default=None, help="control step to draw (default: the grasp)")

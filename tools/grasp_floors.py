@@ -1,6 +1,6 @@
 """Closed-loop success floors of the shipped checkpoints, checked in CI.
 
-    python -m grasping.floors measure [--cases can:flow6d,laptop:flow6d,drawer:flow6d:clutter2-4,declutter:flow6d]
+    python -m tools.grasp_floors measure [--cases can:flow6d,laptop:flow6d,drawer:flow6d:clutter2-4,declutter:flow6d]
 
 Runs `CI_EPISODES` seeded episodes (benchmark seed `CI_SEED`) per (category, estimator) case and
 writes `assets/checkpoints/grasp_floors.json`: the measured successes and a floor one success

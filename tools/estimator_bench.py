@@ -1,7 +1,7 @@
 """Speed of the pieces on this machine.
 
-    python -m perception.bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
-    python -m perception.bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
+    python -m tools.estimator_bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
+    python -m tools.estimator_bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
 
 Without `--latency` / `--throughput`: grouping ms per cloud, encoder ms at batch 1, Flow6D and
 regression s/step at batch 128 (wall and CPU time: with `--threads 1` the CPU figure is what a

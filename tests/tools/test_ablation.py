@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from perception.ablation import main, run
+from tools.ablation import main, run
 from sim.generate import GenerationConfig, generate
 from sim.noise import DepthNoiseConfig
 

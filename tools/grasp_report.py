@@ -1,6 +1,6 @@
 """README table from benchmark JSONs: estimators side by side per category (no hand copying).
 
-    python -m grasping.report runs/bench50-flow6d.json runs/bench50-regression.json runs/bench50-oracle.json
+    python -m tools.grasp_report runs/bench50-flow6d.json runs/bench50-regression.json runs/bench50-oracle.json
 
 One row per category (in the order of the first file), one column group per file's estimator:
 successes / episodes, rate, Wilson 95 % interval and failures by reason; then the pick and open
