@@ -46,16 +46,16 @@ class Estimator(Protocol):
 def _pose_estimate(T_cam_part: np.ndarray, extents: np.ndarray, joint_type: tuple[str, ...],
                    joint_axis: np.ndarray, joint_origin: np.ndarray, joint_state: np.ndarray,
                    timings_ms: dict[str, float]) -> PoseEstimate:
-    """A batch-of-one `PoseEstimate` from camera-frame arrays (no bins: not a Flow6D output)."""
+    """A batch-of-one `PoseEstimate` from camera-frame arrays (no diagnostics: not a model's output)."""
     T = np.asarray(T_cam_part, dtype=np.float64)
     J = len(joint_type)
     return PoseEstimate(
         R=T[None, :, :3, :3].copy(), t=T[None, :, :3, 3].copy(), extents=np.asarray(extents, np.float64)[None],
-        top_bins=None, top_probs=None, anchor_bins=None, joint_type=tuple(joint_type),
+        joint_type=tuple(joint_type),
         joint_axis=np.asarray(joint_axis, np.float64).reshape(1, J, 3),
         joint_origin=np.asarray(joint_origin, np.float64).reshape(1, J, 3),
         joint_state=np.asarray(joint_state, np.float64).reshape(1, J),
-        timings_ms=timings_ms, frame="camera", R_work_cam=np.eye(3)[None], centroid=T[None, 0, :3, 3].copy(),
+        timings_ms=timings_ms,
     )
 
 

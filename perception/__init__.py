@@ -1,7 +1,7 @@
 """Flow6D: category-level 6D pose (and articulation) estimation from a depth point cloud.
 
 Public API:
-    Flow6DEstimator, PoseEstimate        (perception.estimator)
+    Flow6DEstimator, PoseEstimate, EstimateDiagnostics   (perception.estimator)
     Flow6DConfig, RegressionConfig, TrainConfig and their parts   (perception.config)
     KinematicTree, JointHead              (perception.joints: articulated categories)
     train                                 (perception.train)
@@ -18,6 +18,7 @@ _EXPORTS = {
     "Flow6DEstimator": "perception.estimator",
     "PoseEstimate": "perception.estimator",
     "EstimateTrace": "perception.estimator",
+    "EstimateDiagnostics": "perception.estimator",
     "Flow6DConfig": "perception.config",
     "RegressionConfig": "perception.config",
     "TrainConfig": "perception.config",

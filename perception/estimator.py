@@ -49,41 +49,70 @@ class EstimateTrace:
 
 
 @dataclass
+class EstimateDiagnostics:
+    """How a learned estimator reached its poses: its working frame, Flow6D's stage-1 bins and,
+    when asked for, the sampler's trace. Not part of the result proper; the oracle has none.
+
+    Attributes:
+        frame: the working frame ("camera" | "gravity"); R_work_cam: (B, 3, 3); centroid: (B, 3)
+            camera frame, the origin of the working-frame translation.
+        top_bins, top_probs: (B, 6, N) stage-1 top-N bins and probabilities per pose dimension
+            (roll, pitch, yaw, tx, ty, tz of the root in the working frame); None for the
+            regression baseline and for tracked (refined) estimates, which run no stage 1.
+        anchor_bins: (B, 6) the anchor (top-1) bins; None where `top_bins` is.
+        trace: filled when asked for.
+    """
+
+    frame: str
+    R_work_cam: np.ndarray
+    centroid: np.ndarray
+    top_bins: np.ndarray | None = None
+    top_probs: np.ndarray | None = None
+    anchor_bins: np.ndarray | None = None
+    trace: EstimateTrace | None = None
+
+    def rows(self, index: np.ndarray | slice) -> EstimateDiagnostics:
+        """The diagnostics of the clouds `index` selects (a slice or an index array)."""
+        def take(x: np.ndarray | None) -> np.ndarray | None:
+            return None if x is None else x[index]
+
+        trace = self.trace
+        if trace is not None:
+            trace = EstimateTrace(dfm_times=trace.dfm_times, dfm_states=trace.dfm_states[index],
+                                  dfm_probs=trace.dfm_probs[index], cfm_states=take(trace.cfm_states),
+                                  bin_centers=trace.bin_centers, bins=trace.bins)
+        return EstimateDiagnostics(frame=self.frame, R_work_cam=self.R_work_cam[index], centroid=self.centroid[index],
+                                   top_bins=take(self.top_bins), top_probs=take(self.top_probs),
+                                   anchor_bins=take(self.anchor_bins), trace=trace)
+
+
+@dataclass
 class PoseEstimate:
     """Per-part poses in the camera frame for a batch of B clouds with P parts and J joints.
 
     Attributes:
         R: (B, P, 3, 3) rotation of each part frame; t: (B, P, 3) its origin, metres.
         extents: (B, P, 3) box sizes, metres.
-        top_bins, top_probs: (B, 6, N) stage-1 top-N bins and probabilities per pose dimension
-            (roll, pitch, yaw, tx, ty, tz of the root in the working frame); None for regression.
-        anchor_bins: (B, 6) the anchor (top-1) bins; None for regression.
         joint_type: J names ("revolute" | "prismatic"); joint_axis (unit), joint_origin (a point on
             the axis): (B, J, 3) camera frame; joint_state: (B, J) radians or metres, 0 = closed.
             Empty for rigid categories.
         timings_ms: per-stage wall time for the whole batch: preprocess, encoder, dfm, cfm, joints,
             pool (pooling the hypotheses), total.
-        frame: the working frame ("camera" | "gravity"); R_work_cam: (B, 3, 3); centroid: (B, 3).
-        trace: filled when asked for.
         hypotheses: how many resampled runs were pooled per cloud.
+        diagnostics: the working frame, stage-1 bins and trace of a learned estimator; None for
+            estimators that compute none (the oracle).
     """
 
     R: np.ndarray
     t: np.ndarray
     extents: np.ndarray
-    top_bins: np.ndarray | None
-    top_probs: np.ndarray | None
-    anchor_bins: np.ndarray | None
     joint_type: tuple[str, ...]
     joint_axis: np.ndarray
     joint_origin: np.ndarray
     joint_state: np.ndarray
     timings_ms: dict[str, float]
-    frame: str
-    R_work_cam: np.ndarray
-    centroid: np.ndarray
-    trace: EstimateTrace | None = field(default=None)
     hypotheses: int = 1
+    diagnostics: EstimateDiagnostics | None = field(default=None)
 
     @property
     def batch_size(self) -> int:
@@ -193,7 +222,7 @@ class Flow6DEstimator:
             T_cam_prior: (4, 4) or (B, 4, 4) root-part poses in this view's camera frame.
             start_step: the ODE grid step the prior enters at (0 runs the whole flow).
             seed: seed of the resampling (the flow itself is deterministic).
-        Returns a PoseEstimate with `hypotheses` 1 and no bins (`top_bins` etc. None).
+        Returns a PoseEstimate with `hypotheses` 1 and no bins (`diagnostics.top_bins` etc. None).
         """
         if self.bins is None:
             raise ValueError("refining from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
@@ -290,13 +319,11 @@ class Flow6DEstimator:
         def _rows(x: torch.Tensor | None) -> np.ndarray | None:
             return None if x is None else x.cpu().numpy()[pick]
 
-        return PoseEstimate(
-            R=R, t=t, extents=extents,
-            top_bins=_rows(pred.top_idx), top_probs=_rows(pred.top_p), anchor_bins=_rows(pred.bins),
-            joint_type=joint_type, joint_axis=axis, joint_origin=origin, joint_state=state,
-            timings_ms=timings, frame=self.frame, R_work_cam=R_wc[pick], centroid=c[pick], trace=trace,
-            hypotheses=H,
-        )
+        diagnostics = EstimateDiagnostics(frame=self.frame, R_work_cam=R_wc[pick], centroid=c[pick],
+                                          top_bins=_rows(pred.top_idx), top_probs=_rows(pred.top_p),
+                                          anchor_bins=_rows(pred.bins), trace=trace)
+        return PoseEstimate(R=R, t=t, extents=extents, joint_type=joint_type, joint_axis=axis, joint_origin=origin,
+                            joint_state=state, timings_ms=timings, hypotheses=H, diagnostics=diagnostics)
 
 
 def _resolve_device(device: str | torch.device) -> torch.device:

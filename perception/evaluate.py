@@ -51,8 +51,8 @@ def true_bins(bins: PoseBins, frame: str, R_work_cam: np.ndarray, centroid: np.n
 
     Args:
         bins: the model's bin grid.
-        frame: the working frame ("camera" | "gravity"), `PoseEstimate.frame`.
-        R_work_cam: (B, 3, 3) and centroid: (B, 3), as in the `PoseEstimate`.
+        frame: the working frame ("camera" | "gravity"), `EstimateDiagnostics.frame`.
+        R_work_cam: (B, 3, 3) and centroid: (B, 3), as in `EstimateDiagnostics`.
         T_cam_root: (B, 4, 4) true root-part poses, camera frame.
         sym: (B,) symmetry orders (see `processor.symmetry_order`).
 
@@ -72,7 +72,8 @@ def true_bins(bins: PoseBins, frame: str, R_work_cam: np.ndarray, centroid: np.n
 def _gt_bins(est: Flow6DEstimator, pose: PoseEstimate, samples: Sequence[Mapping[str, Any]], sym: np.ndarray) -> np.ndarray:
     assert est.bins is not None
     T = np.stack([np.asarray(s["T_cam_part"], dtype=np.float64)[0] for s in samples])
-    return true_bins(est.bins, est.frame, pose.R_work_cam, pose.centroid, T, sym)
+    d = pose.diagnostics
+    return true_bins(est.bins, d.frame, d.R_work_cam, d.centroid, T, sym)
 
 
 def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], kind: str = "flow6d",
@@ -111,8 +112,8 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         rot_e.append(rotation_errors_deg(pose.R[:, 0], T_gt[:, 0, :3, :3], sym))
         tr_e.append(translation_errors_cm(pose.t[:, 0], T_gt[:, 0, :3, 3]))
         sz_e.append(size_errors_cm(pose.extents, np.stack([np.asarray(s["part_extents"]) for s in chunk])))
-        if pose.top_bins is not None:
-            r, t = gt_in_top_n(pose.top_bins, _gt_bins(estimator, pose, chunk, sym))
+        if pose.diagnostics is not None and pose.diagnostics.top_bins is not None:
+            r, t = gt_in_top_n(pose.diagnostics.top_bins, _gt_bins(estimator, pose, chunk, sym))
             top_r.append(r)
             top_t.append(t)
         R_all.append(pose.R)

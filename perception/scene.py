@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from perception.estimator import EstimateTrace, Flow6DEstimator, PoseEstimate
+from perception.estimator import Flow6DEstimator, PoseEstimate
 
 
 class SceneEstimator:
@@ -80,16 +80,8 @@ class SceneEstimator:
 
 def row(pose: PoseEstimate, j: int) -> PoseEstimate:
     """Cloud j of a batched estimate as an estimate of batch size 1."""
-    def take(x: np.ndarray | None) -> np.ndarray | None:
-        return None if x is None else x[j:j + 1]
-
-    trace = pose.trace
-    if trace is not None:
-        trace = EstimateTrace(dfm_times=trace.dfm_times, dfm_states=trace.dfm_states[j:j + 1],
-                              dfm_probs=trace.dfm_probs[j:j + 1], cfm_states=take(trace.cfm_states),
-                              bin_centers=trace.bin_centers, bins=trace.bins)
-    return replace(pose, R=pose.R[j:j + 1], t=pose.t[j:j + 1], extents=pose.extents[j:j + 1],
-                   top_bins=take(pose.top_bins), top_probs=take(pose.top_probs), anchor_bins=take(pose.anchor_bins),
-                   joint_axis=pose.joint_axis[j:j + 1], joint_origin=pose.joint_origin[j:j + 1],
-                   joint_state=pose.joint_state[j:j + 1], timings_ms=dict(pose.timings_ms),
-                   R_work_cam=pose.R_work_cam[j:j + 1], centroid=pose.centroid[j:j + 1], trace=trace)
+    one = slice(j, j + 1)
+    return replace(pose, R=pose.R[one], t=pose.t[one], extents=pose.extents[one], joint_axis=pose.joint_axis[one],
+                   joint_origin=pose.joint_origin[one], joint_state=pose.joint_state[one],
+                   timings_ms=dict(pose.timings_ms),
+                   diagnostics=None if pose.diagnostics is None else pose.diagnostics.rows(one))

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from perception.estimator import Flow6DEstimator, PoseEstimate
+from perception.estimator import EstimateDiagnostics, Flow6DEstimator, PoseEstimate
 from perception.geometry import rotation_error
 from sim.geometry import invert_transform, make_transform, matrix_to_quat, quat_to_matrix
 
@@ -80,7 +80,7 @@ class TrackedEstimate:
 
     Attributes:
         estimate: the PoseEstimate of all B clouds (camera frame), tracked and cold rows merged;
-            its bins (`top_bins` etc.) are None when any row was tracked.
+            its bins (`diagnostics.top_bins` etc.) are None when any row was tracked.
         tracked: (B,) True where the prior was refined and kept, False where the cloud was
             cold-started (no prior, or the refinement moved too far).
         correction_deg, correction_m: (B,) how far the refinement moved each prior (NaN without one).
@@ -174,19 +174,23 @@ def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int, keep_bins: bool) -
     def take(name: str) -> np.ndarray:
         return np.stack([getattr(est, name)[j] for est, j in sources])
 
-    def take_optional(name: str) -> np.ndarray | None:
-        return take(name) if keep_bins and getattr(first, name) is not None else None
+    def take_diagnostic(name: str) -> np.ndarray:
+        return np.stack([getattr(est.diagnostics, name)[j] for est, j in sources])
+
+    def take_bins(name: str) -> np.ndarray | None:
+        return take_diagnostic(name) if keep_bins and getattr(first.diagnostics, name) is not None else None
 
     timings: dict[str, float] = {}
     for est in {id(e): e for e, _ in sources}.values():
         for k, v in est.timings_ms.items():
             timings[k] = timings.get(k, 0.0) + v
+    diagnostics = EstimateDiagnostics(frame=first.diagnostics.frame, R_work_cam=take_diagnostic("R_work_cam"),
+                                      centroid=take_diagnostic("centroid"), top_bins=take_bins("top_bins"),
+                                      top_probs=take_bins("top_probs"), anchor_bins=take_bins("anchor_bins"))
     return PoseEstimate(
-        R=take("R"), t=take("t"), extents=take("extents"), top_bins=take_optional("top_bins"),
-        top_probs=take_optional("top_probs"), anchor_bins=take_optional("anchor_bins"), joint_type=first.joint_type,
+        R=take("R"), t=take("t"), extents=take("extents"), joint_type=first.joint_type,
         joint_axis=take("joint_axis"), joint_origin=take("joint_origin"), joint_state=take("joint_state"),
-        timings_ms=timings, frame=first.frame, R_work_cam=take("R_work_cam"), centroid=take("centroid"),
-        hypotheses=max(est.hypotheses for est, _ in sources),
+        timings_ms=timings, hypotheses=max(est.hypotheses for est, _ in sources), diagnostics=diagnostics,
     )
 
 

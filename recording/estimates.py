@@ -105,7 +105,8 @@ def log_estimate(
     log_boxes(rec, paths.EST_BOXES, T_world_cam @ T_cam_part, estimate.extents[item], color=colors.EST, labels=names)
     _log_joints(rec, estimate, item, T_world_cam)
 
-    trace = estimate.trace
+    diagnostics = estimate.diagnostics
+    trace = None if diagnostics is None else diagnostics.trace
     values = None if trace is None else _display_units(np.asarray(trace.bin_centers, dtype=np.float64))
     truth_bins = None if truth is None else true_bins(estimate, truth, item)
     steps: dict[str, tuple[int, int]] = {}
@@ -119,8 +120,8 @@ def log_estimate(
             log_scalar_trajectory(rec, paths.ESTIMATOR_CFM_RESIDUAL, trace.cfm_states[item], timeline=paths.CFM_STEP,
                                   names=paths.POSE_DIMS, start=number * S)
             steps[paths.CFM_STEP] = (number * S, number * S + S - 1)
-    if estimate.top_probs is not None:
-        log_bar_chart(rec, paths.ESTIMATOR_TOPN, np.asarray(estimate.top_probs[item]).reshape(-1))
+    if diagnostics is not None and diagnostics.top_probs is not None:
+        log_bar_chart(rec, paths.ESTIMATOR_TOPN, np.asarray(diagnostics.top_probs[item]).reshape(-1))
 
     errors = None if truth is None else root_errors(estimate, truth, item)
     if errors is not None:
@@ -155,8 +156,8 @@ def true_bins(estimate: PoseEstimate, truth: Mapping[str, Any], item: int = 0) -
     Needs a trace that carries its bin grid (`EstimateTrace.bins`); the same placement as the
     evaluation's GT-in-top-N figures (`perception.evaluate.true_bins`).
     """
-    trace = estimate.trace
-    if trace is None or trace.bins is None:
+    d = estimate.diagnostics
+    if d is None or d.trace is None or d.trace.bins is None:
         return None
     from perception.evaluate import true_bins as place
     from perception.processor import symmetry_order
@@ -164,7 +165,7 @@ def true_bins(estimate: PoseEstimate, truth: Mapping[str, Any], item: int = 0) -
     T_gt = np.asarray(truth["T_cam_part"], dtype=np.float64).reshape(-1, 4, 4)[:1]
     sym = symmetry_order(str(truth["category"]), bool(truth.get("handle_visible", True)))
     sl = slice(item, item + 1)
-    return place(trace.bins, estimate.frame, estimate.R_work_cam[sl], estimate.centroid[sl], T_gt, np.array([sym]))[0]
+    return place(d.trace.bins, d.frame, d.R_work_cam[sl], d.centroid[sl], T_gt, np.array([sym]))[0]
 
 
 def _log_joints(rec: RecorderLike, estimate: PoseEstimate, item: int, T_world_cam: np.ndarray) -> None:
@@ -213,15 +214,17 @@ def _describe(
     steps: Mapping[str, tuple[int, int]],
 ) -> str:
     of = "" if index is None else f" of sample {index}"
-    lines = [f"**estimate {number}{of}** (working frame: {estimate.frame})"]
+    d = estimate.diagnostics
+    frame = "" if d is None else f" (working frame: {d.frame})"
+    lines = [f"**estimate {number}{of}**{frame}"]
     if steps:
         lines.append("- flow steps: " + ", ".join(f"{t} {a}..{b}" for t, (a, b) in steps.items()))
     if errors is not None:
         lines.append(f"- root error: {errors[0]:.1f} deg, {errors[1]:.2f} cm")
     ext = np.asarray(estimate.extents[item]) * 100.0
     lines.append("- extents (cm): " + "; ".join(" x ".join(f"{v:.1f}" for v in e) for e in ext))
-    if estimate.top_bins is not None and estimate.top_probs is not None:
-        top_bins, top_probs = np.asarray(estimate.top_bins[item]), np.asarray(estimate.top_probs[item])
+    if d is not None and d.top_bins is not None and d.top_probs is not None:
+        top_bins, top_probs = np.asarray(d.top_bins[item]), np.asarray(d.top_probs[item])
         header = f"| dim | top-{top_bins.shape[-1]} bins: index (value) probability |"
         if truth_bins is not None:
             header += " true bin (rank in top-N) |"

@@ -13,13 +13,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from perception.estimator import Flow6DEstimator
+from perception.estimator import Flow6DEstimator, PoseEstimate
 from perception.synthetic import make_laptop_samples, make_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "tests" / "perception" / "data" / "golden_estimates.npz"
 CHECKPOINTS = ("mug", "mug-regression", "laptop")
 FIELDS = ("R", "t", "extents", "joint_axis", "joint_origin", "joint_state", "top_bins", "top_probs", "anchor_bins")
+DIAGNOSTIC_FIELDS = ("top_bins", "top_probs", "anchor_bins")
+
+
+def field_of(pose: PoseEstimate, name: str) -> np.ndarray | None:
+    """One of FIELDS from an estimate (the bins live in its diagnostics)."""
+    if name in DIAGNOSTIC_FIELDS:
+        return None if pose.diagnostics is None else getattr(pose.diagnostics, name)
+    return getattr(pose, name)
 
 
 def golden_clouds(name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -49,7 +57,7 @@ def main() -> None:
         for run, kwargs in golden_runs(est, clouds, Tw).items():
             pose = est.estimate(**kwargs)
             for f in FIELDS:
-                v = getattr(pose, f)
+                v = field_of(pose, f)
                 if v is not None:
                     out[f"{name}/{run}/{f}"] = np.asarray(v)
     OUT.parent.mkdir(parents=True, exist_ok=True)

@@ -154,9 +154,10 @@ def range_end_stats(checkpoint: str, data_dir: str, max_samples: int = 400, seed
         chunk = [ds[i] for i in range(b0, min(n, b0 + batch_size))]
         pose = est.estimate([np.asarray(s["points"]) for s in chunk], T_world_cam=np.stack([s["T_world_cam"] for s in chunk]),
                             seed=seed + b0, hypotheses=1)
-        assert pose.anchor_bins is not None and pose.top_bins is not None and pose.top_probs is not None
-        anchor_hits.append(np.isin(pose.anchor_bins[:, 3:], ends))
-        end_mass.append((pose.top_probs[:, 3:] * np.isin(pose.top_bins[:, 3:], ends)).sum(-1))
+        d = pose.diagnostics
+        assert d is not None and d.anchor_bins is not None and d.top_bins is not None and d.top_probs is not None
+        anchor_hits.append(np.isin(d.anchor_bins[:, 3:], ends))
+        end_mass.append((d.top_probs[:, 3:] * np.isin(d.top_bins[:, 3:], ends)).sum(-1))
     hits, mass = np.concatenate(anchor_hits), np.concatenate(end_mass)
     return {"checkpoint": str(checkpoint), "num_samples": int(n), "end_bins_per_side": n_end,
             "anchor_in_end_bins_pct": dict(zip(("tx", "ty", "tz"), (100 * hits.mean(0)).round(2).tolist())),

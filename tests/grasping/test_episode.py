@@ -156,6 +156,7 @@ def test_oracle_estimate_round_trips_ground_truth():
         np.testing.assert_allclose(west.joint_origin, origins, atol=1e-9)
         np.testing.assert_allclose(west.joint_state, states)
         assert scene.target_joint is not None
+        assert est.diagnostics is None  # no working frame or bins made up for a ground-truth answer
 
 
 def test_make_estimator_names_the_missing_checkpoint(tmp_path):

@@ -106,8 +106,8 @@ def test_estimator_pools_resampled_runs(trained_ckpt, samples):
     many = est.estimate(pts, T_world_cam=Tw, hypotheses=4, seed=4, return_trace=True)
     assert one.hypotheses == 1 and many.hypotheses == 4
     assert many.R.shape == one.R.shape and many.t.shape == one.t.shape and many.extents.shape == one.extents.shape
-    assert many.top_bins.shape == one.top_bins.shape and many.centroid.shape == (2, 3)
-    assert many.trace.dfm_probs.shape[0] == 2
+    assert many.diagnostics.top_bins.shape == one.diagnostics.top_bins.shape and many.diagnostics.centroid.shape == (2, 3)
+    assert many.diagnostics.trace.dfm_probs.shape[0] == 2
     R = many.R.reshape(-1, 3, 3)
     np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
     assert "pool" in many.timings_ms

@@ -66,7 +66,7 @@ def test_save_load_round_trip_identical_outputs(samples, trained_ckpt, tmp_path)
     b = Flow6DEstimator.from_checkpoint(tmp_path / "again.pt").estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"], seed=3)
     np.testing.assert_array_equal(a.R, b.R)
     np.testing.assert_array_equal(a.t, b.t)
-    np.testing.assert_array_equal(a.top_probs, b.top_probs)
+    np.testing.assert_array_equal(a.diagnostics.top_probs, b.diagnostics.top_probs)
     assert loaded.category == "mug" and loaded.bins is not None and loaded.train_stats["steps"] == 2
 
 
@@ -124,7 +124,7 @@ def test_estimator_batched_matches_camera_frame_conventions(trained_ckpt, sample
     R = out.R.reshape(-1, 3, 3)
     np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
     assert set(out.timings_ms) >= {"encoder", "dfm", "cfm", "joints", "total"}
-    assert out.trace.dfm_probs.shape == (3, 10, 6, 60) and out.trace.cfm_states.shape == (3, 11, 6)
+    assert out.diagnostics.trace.dfm_probs.shape == (3, 10, 6, 60) and out.diagnostics.trace.cfm_states.shape == (3, 11, 6)
     assert out.joint_axis.shape == (3, 0, 3)
     # a list of clouds of different sizes works too
     out2 = est.estimate([samples[0]["points"][:200], samples[1]["points"]], T_world_cam=Tw[:2])
@@ -139,7 +139,7 @@ def test_regression_checkpoint_round_trip(samples, tmp_path):
     assert isinstance(loaded.model, RegressionModel) and loaded.model_type == "regression"
     est = Flow6DEstimator(loaded.model)
     p = est.estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"])
-    assert p.top_bins is None and p.R.shape == (1, 1, 3, 3)
+    assert p.diagnostics.top_bins is None and p.R.shape == (1, 1, 3, 3)
 
 
 def test_configs_that_disagree_with_the_category_tree_are_refused():

@@ -35,7 +35,7 @@ def test_estimates_equal_golden(name):
         pose = est.estimate(**kwargs)
         for f in g.FIELDS:
             key = f"{name}/{run}/{f}"
-            v = getattr(pose, f)
+            v = g.field_of(pose, f)
             assert (v is None) == (key not in golden.files), key
             if v is None:
                 continue
@@ -48,13 +48,14 @@ def test_estimates_equal_golden(name):
 # -- a scene in one call ---------------------------------------------------------------------------
 
 def _scene_fields(pose):
-    return {f: getattr(pose, f) for f in ("R", "t", "extents", "joint_axis", "joint_origin", "joint_state",
-                                           "top_bins", "top_probs", "anchor_bins", "centroid", "R_work_cam")}
+    fields = {f: getattr(pose, f) for f in ("R", "t", "extents", "joint_axis", "joint_origin", "joint_state")}
+    return fields | {f: getattr(pose.diagnostics, f) for f in ("top_bins", "top_probs", "anchor_bins", "centroid", "R_work_cam")}
 
 
 def _assert_same(a, b):
+    other = _scene_fields(b)
     for f, v in _scene_fields(a).items():
-        w = getattr(b, f)
+        w = other[f]
         assert (v is None) == (w is None), f
         if v is not None:
             np.testing.assert_array_equal(v, w, err_msg=f)

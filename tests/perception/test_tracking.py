@@ -16,7 +16,7 @@ def test_refine_is_deterministic_and_keeps_the_estimate_contract(trained_ckpt, s
     b = est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=3)
     np.testing.assert_array_equal(a.R, b.R)
     np.testing.assert_array_equal(a.t, b.t)
-    assert a.R.shape == (1, 1, 3, 3) and a.hypotheses == 1 and a.top_bins is None
+    assert a.R.shape == (1, 1, 3, 3) and a.hypotheses == 1 and a.diagnostics.top_bins is None
     np.testing.assert_allclose(a.R[0, 0] @ a.R[0, 0].T, np.eye(3), atol=1e-9)
     # Batched rows equal their single-cloud runs.
     both = est.refine([samples[0]["points"], samples[1]["points"]], np.stack([samples[0]["T_world_cam"], samples[1]["T_world_cam"]]),
@@ -51,14 +51,14 @@ class ScriptedEstimator:
         self._real = None
 
     def _estimate(self, R, t):
-        from perception.estimator import PoseEstimate
+        from perception.estimator import EstimateDiagnostics, PoseEstimate
 
         B = len(R)
-        return PoseEstimate(R=R[:, None], t=t[:, None], extents=np.full((B, 1, 3), getattr(self, "extents", 1.0)), top_bins=None, top_probs=None,
-                            anchor_bins=None, joint_type=(), joint_axis=np.zeros((B, 0, 3)),
+        return PoseEstimate(R=R[:, None], t=t[:, None], extents=np.full((B, 1, 3), getattr(self, "extents", 1.0)),
+                            joint_type=(), joint_axis=np.zeros((B, 0, 3)),
                             joint_origin=np.zeros((B, 0, 3)), joint_state=np.zeros((B, 0)), timings_ms={"total": 1.0},
-                            frame="gravity", R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy(),
-                            centroid=np.zeros((B, 3)))
+                            diagnostics=EstimateDiagnostics(frame="gravity", centroid=np.zeros((B, 3)),
+                                                            R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy()))
 
     def refine(self, points, T_world_cam, T_cam_prior, start_step, seed=None):
         self.calls.append(("refine", len(points)))

@@ -47,17 +47,17 @@ def recorded(estimator, samples, tmp_path_factory):
 
 def test_trace_shapes_are_what_the_logger_expects(recorded):
     _, pose, _ = recorded
-    tr = pose.trace
+    tr = pose.diagnostics.trace
     assert tr is not None and tr.cfm_states is not None
-    S, K, N = tr.dfm_probs.shape[1], tr.bin_centers.shape[1], pose.top_probs.shape[-1]
+    S, K, N = tr.dfm_probs.shape[1], tr.bin_centers.shape[1], pose.diagnostics.top_probs.shape[-1]
     assert tr.dfm_probs.shape == (NUM_SAMPLES, S, 6, K)
     assert tr.cfm_states.shape[0] == NUM_SAMPLES and tr.cfm_states.shape[2] == 6
-    assert pose.top_bins.shape == pose.top_probs.shape == (NUM_SAMPLES, 6, N)
+    assert pose.diagnostics.top_bins.shape == pose.diagnostics.top_probs.shape == (NUM_SAMPLES, 6, N)
 
 
 def test_every_entity_with_its_row_count(recorded):
     _, pose, s = recorded
-    steps, cfm_len = pose.trace.dfm_probs.shape[1], pose.trace.cfm_states.shape[1]
+    steps, cfm_len = pose.diagnostics.trace.dfm_probs.shape[1], pose.diagnostics.trace.cfm_states.shape[1]
     per_sample = [paths.EST_BOXES, paths.ESTIMATOR_TOPN, paths.ESTIMATOR_SUMMARY, paths.ESTIMATOR_ERROR_ROT,
                   paths.ESTIMATOR_ERROR_TRANS, paths.GT_BOXES, paths.POINTS, paths.CAMERA, paths.SAMPLE_INFO]
     per_sample += [paths.timing(stage) for stage in STAGES]
@@ -86,25 +86,25 @@ def test_every_entity_with_its_row_count(recorded):
 
 def test_logged_values_match_the_estimate(recorded, samples):
     rrd, pose, _ = recorded
-    K = pose.trace.bin_centers.shape[1]
-    steps = pose.trace.dfm_probs.shape[1]
+    K = pose.diagnostics.trace.bin_centers.shape[1]
+    steps = pose.diagnostics.trace.dfm_probs.shape[1]
     for d, dim in enumerate(paths.POSE_DIMS):
         values = read_component(rrd, paths.dfm_dim(dim), "BarChart:values")
         got = np.stack([np.asarray(v[0]["buffer"]) for v in values]).reshape(NUM_SAMPLES, steps, K)
-        np.testing.assert_allclose(got, pose.trace.dfm_probs[:, :, d], atol=1e-6)
+        np.testing.assert_allclose(got, pose.diagnostics.trace.dfm_probs[:, :, d], atol=1e-6)
     # Bars sit at the bin centres, degrees for angles and centimetres for translations.
     x = np.asarray(read_component(rrd, paths.dfm_dim("rz"), "BarChart:abscissa")[0][0]["buffer"])
-    np.testing.assert_allclose(x, np.degrees(pose.trace.bin_centers[2]), atol=1e-4)
+    np.testing.assert_allclose(x, np.degrees(pose.diagnostics.trace.bin_centers[2]), atol=1e-4)
     x = np.asarray(read_component(rrd, paths.dfm_dim("tx"), "BarChart:abscissa")[0][0]["buffer"])
-    np.testing.assert_allclose(x, 100 * pose.trace.bin_centers[3], atol=1e-4)
+    np.testing.assert_allclose(x, 100 * pose.diagnostics.trace.bin_centers[3], atol=1e-4)
 
     residual = np.stack(read_component(rrd, paths.ESTIMATOR_CFM_RESIDUAL, "Scalars:scalars"))
-    np.testing.assert_allclose(residual, pose.trace.cfm_states.reshape(-1, 6), atol=1e-6)
+    np.testing.assert_allclose(residual, pose.diagnostics.trace.cfm_states.reshape(-1, 6), atol=1e-6)
 
     topn = read_component(rrd, paths.ESTIMATOR_TOPN, "BarChart:values")
     for i, (tensor,) in enumerate(topn):
-        assert tensor["shape"] == [6 * pose.top_probs.shape[-1]]
-        np.testing.assert_allclose(tensor["buffer"], pose.top_probs[i].reshape(-1), atol=1e-6)
+        assert tensor["shape"] == [6 * pose.diagnostics.top_probs.shape[-1]]
+        np.testing.assert_allclose(tensor["buffer"], pose.diagnostics.top_probs[i].reshape(-1), atol=1e-6)
 
     centers = read_component(rrd, paths.EST_BOXES, "Boxes3D:centers")
     box_colors = read_component(rrd, paths.EST_BOXES, "Boxes3D:colors")
@@ -127,24 +127,24 @@ def test_logged_values_match_the_estimate(recorded, samples):
 
 def test_true_bins_are_marked_at_every_step(recorded, samples):
     rrd, pose, _ = recorded
-    bins = pose.trace.bins
-    steps = pose.trace.dfm_probs.shape[1]
+    bins = pose.diagnostics.trace.bins
+    steps = pose.diagnostics.trace.dfm_probs.shape[1]
     for i, sample in enumerate(samples):
         expected = true_bins(pose, sample, item=i)
         # Translation bins checked from first principles: the true root position, in the working
         # frame relative to the cloud centroid, lies inside its bin.
-        t_work = pose.R_work_cam[i] @ (sample["T_cam_part"][0, :3, 3] - pose.centroid[i])
-        centres = pose.trace.bin_centers[3:, expected[3:]].diagonal()
+        t_work = pose.diagnostics.R_work_cam[i] @ (sample["T_cam_part"][0, :3, 3] - pose.diagnostics.centroid[i])
+        centres = pose.diagnostics.trace.bin_centers[3:, expected[3:]].diagonal()
         assert np.all(np.abs(centres - t_work) <= np.asarray(bins.width[3:]) / 2 + 1e-9)
         for d, dim in enumerate(paths.POSE_DIMS):
             x = read_component(rrd, paths.dfm_truth(dim), "BarChart:abscissa")[i * steps:(i + 1) * steps]
             heights = read_component(rrd, paths.dfm_truth(dim), "BarChart:values")[i * steps:(i + 1) * steps]
             scale = np.degrees(1.0) if d < 3 else 100.0
             for k in range(steps):
-                np.testing.assert_allclose(np.asarray(x[k][0]["buffer"]), [scale * pose.trace.bin_centers[d, expected[d]]],
+                np.testing.assert_allclose(np.asarray(x[k][0]["buffer"]), [scale * pose.diagnostics.trace.bin_centers[d, expected[d]]],
                                            atol=1e-4)
                 # As tall as the step's highest bar: on the plot's scale at every step.
-                np.testing.assert_allclose(heights[k][0]["buffer"], [pose.trace.dfm_probs[i, k, d].max()], atol=1e-6)
+                np.testing.assert_allclose(heights[k][0]["buffer"], [pose.diagnostics.trace.dfm_probs[i, k, d].max()], atol=1e-6)
     packed = int(np.asarray(read_component(rrd, paths.dfm_truth("rx"), "BarChart:color")[0]).reshape(-1)[0])
     assert packed >> 8 == (colors.GT[0] << 16 | colors.GT[1] << 8 | colors.GT[2])
 
@@ -169,7 +169,7 @@ def test_without_trace_or_sample_only_boxes_and_timings(estimator, samples, tmp_
     s = read_recording(rrd)
     assert s[paths.EST_BOXES].times(paths.SAMPLE) == [0, 1]
     assert s[paths.timing("total")].num_rows == 2
-    assert s[paths.dfm_dim("rx")].times(paths.SAMPLE) == [1] * traced.trace.dfm_probs.shape[1]
+    assert s[paths.dfm_dim("rx")].times(paths.SAMPLE) == [1] * traced.diagnostics.trace.dfm_probs.shape[1]
     for absent in (paths.ESTIMATOR_CFM_RESIDUAL, paths.GT_BOXES, paths.ESTIMATOR_ERROR_ROT):
         assert absent not in s, absent
 
