@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         from recording import log_benchmark_trials, open_recorder
 
         trials = [json.loads(line) for line in Path(log).read_text().splitlines() if line.strip()]
-        with open_recorder(save=args.record, name=f"benchmark {args.estimator}", timeline="episode") as rec:
+        with open_recorder(save=args.record, name=f"benchmark {args.estimator}", kind="benchmark") as rec:
             log_benchmark_trials(rec, trials)
         print(f"recording: {args.record}")
     return 0

@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         from recording import open_recorder
 
         # Opened before the evaluation so that an unwritable file fails before the long part.
-        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"evaluate {estimator.category} {kind}")
+        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"evaluate {estimator.category} {kind}",
+                                 kind="evaluate")
     try:
         result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
                           seed=args.seed, progress=True, hypotheses=args.hypotheses)

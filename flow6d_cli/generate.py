@@ -107,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None or args.spawn:
         from recording import log_sample, open_recorder
 
-        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"generate {config.category}/{config.split}")
+        recorder = open_recorder(save=args.record, spawn=args.spawn, name=f"generate {config.category}/{config.split}",
+                                 kind="generate")
         part_names = list(get_category(config.category).part_names)
 
         def log_rendered(index: int, rendered: RenderedSample) -> None:

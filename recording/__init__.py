@@ -1,10 +1,10 @@
 """Thin rerun logging for all three packages; the only place that imports rerun.
 
-Open a recorder with `open_recorder(save, spawn=...)` (a `NullRecorder` when recording is off),
+Open a recorder with `open_recorder(save, spawn=..., kind=...)` (a `NullRecorder` when recording is off),
 then call the `log_*` functions with numpy arrays; entity paths and timelines are in `paths`.
 """
 from recording import paths
-from recording.blueprint import default_blueprint
+from recording.blueprint import KINDS as RECORDING_KINDS, blueprint
 from recording.camera import log_depth, log_part_annotations, log_pinhole, log_segmentation, part_class_ids
 from recording.charts import (
     log_bar_chart,
@@ -34,7 +34,8 @@ from recording.samples import log_sample
 
 __all__ = [
     "paths",
-    "default_blueprint",
+    "blueprint",
+    "RECORDING_KINDS",
     "Recorder",
     "NullRecorder",
     "RecorderLike",

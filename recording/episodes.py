@@ -404,7 +404,7 @@ def episode_observer(
         An `EpisodeRecorder`; with neither `save` nor `spawn` it records nothing and costs nothing
         (a `NullRecorder` behind it, no per-step hook). Call `close()` when the episode is over.
     """
-    rec: Recorder | NullRecorder = open_recorder(save, spawn=spawn, name=name, timeline=paths.CONTROL_STEP)
+    rec: Recorder | NullRecorder = open_recorder(save, spawn=spawn, name=name, kind="episode")
     return EpisodeRecorder(rec, pose_every=pose_every, max_points=max_points, robot_meshes=robot_meshes,
                            name=name)
 

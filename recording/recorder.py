@@ -17,7 +17,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from recording import paths
-from recording.blueprint import default_blueprint
+from recording.blueprint import RecordingKind, blueprint as layout_of
 
 APPLICATION_ID = "flow6d-grasp"
 DEFAULT_PORT = 9876
@@ -88,7 +88,9 @@ class Recorder:
         application_id: groups recordings in the viewer; the blueprint is stored per application.
         recording_id: fixed id (for reproducible files); a fresh random one when None.
         name: human-readable recording name shown in the viewer.
-        blueprint: the layout; `default_blueprint()` when None.
+        kind: which layout the viewer opens with (`recording.blueprint`): generate, evaluate,
+            episode or benchmark.
+        blueprint: a layout of your own instead of the kind's.
         port: the viewer's gRPC port when `spawn` is true.
 
     Raises:
@@ -107,9 +109,11 @@ class Recorder:
         application_id: str = APPLICATION_ID,
         recording_id: str | None = None,
         name: str | None = None,
+        kind: RecordingKind = "evaluate",
         blueprint: rrb.Blueprint | None = None,
         port: int = DEFAULT_PORT,
     ) -> None:
+        layout = blueprint if blueprint is not None else layout_of(kind)  # an unknown kind fails before any file
         if save is None and not spawn:
             raise ValueError("Recorder needs a save path or spawn=True; use NullRecorder to record nothing.")
         if spawn and not has_display():
@@ -141,7 +145,7 @@ class Recorder:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(self.path))
         try:
-            self.stream.set_sinks(*sinks, default_blueprint=blueprint or default_blueprint())
+            self.stream.set_sinks(*sinks, default_blueprint=layout)
         except RuntimeError as e:  # rerun reports an unwritable file as a RuntimeError
             raise OSError(f"cannot write recording {self.path}: {e}") from e
         if name is not None:
@@ -240,7 +244,7 @@ def open_recorder(
     *,
     spawn: bool = False,
     name: str | None = None,
-    timeline: str = paths.SAMPLE,
+    kind: RecordingKind,
 ) -> Recorder | NullRecorder:
     """The recorder a command asked for: a `Recorder` for `--record`/`--spawn`, else a `NullRecorder`.
 
@@ -248,8 +252,8 @@ def open_recorder(
         save: the `--record FILE.rrd` value, or None.
         spawn: the `--spawn` flag.
         name: recording name shown in the viewer.
-        timeline: the timeline the viewer's time panel starts on.
+        kind: the recording's kind, which picks its layout (`recording.blueprint`).
     """
     if save is None and not spawn:
         return NullRecorder()
-    return Recorder(save, spawn=spawn, name=name, blueprint=default_blueprint(timeline))
+    return Recorder(save, spawn=spawn, name=name, kind=kind)

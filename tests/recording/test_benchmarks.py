@@ -11,7 +11,7 @@ def test_running_success_rate_per_category(tmp_path):
         {"category": "can", "index": 2, "success": True},
     ]
     path = tmp_path / "bench.rrd"
-    with open_recorder(save=path, timeline=paths.EPISODE) as rec:
+    with open_recorder(save=path, kind="benchmark") as rec:
         log_benchmark_trials(rec, trials)
     summary = read_recording(path)
     can = summary.entities[paths.benchmark_success_rate("can")]
@@ -36,4 +36,4 @@ def test_benchmark_record_end_to_end(tmp_path):
     s = read_recording(rrd)
     assert s[paths.benchmark_success_rate("box")].times(paths.EPISODE) == [0]
     assert [float(v[0]) for v in read_component(rrd, paths.benchmark_success_rate("box"), "Scalars:scalars")] == [rate]
-    assert ("TimeSeries", paths.BENCHMARK) in s.views
+    assert s.views == [("TimeSeries", paths.BENCHMARK)]  # a benchmark file shows its series and nothing else

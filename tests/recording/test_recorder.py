@@ -65,7 +65,7 @@ def test_call_counter_sees_real_work(tmp_path):
 
 def test_open_recorder_off_is_null_and_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    rec = open_recorder(None)
+    rec = open_recorder(None, kind="evaluate")
     assert isinstance(rec, NullRecorder) and not rec.enabled
     with rec:
         rec.set_sample(0)
@@ -80,7 +80,7 @@ def test_recorder_needs_a_sink():
 
 def test_file_is_complete_after_close(tmp_path):
     rrd = tmp_path / "a" / "b" / "x.rrd"
-    rec = open_recorder(rrd, name="closing")
+    rec = open_recorder(rrd, name="closing", kind="evaluate")
     assert isinstance(rec, Recorder)
     rec_api.log_scalar(rec, paths.timing("total"), 1.0)
     rec.close()
@@ -164,3 +164,14 @@ def test_rerun_off_environment_records_nothing(tmp_path, monkeypatch):
         rec.set_sample(0)
         rec_api.log_sample(rec, make_sample(np.random.default_rng(0)), index=0)
     assert not rrd.exists()
+
+
+def test_each_kind_has_its_layout_and_an_unknown_kind_is_refused(tmp_path):
+    from recording import RECORDING_KINDS, blueprint
+
+    assert RECORDING_KINDS == ("generate", "evaluate", "episode", "benchmark")
+    with pytest.raises(ValueError, match="recording kind must be one of"):
+        blueprint("benchmarks")
+    with pytest.raises(ValueError, match="recording kind must be one of"):
+        Recorder(tmp_path / "x.rrd", kind="benchmarks")
+    assert not (tmp_path / "x.rrd").exists()

@@ -19,7 +19,7 @@ NUM_JOINTS = 1
 def two_samples(tmp_path_factory):
     samples = [make_sample(np.random.default_rng(i), NUM_POINTS) for i in range(NUM_SAMPLES)]
     rrd = tmp_path_factory.mktemp("rec") / "nested" / "samples.rrd"
-    with Recorder(rrd, recording_id="test-samples", name="two samples") as rec:
+    with Recorder(rrd, recording_id="test-samples", name="two samples", kind="generate") as rec:
         for i, sample in enumerate(samples):
             depth, seg = make_images(np.random.default_rng(100 + i))
             log_sample(rec, sample, depth, seg, index=i, part_names=("base", "lid"))
@@ -98,15 +98,12 @@ def test_camera_and_images(two_samples):
     assert (formats[0][0]["width"], formats[0][0]["height"]) == (WIDTH, HEIGHT)
 
 
-def test_blueprint_is_included(two_samples):
+def test_a_dataset_recording_opens_on_its_own_layout(two_samples):
     rrd, _ = two_samples
     views = read_recording(rrd).views
-    kinds = {kind for kind, _ in views}
-    assert {"3D", "2D", "TimeSeries", "BarChart"} <= kinds
-    assert ("3D", paths.WORLD) in views
+    assert ("3D", paths.WORLD) in views and ("TextDocument", paths.SAMPLE_INFO) in views
     assert [origin for kind, origin in views if kind == "2D"] == [paths.CAMERA, paths.CAMERA]
-    for dim in paths.POSE_DIMS:
-        assert ("BarChart", paths.dfm_dim(dim)) in views
+    assert not {kind for kind, _ in views} & {"BarChart", "TimeSeries", "TextLog"}  # no estimator, no episode
 
 
 def test_rigid_sample_clears_joint_arrows(tmp_path, sample_factory):
