@@ -1,7 +1,7 @@
 """A URDF's visual (or collision) geometry as one triangle mesh per link, ready for `log_mesh`.
 
-Only what a recording needs: mesh files (OBJ, STL, ... through trimesh), boxes, cylinders and
-spheres, each placed by its `<origin>` in the link frame, with per-vertex colours (from the mesh's
+The model is read by yourdfpy; trimesh loads the mesh files (OBJ, STL, ...) and makes the boxes,
+cylinders and spheres, each placed by its `<origin>` in the link frame, with per-vertex colours (from the mesh's
 texture or material when it has one, else the URDF material colour). Results are cached per file,
 so a benchmark that records many episodes parses the Panda once.
 """
@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import functools
 import logging
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from sim.geometry import euler_to_matrix, make_transform, transform_points, transform_vectors
+from sim.geometry import transform_points, transform_vectors
 
 GEOMETRY_KINDS = ("visual", "collision")
 DEFAULT_RGB = (180, 180, 180)  # links whose URDF gives no colour
@@ -65,40 +64,51 @@ def load_link_meshes(urdf_path: str | Path, kind: str = "visual") -> dict[str, L
 
 @functools.lru_cache(maxsize=32)
 def _load(path: str, mtime_ns: int, kind: str) -> dict[str, LinkMesh]:
+    robot = _parse(path)
+    folder = Path(path).parent
+    # Named materials may be defined at the top level or inline on first use (pybullet_data's Panda).
+    elements = [e for link in robot.links for e in (link.visuals if kind == "visual" else link.collisions)]
+    materials = {m.name: _rgb(m) for m in list(robot.materials) + [getattr(e, "material", None) for e in elements]
+                 if m is not None and m.name and _rgb(m) is not None}
+    out: dict[str, LinkMesh] = {}
+    for link in robot.links:
+        parts = []
+        for element in link.visuals if kind == "visual" else link.collisions:
+            part = _element_mesh(element, folder, materials)
+            if part is not None:
+                parts.append(part)
+        if parts:
+            out[link.name] = _concatenate(parts)
+    return out
+
+
+def _parse(path: str):
+    """The URDF's model (yourdfpy's `Robot`), meshes left unloaded: trimesh reads the ones drawn.
+
+    The file is checked to be well-formed XML with a <robot> root first: yourdfpy recovers from
+    broken XML silently, and names the problem in a KeyError deep inside otherwise.
+    """
+    import xml.etree.ElementTree as ET
+
+    import yourdfpy
+
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise ValueError(f"{path} is not a URDF: {exc}") from None
     if root.tag != "robot":
         raise ValueError(f"{path} is not a URDF (root element <{root.tag}>).")
-    folder = Path(path).parent
-    # Named materials may be defined at the top level or inline on first use (pybullet_data's Panda).
-    materials = {m.get("name"): _rgb(m) for m in root.iter("material") if m.get("name") and _rgb(m) is not None}
-    out: dict[str, LinkMesh] = {}
-    for link in root.findall("link"):
-        parts = []
-        for element in link.findall(kind):
-            part = _element_mesh(element, folder, materials)
-            if part is not None:
-                parts.append(part)
-        if parts:
-            out[link.get("name")] = _concatenate(parts)
-    return out
+    try:
+        return yourdfpy.URDF.load(path, build_scene_graph=False, load_meshes=False, load_collision_meshes=False).robot
+    except Exception as exc:  # yourdfpy reports a malformed model in its own exception types
+        raise ValueError(f"{path} is not a readable URDF: {exc}") from None
 
 
-def _rgb(material: ET.Element) -> tuple[int, int, int] | None:
-    color = material.find("color")
-    if color is None or color.get("rgba") is None:
+def _rgb(material) -> tuple[int, int, int] | None:
+    color = getattr(material, "color", None)
+    if color is None or color.rgba is None:
         return None
-    rgba = np.array([float(v) for v in color.get("rgba").split()])
-    return tuple(int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgba[:3])
-
-
-def _origin(element: ET.Element) -> np.ndarray:
-    origin = element.find("origin")
-    xyz = np.zeros(3) if origin is None else np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
-    rpy = np.zeros(3) if origin is None else np.array([float(v) for v in origin.get("rpy", "0 0 0").split()])
-    return make_transform(euler_to_matrix(rpy), xyz)
+    return tuple(int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in np.asarray(color.rgba, dtype=np.float64)[:3])
 
 
 def _resolve(filename: str, folder: Path) -> Path:
@@ -109,41 +119,38 @@ def _resolve(filename: str, folder: Path) -> Path:
     return p if p.is_absolute() else folder / p
 
 
-def _element_mesh(element: ET.Element, folder: Path, materials: dict) -> LinkMesh | None:
+def _element_mesh(element, folder: Path, materials: dict) -> LinkMesh | None:
     import trimesh  # a dataset recorder that never logs a URDF does not pay for trimesh
 
-    geometry = element.find("geometry")
-    if geometry is None or len(geometry) == 0:
+    geometry = element.geometry
+    if geometry is None:
         return None
-    shape = geometry[0]
-    material = element.find("material")
-    rgb = None
-    if material is not None:
-        rgb = _rgb(material) or materials.get(material.get("name"))
+    material = getattr(element, "material", None)
+    rgb = None if material is None else (_rgb(material) or materials.get(material.name))
     colors = None
-    if shape.tag == "mesh":
-        file = _resolve(shape.get("filename", ""), folder)
+    if geometry.mesh is not None:
+        file = _resolve(geometry.mesh.filename or "", folder)
         try:
             mesh = trimesh.load(file, force="mesh")
         except (OSError, ValueError) as exc:
             _logger.warning("cannot load mesh %s: %s; link drawn without it", file, exc)
             return None
-        scale = np.array([float(v) for v in shape.get("scale", "1 1 1").split()])
-        mesh.apply_scale(scale)
+        if geometry.mesh.scale is not None:
+            mesh.apply_scale(np.broadcast_to(np.asarray(geometry.mesh.scale, dtype=np.float64), (3,)))
         colors = _mesh_colors(mesh)
-    elif shape.tag == "box":
-        mesh = trimesh.creation.box(extents=[float(v) for v in shape.get("size").split()])
-    elif shape.tag == "cylinder":
-        mesh = trimesh.creation.cylinder(radius=float(shape.get("radius")), height=float(shape.get("length")))
-    elif shape.tag == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=2, radius=float(shape.get("radius")))
+    elif geometry.box is not None:
+        mesh = trimesh.creation.box(extents=np.asarray(geometry.box.size, dtype=np.float64))
+    elif geometry.cylinder is not None:
+        mesh = trimesh.creation.cylinder(radius=float(geometry.cylinder.radius), height=float(geometry.cylinder.length))
+    elif geometry.sphere is not None:
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=float(geometry.sphere.radius))
     else:
         return None
     if len(mesh.faces) == 0:
         return None
     if colors is None:
         colors = np.tile(np.asarray(rgb or DEFAULT_RGB, dtype=np.uint8), (len(mesh.vertices), 1))
-    T = _origin(element)
+    T = np.eye(4) if element.origin is None else np.asarray(element.origin, dtype=np.float64)
     return LinkMesh(
         vertices=transform_points(T, np.asarray(mesh.vertices, dtype=np.float64)).astype(np.float32),
         faces=np.asarray(mesh.faces, dtype=np.uint32),
