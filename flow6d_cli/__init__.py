@@ -38,7 +38,7 @@ def _frame(text: str) -> tuple[float, ...]:
 
 
 def add_object_arguments(p, use: str) -> None:
-    """`--object`, `--object-frame`, `--object-scale`: a user's URDF or mesh as the category's
+    """`--object`, `--object-frame`, `--object-scale`, `--object-collision`: a user's URDF or mesh as the category's
     instance (`use` says where it goes, for the help text)."""
     from pathlib import Path
 
@@ -48,6 +48,9 @@ def add_object_arguments(p, use: str) -> None:
                    help="pose of the category's canonical frame in the file's coordinates (m, rad)")
     p.add_argument("--object-scale", type=float, default=1.0,
                    help="metres per file unit, e.g. 0.001 for millimetres (default: 1)")
+    p.add_argument("--object-collision", choices=("hull", "coacd"), default="hull",
+                   help="convex collision pieces of a concave mesh: one hull per connected component, or "
+                        "CoACD's decomposition (pip install -e \".[coacd]\") (default: hull)")
 
 
 def user_object(args):
@@ -58,7 +61,7 @@ def user_object(args):
         return None
     from sim.categories import UserObject
 
-    return UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale)
+    return UserObject(str(args.object.resolve()), tuple(args.object_frame), args.object_scale, args.object_collision)
 
 
 def episode_user_object(args, categories):

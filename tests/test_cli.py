@@ -102,3 +102,16 @@ def test_ray_without_the_extra_is_a_one_line_error(tmp_path, capsys, monkeypatch
     code = main(["generate", "--category", "can", "--num", "2", "--out", str(tmp_path / "d"), "--ray"])
     err = capsys.readouterr().err
     assert code == 2 and 'pip install -e ".[ray]"' in err.strip().splitlines()[-1] and "Traceback" not in err
+
+
+def test_object_collision_flag_reaches_the_user_object(tmp_path):
+    import argparse
+
+    from flow6d_cli import add_object_arguments, user_object
+
+    p = argparse.ArgumentParser()
+    add_object_arguments(p, "the object")
+    mesh = tmp_path / "cup.obj"
+    args = p.parse_args(["--object", str(mesh), "--object-collision", "coacd"])
+    assert user_object(args).decomposition == "coacd"
+    assert user_object(p.parse_args(["--object", str(mesh)])).decomposition == "hull"

@@ -5,11 +5,12 @@ parts are the URDF's links grouped by movable joint (links under fixed joints me
 parent's part), in tree order; geometry moves into the canonical frame; links and joints get the
 category's names and limits.
 
-Collision: PyBullet collides every mesh as its convex hull. A user mesh is split into its
-connected components and each component's convex hull becomes one collision piece (a convex
-mesh is kept as it is); the visual mesh is kept unchanged. A single concave shell (a one-piece
-mug) therefore collides as its hull, cavity filled: supply a URDF whose collision elements are
-convex pieces where exact contact matters.
+Collision: PyBullet collides every mesh as its convex hull, so a concave mesh needs convex
+pieces (the visual mesh is kept unchanged). Two ways, `decomposition`:
+- "hull" (default): each connected component's convex hull is one piece (a convex mesh is kept
+  as it is). A single concave shell (a one-piece mug) collides as its hull, cavity filled.
+- "coacd": CoACD's approximate convex decomposition (the `coacd` extra) splits concave shells
+  into convex pieces that follow the cavity; seconds per mesh, once (the build is cached).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import hashlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence
 
 import numpy as np
 import trimesh
@@ -39,10 +40,16 @@ MAX_COMPONENTS = 64
 USER_DENSITY = 400.0
 _PART_COLORS = ((0.6, 0.6, 0.65, 1.0), (0.8, 0.45, 0.2, 1.0), (0.3, 0.55, 0.8, 1.0), (0.5, 0.75, 0.4, 1.0))
 _MOVABLE = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+Decomposition = Literal["hull", "coacd"]
+DECOMPOSITIONS: tuple[str, ...] = ("hull", "coacd")
+# CoACD's concavity threshold: lower makes more, tighter pieces. 0.05 (its default) keeps a mug's
+# cavity open with about a dozen to thirty pieces.
+COACD_THRESHOLD = 0.05
 
 
 def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
-                     object_frame: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), scale: float = 1.0) -> Instance:
+                     object_frame: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), scale: float = 1.0,
+                     decomposition: Decomposition = "hull") -> Instance:
     """Make the file at `path` an instance of `category`, written under `<cache_dir>/<category>/user-<hash>/`.
 
     Args:
@@ -55,15 +62,20 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
             in the file's coordinates and units. Its rotation is kept as given; the origin is then
             moved to the centre of the rest-state box, as the canonical convention requires.
         scale: metres per file unit (0.001 for a CAD model in millimetres).
+        decomposition: how concave meshes become convex collision pieces: "hull" or "coacd"
+            (see the module docstring).
 
     Returns:
         The instance; its id is USER_ID_BASE plus a hash of the inputs, and it has no features.
 
     Raises:
         ValueError: unknown category, missing or unparsable file, unsupported format, a mesh for
-            an articulated category, a joint structure that does not match, or a bad frame/scale.
+            an articulated category, a joint structure that does not match, a bad frame/scale,
+            or an unknown decomposition (or "coacd" without the coacd package).
     """
     spec = get_category(category)
+    if decomposition not in DECOMPOSITIONS:
+        raise ValueError(f"decomposition must be one of {DECOMPOSITIONS}. Got {decomposition!r}.")
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"user object file not found: {path}")
@@ -81,14 +93,14 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
 
     suffix = path.suffix.lower()
     if suffix == ".urdf":
-        model, sources = _model_from_urdf(spec, path, T_canon_file)
+        model, sources = _model_from_urdf(spec, path, T_canon_file, decomposition)
     elif suffix in MESH_SUFFIXES:
         if spec.articulated:
             raise ValueError(f"category {category} is articulated: give a URDF with its {spec.num_joints} joint(s), "
                              f"not a mesh ({path.name})")
         mesh = _load_mesh(path)
         mesh.apply_transform(T_canon_file)
-        part = Part(tuple(convex_pieces(mesh, path.name)), _PART_COLORS[0], USER_DENSITY, visual=mesh)
+        part = Part(tuple(convex_pieces(mesh, path.name, decomposition)), _PART_COLORS[0], USER_DENSITY, visual=mesh)
         model, sources = ObjectModel((part,)), [path]
     else:
         raise ValueError(f"unsupported user object format {suffix or '(none)'} for {path.name}; "
@@ -99,7 +111,10 @@ def load_user_object(category: str, path: Path | str, cache_dir: Path | str,
     model = model.centered()
 
     # "handle-box": user mugs carry a derived handle box since then; older cached builds do not.
-    digest = hashlib.sha256(repr((CACHE_VERSION, "handle-box", category, frame.round(9).tolist(), float(scale))).encode())
+    # The default decomposition leaves the key as it was before there was a choice.
+    method = () if decomposition == "hull" else (decomposition, COACD_THRESHOLD)
+    digest = hashlib.sha256(repr((CACHE_VERSION, "handle-box", category, frame.round(9).tolist(), float(scale))
+                                 + method).encode())
     for source in sources:
         digest.update(source.read_bytes())
     key = digest.hexdigest()
@@ -120,10 +135,12 @@ class UserObject:
     path: str
     object_frame: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     scale: float = 1.0
+    decomposition: Decomposition = "hull"
 
     def load(self, category: str, cache_dir: Path | str) -> Instance:
         """The instance of `category` it makes (built once into `cache_dir`); see `load_user_object`."""
-        return load_user_object(category, self.path, cache_dir, object_frame=self.object_frame, scale=self.scale)
+        return load_user_object(category, self.path, cache_dir, object_frame=self.object_frame, scale=self.scale,
+                                decomposition=self.decomposition)
 
 
 # A user's object may well differ from the procedural instances' sizes, but not by this factor:
@@ -155,10 +172,13 @@ def _check_geometry(spec: CategorySpec, model: ObjectModel, path: Path, scale: f
                      f"{spec.name} is {low:g} to {high:g} m; {fix} (metres per file unit)")
 
 
-def convex_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
-    """Convex collision pieces of a mesh: itself if convex, else one hull per connected component."""
+def convex_pieces(mesh: trimesh.Trimesh, name: str, decomposition: Decomposition = "hull") -> list[trimesh.Trimesh]:
+    """Convex collision pieces of a mesh: itself if convex, else one hull per connected component
+    ("hull") or CoACD's pieces ("coacd")."""
     if mesh.is_watertight and mesh.is_convex:
         return [mesh.copy()]
+    if decomposition == "coacd":
+        return _coacd_pieces(mesh, name)
     components = mesh.split(only_watertight=False)
     if not 1 < len(components) <= MAX_COMPONENTS:
         components = [mesh]
@@ -170,6 +190,22 @@ def convex_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
             continue
         if piece.volume > 1e-12:
             pieces.append(piece)
+    if not pieces:
+        raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
+    return pieces
+
+
+def _coacd_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
+    """CoACD's convex pieces of a mesh (seeded: the same mesh gives the same pieces)."""
+    try:
+        import coacd
+    except ImportError:
+        raise ValueError("decomposition 'coacd' needs the coacd package: pip install -e \".[coacd]\"") from None
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)),
+                            threshold=COACD_THRESHOLD, seed=0)
+    pieces = [trimesh.Trimesh(np.asarray(v), np.asarray(f)) for v, f in parts]
+    pieces = [p for p in pieces if p.volume > 1e-12]
     if not pieces:
         raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
     return pieces
@@ -199,7 +235,8 @@ class _Group:
     links: list[str] = field(default_factory=list)
 
 
-def _model_from_urdf(spec: CategorySpec, path: Path, T_canon_file: np.ndarray) -> tuple[ObjectModel, list[Path]]:
+def _model_from_urdf(spec: CategorySpec, path: Path, T_canon_file: np.ndarray,
+                     decomposition: Decomposition = "hull") -> tuple[ObjectModel, list[Path]]:
     try:  # strict XML first: yourdfpy silently "recovers" from broken XML
         ET.parse(path)
         robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False).robot
@@ -259,7 +296,7 @@ def _model_from_urdf(spec: CategorySpec, path: Path, T_canon_file: np.ndarray) -
         for mesh in g.collisions or g.visuals:
             mesh = mesh.copy()
             mesh.apply_transform(T_canon_file)
-            pieces += convex_pieces(mesh, f"{path.name} part {p}")
+            pieces += convex_pieces(mesh, f"{path.name} part {p}", decomposition)
         parts.append(Part(tuple(pieces), _PART_COLORS[p % len(_PART_COLORS)], USER_DENSITY, visual=visual))
     J = spec.num_joints
     axes_c = transform_vectors(T_canon_file, np.array([axes[k] for k in range(J)]).reshape(J, 3)) if J else np.zeros((0, 3))

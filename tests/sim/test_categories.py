@@ -332,6 +332,44 @@ def test_user_mesh_with_frame_and_scale(tmp_path):
     assert len(mesh_files(two)["body"]) == 1 + 2
 
 
+def _cup(radius=0.04, wall=0.006, height=0.1, bottom=0.008) -> trimesh.Trimesh:
+    """A one-piece open cup (one watertight concave shell), revolved from its wall's profile."""
+    profile = np.array([[0.0, 0.0], [radius, 0.0], [radius, height], [radius - wall, height],
+                        [radius - wall, bottom], [0.0, bottom]])
+    return trimesh.creation.revolve(profile, sections=32)
+
+
+def _collision_volume(inst: Instance) -> float:
+    robot = yourdfpy.URDF.load(str(inst.urdf_path), build_scene_graph=False, load_meshes=False).robot
+    files = [inst.urdf_path.parent / e.geometry.mesh.filename for link in robot.links for e in link.collisions]
+    return float(sum(trimesh.load(f, force="mesh").volume for f in files))
+
+
+@pytest.mark.slow
+def test_coacd_pieces_keep_a_cups_cavity_open(tmp_path):
+    cup = _cup()
+    assert cup.is_watertight and not cup.is_convex
+    cup.export(tmp_path / "cup.obj")
+    hull = load_user_object("mug", tmp_path / "cup.obj", tmp_path / "cache")
+    pieces = load_user_object("mug", tmp_path / "cup.obj", tmp_path / "cache", decomposition="coacd")
+    assert pieces.instance_id != hull.instance_id
+    assert len(mesh_files(pieces)["body"]) > 1 + 3
+    # The hull fills the cavity (about three times the wall's volume); CoACD's pieces stay close to the wall.
+    assert _collision_volume(hull) > 2.5 * cup.volume
+    assert _collision_volume(pieces) < 1.3 * cup.volume
+    again = load_user_object("mug", tmp_path / "cup.obj", tmp_path / "other", decomposition="coacd")
+    assert _collision_volume(again) == pytest.approx(_collision_volume(pieces), rel=1e-9)  # seeded
+
+
+def test_coacd_without_its_package_is_a_one_line_error(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "coacd", None)  # import coacd raises ImportError
+    _cup().export(tmp_path / "cup.obj")
+    with pytest.raises(ValueError, match=r"needs the coacd package: pip install"):
+        load_user_object("mug", tmp_path / "cup.obj", tmp_path / "cache", decomposition="coacd")
+
+
 def test_user_urdf_round_trip(instances, tmp_path):
     original = instances[("laptop", TRAIN_ID)]
     same = load_user_object("laptop", original.urdf_path, tmp_path)
@@ -370,6 +408,7 @@ def test_bad_user_objects_raise_one_line_errors(instances, tmp_path):
         (("mug", tmp_path / "cube.stl"), {"scale": -2.0}, "scale"),
         (("mug", tmp_path / "cube.stl"), {"object_frame": (1, 2, 3)}, "frame"),
         (("sofa", tmp_path / "cube.stl"), {}, "unknown category"),
+        (("mug", tmp_path / "cube.stl"), {"decomposition": "vhacd"}, "decomposition must be one of"),
     ]
     for (category, path), kwargs, message in cases:
         with pytest.raises(ValueError, match=message) as err:
