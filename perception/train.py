@@ -287,7 +287,10 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         f = config.occluded_copies
         batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f), (ranks.rank, ranks.world))
         stream = stream_batches(batches, step, config.stream_workers)
-    if "batch_perm" in state and len(state["batch_perm"]) == n:
+    perm: np.ndarray | None
+    if stream is not None:
+        perm, pos = None, 0  # streamed batches come from the plan: batch j depends on (seed, j) alone
+    elif state.get("batch_perm") is not None and len(state["batch_perm"]) == n:
         # The epoch's order and place in it: redrawing the order on resume (as before these were
         # saved) fed the resumed run other batches than the uninterrupted run's.
         perm, pos = np.asarray(state["batch_perm"], dtype=np.int64), int(state["batch_pos"])
@@ -328,7 +331,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             "optimizer": opt.state_dict(), "step": step, "elapsed_s": elapsed,
             "torch_rng": rngs[0], "numpy_rng": rng.bit_generator.state, "world_size": ranks.world,
             "torch_rng_ranks": rngs if ranks.world > 1 else None,
-            "batch_perm": torch.from_numpy(np.asarray(perm, dtype=np.int64)), "batch_pos": pos,
+            "batch_perm": None if perm is None else torch.from_numpy(np.asarray(perm, dtype=np.int64)), "batch_pos": pos,
             "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
         }, state_path)
 
@@ -341,6 +344,7 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             else:
                 if pos + B > n:
                     perm, pos = rng.permutation(n), 0
+                assert perm is not None
                 idx = np.sort(perm[pos:pos + B])
                 pos += B
                 batch = to_torch(index_batch(data, ranks.share(idx)), device)

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
 from perception.stream import BatchPlan, StreamedBatches, shard_ranges, stream_batches
 from perception.train import ConcatSamples, paths_for, train
@@ -92,6 +93,8 @@ def test_streamed_training_resumes_on_the_batches_of_an_uninterrupted_run(sample
     a, b = losses(clean), losses(out)
     assert [int(r["step"]) for r in b] == list(range(1, 7))
     assert a == b  # step for step, the same batches and the same losses
+    state = torch.load(paths_for(out)[1], weights_only=True)
+    assert state["batch_perm"] is None  # the in-memory path's epoch order plays no part here
     # Streaming is not the in-memory path: it prepares and orders the batches its own way.
     train(dataclasses.replace(config(tmp_path / "mem" / "mug.pt", 0), stream=False), samples=samples)
     assert losses(tmp_path / "mem" / "mug.pt")[1:] != a[1:]
