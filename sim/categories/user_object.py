@@ -196,19 +196,39 @@ def convex_pieces(mesh: trimesh.Trimesh, name: str, decomposition: Decomposition
 
 
 def _coacd_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
-    """CoACD's convex pieces of a mesh (seeded: the same mesh gives the same pieces)."""
+    """CoACD's convex pieces of a mesh (seeded: the same mesh gives the same pieces).
+
+    CoACD runs in a child process of its own: it is native code with its own OpenMP runtime
+    beside torch's, and a library that may end the process on a mesh it cannot handle; a child
+    that dies becomes a one-line error here instead of taking the caller down.
+    """
     try:
-        import coacd
+        import coacd  # noqa: F401  (the child imports it again; this only checks it is there)
     except ImportError:
         raise ValueError("decomposition 'coacd' needs the coacd package: pip install -e \".[coacd]\"") from None
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)),
-                            threshold=COACD_THRESHOLD, seed=0)
-    pieces = [trimesh.Trimesh(np.asarray(v), np.asarray(f)) for v, f in parts]
+    import concurrent.futures
+    import multiprocessing
+
+    vertices, faces = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    try:
+        with concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            parts = pool.submit(_run_coacd, vertices, faces, COACD_THRESHOLD).result()
+    except concurrent.futures.process.BrokenProcessPool:
+        raise ValueError(f"{name}: CoACD's process died on this mesh; use --object-collision hull") from None
+    pieces = [trimesh.Trimesh(v, f) for v, f in parts]
     pieces = [p for p in pieces if p.volume > 1e-12]
     if not pieces:
         raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
     return pieces
+
+
+def _run_coacd(vertices: np.ndarray, faces: np.ndarray, threshold: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """In the child process: CoACD's pieces as (vertices, faces) arrays."""
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=threshold, seed=0)
+    return [(np.asarray(v, np.float64), np.asarray(f, np.int64)) for v, f in parts]
 
 
 def _load_mesh(path: Path) -> trimesh.Trimesh:

@@ -415,3 +415,28 @@ def test_bad_user_objects_raise_one_line_errors(instances, tmp_path):
             load_user_object(category, path, tmp_path / "cache", **kwargs)
         assert "\n" not in str(err.value), str(err.value)
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("instance.json"))
+
+
+def test_a_coacd_process_that_dies_is_a_one_line_error(tmp_path, monkeypatch):
+    import concurrent.futures
+    from concurrent.futures.process import BrokenProcessPool
+
+    pytest.importorskip("coacd")
+
+    class DeadPool:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def submit(self, *args, **kwargs):
+            raise BrokenProcessPool("the child exited")
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", DeadPool)
+    _cup().export(tmp_path / "cup.obj")
+    with pytest.raises(ValueError, match=r"cup.obj: CoACD's process died on this mesh; use --object-collision hull"):
+        load_user_object("mug", tmp_path / "cup.obj", tmp_path / "cache", decomposition="coacd")
