@@ -66,8 +66,11 @@ def test_a_ray_worker_killed_mid_trial_is_retried_and_the_benchmark_matches(loca
 
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
-    pid = kill_blocked_trial(faults, victim, timeout=120.0)  # the retry runs normally
-    thread.join(timeout=120)
+    # Generous bounds: each Ray worker imports the library on start, which takes minutes on a
+    # loaded 2-core machine. A benchmark thread still using Ray when the module's fixture shuts
+    # Ray down takes the whole test process with it, so the join waits long before failing.
+    pid = kill_blocked_trial(faults, victim, timeout=300.0)  # the retry runs normally
+    thread.join(timeout=600)
     assert not thread.is_alive(), "the benchmark hung after a Ray worker was killed"
     assert int((faults / f"pid-{victim}").read_text()) != pid  # it ran again, elsewhere
     assert result["summary"] == benchmark(["can", "box"], 3, 11, episode_fn=fake_episode, workers=2,
