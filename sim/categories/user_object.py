@@ -185,11 +185,15 @@ def convex_pieces(mesh: trimesh.Trimesh, name: str, decomposition: Decomposition
     pieces = []
     for component in components:
         try:
-            piece = trimesh.convex.convex_hull(component)
+            pieces.append(trimesh.convex.convex_hull(component))
         except Exception:  # qhull rejects flat components (a single quad); they carry no volume
             continue
-        if piece.volume > 1e-12:
-            pieces.append(piece)
+    return _with_volume(pieces, name)
+
+
+def _with_volume(pieces: list[trimesh.Trimesh], name: str) -> list[trimesh.Trimesh]:
+    """The pieces that enclose volume; an error when none does."""
+    pieces = [p for p in pieces if p.volume > 1e-12]
     if not pieces:
         raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
     return pieces
@@ -215,11 +219,7 @@ def _coacd_pieces(mesh: trimesh.Trimesh, name: str) -> list[trimesh.Trimesh]:
             parts = pool.submit(_run_coacd, vertices, faces, COACD_THRESHOLD).result()
     except concurrent.futures.process.BrokenProcessPool:
         raise ValueError(f"{name}: CoACD's process died on this mesh; use --object-collision hull") from None
-    pieces = [trimesh.Trimesh(v, f) for v, f in parts]
-    pieces = [p for p in pieces if p.volume > 1e-12]
-    if not pieces:
-        raise ValueError(f"{name}: mesh encloses no volume (flat or empty), so it cannot collide")
-    return pieces
+    return _with_volume([trimesh.Trimesh(v, f) for v, f in parts], name)
 
 
 def _run_coacd(vertices: np.ndarray, faces: np.ndarray, threshold: float) -> list[tuple[np.ndarray, np.ndarray]]:
