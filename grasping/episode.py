@@ -27,8 +27,9 @@ import numpy as np
 from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
-from grasping.feasibility import ArmModel
+from grasping.feasibility import ArmModel, Clutter, clutter_hits
 from grasping.gripper import raised, retreat
+from grasping.robot import MAX_WIDTH
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
 from grasping.plan_types import GraspPlan, PlanFailure, PlannerConfig
@@ -80,6 +81,11 @@ class EpisodeConfig:
     actuation_axis: str = "plan"
     # Open tasks: times the hand may let go and grasp again to continue an opening (each uses a plan).
     max_regrasps: int = 2
+    # After an abandoned grasp the hand backs out along its approach axis this far (m); before a
+    # lift (a regrasp) only until it has descended `back_off_descent`, but at least `back_off_min`.
+    back_off_distance: float = 0.08
+    back_off_min: float = 0.03
+    back_off_descent: float = 0.01
     # Disturbance: the object is displaced this far (m) and turned (rad) at the pre-grasp pose.
     disturb_shift: tuple[float, float] = (0.03, 0.06)
     disturb_yaw: float = 0.5
@@ -91,10 +97,38 @@ class EpisodeConfig:
             raise ValueError(f"hypotheses must be >= 1. Got {self.hypotheses}.")
         if self.actuation_axis not in ("plan", "latest"):
             raise ValueError(f"actuation_axis must be 'plan' or 'latest'. Got {self.actuation_axis!r}.")
+        if not 0.0 < self.back_off_min <= self.back_off_distance or self.back_off_descent < 0.0:
+            raise ValueError(f"need 0 < back_off_min <= back_off_distance and back_off_descent >= 0. "
+                             f"Got {self.back_off_min}, {self.back_off_distance}, {self.back_off_descent}.")
         if self.consensus_views < 1:
             raise ValueError(f"consensus_views must be >= 1. Got {self.consensus_views}.")
         if self.time_budget <= 0 or self.max_plans < 1:
             raise ValueError(f"time_budget must be > 0 and max_plans >= 1. Got {self.time_budget}, {self.max_plans}.")
+
+
+def withdrawn(T_world_tcp: np.ndarray, T_world_base: np.ndarray, distance: float) -> np.ndarray:
+    """The pose (4, 4) moved `distance` (m) level towards the robot base (its orientation kept)."""
+    out = np.array(T_world_tcp, dtype=np.float64)
+    towards = np.asarray(T_world_base, dtype=np.float64)[:2, 3] - out[:2, 3]
+    norm = float(np.linalg.norm(towards))
+    if norm > 1e-9:
+        out[:2, 3] += min(distance, norm) * towards / norm
+    return out
+
+
+def back_off_distance(T_world_tcp: np.ndarray, lift_after: bool, config: EpisodeConfig) -> float:
+    """How far (m) the open hand at `T_world_tcp` (4, 4) backs out along its approach axis after
+    an abandoned grasp.
+
+    A handle grasped on a door opened downwards has its approach axis tilted with the door, so
+    backing out lowers the hand; from a low handle the full `back_off_distance` drove the forearm
+    into the table. When a lift follows (`lift_after`: a regrasp), the hand backs out only until
+    it has descended `back_off_descent`, but at least `back_off_min` (the pads clear the bar).
+    """
+    sink = float(T_world_tcp[2, 2])  # metres the hand descends per metre backed out
+    if not lift_after or sink <= 0.0:
+        return config.back_off_distance
+    return float(np.clip(config.back_off_descent / sink, config.back_off_min, config.back_off_distance))
 
 
 class EpisodeObserver:
@@ -281,6 +315,7 @@ class _Episode:
         self.planner = planner(scene.spec.name, ArmModel.of_controller(self.ctl), config.planner, config.success)
         self.observations = 0
         self.last_estimate: ObjectEstimate | None = None
+        self.last_observation: Observation | None = None  # the view `last_estimate` came from
         self.first_points: int | None = None  # object points in the first view, nothing in the way
         self.plan_estimate: ObjectEstimate | None = None  # the estimate the current plan was made from
         self.start_state: float | None = None  # open tasks: the target joint's first estimated state
@@ -315,6 +350,7 @@ class _Episode:
             self.timings["estimate"] += time.perf_counter() - t
         _call(self.observer, "on_estimate", raw, west)
         self.last_estimate = west
+        self.last_observation = obs
         return obs, west
 
     def perceive_consensus(self) -> tuple[Observation, ObjectEstimate]:
@@ -483,15 +519,35 @@ class _Episode:
         of the part is not half hidden: with the hand beside a lid, its estimated state was
         0.3 rad short.
         """
-        self.ctl.forbidden_bodies.discard(self.scene.world.table_id)
+        table = self.scene.world.table_id
+        self.ctl.forbidden_bodies.discard(table)
         self.ctl.open_gripper()
         T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
-        self.ctl.move_linear(retreat(T, 0.08))
-        self.ctl.forbidden_bodies.add(self.scene.world.table_id)
+        self.ctl.move_linear(retreat(T, back_off_distance(T, clear_view, self.cfg)))
+        self.ctl.forbidden_bodies.add(table)
         if clear_view:
-            T = self.ctl.T_world_tcp_of(self.scene.robot.joint_positions())
-            self.ctl.move_linear(raised(T, 0.10))
-            self.ctl.move_to_q(self.scene.robot.home_q)
+            # Up, then level towards the robot, then home if the way there misses what the last
+            # view showed: a joint-space move home from beside a door swept the hand through it
+            # (doors pushed 4.5 and 26 deg shut). From where the arm stops, the next plan's free
+            # motion is checked against the points as every free motion is.
+            robot = self.scene.robot
+            T = self.ctl.T_world_tcp_of(robot.joint_positions())
+            any(self.ctl.move_linear(raised(T, dz)).ok for dz in (0.10, 0.05))  # the first that is reachable
+            T = self.ctl.T_world_tcp_of(robot.joint_positions())
+            self.ctl.move_linear(withdrawn(T, robot.T_world_base, self.cfg.back_off_distance))
+            if self._clear_way_home():
+                self.ctl.move_to_q(robot.home_q)
+
+    def _clear_way_home(self) -> bool:
+        """Whether the joint-space move home keeps the open hand and the arm off the points of the
+        last observation (the object's and everything else's), as a planned free motion must."""
+        if self.last_observation is None:
+            return True
+        obs = self.last_observation
+        path = np.linspace(self.scene.robot.joint_positions(), self.scene.robot.home_q, 20)
+        clutter = Clutter(obs.obstacles, obs.points_world())
+        hits = clutter_hits(ArmModel.of_controller(self.ctl), path, MAX_WIDTH, clutter, self.cfg.planner, True)
+        return hits <= self.cfg.planner.obstacle_tolerance
 
     # Pick -------------------------------------------------------------------------------------
 
@@ -629,4 +685,4 @@ class _Episode:
         self.ctl.wait(0.3)
 
 
-__all__ = ["EpisodeConfig", "EpisodeObserver", "ObserverGroup", "run_episode", "run_attempt", "shared_ik"]
+__all__ = ["EpisodeConfig", "EpisodeObserver", "ObserverGroup", "run_episode", "run_attempt", "shared_ik", "back_off_distance", "withdrawn"]

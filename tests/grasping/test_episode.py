@@ -219,3 +219,45 @@ def test_an_observer_group_passes_every_hook_to_each_member_that_has_it():
     assert seen == [("phases", "lift"), ("recorder", "lift"), ("recorder", "outcome")]
     assert group.wants_trace and not ObserverGroup(Phases()).wants_trace
     assert getattr(group, "on_step", None) is None and getattr(group, "close", None) is None
+
+
+def _hand(approach: np.ndarray) -> np.ndarray:
+    """A TCP pose whose approach (z) axis is `approach` (3,)."""
+    z = approach / np.linalg.norm(approach)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    return T
+
+
+def test_back_off_from_a_door_opened_downwards_stops_before_the_hand_sinks():
+    from grasping.episode import EpisodeConfig, back_off_distance
+
+    cfg = EpisodeConfig()
+    # The approach axis of a handle on a door opened 38 deg: into the door, rising; backing out sinks.
+    into_door = np.array([np.cos(np.radians(38.0)), 0.0, np.sin(np.radians(38.0))])
+    d = back_off_distance(_hand(into_door), True, cfg)
+    assert d == pytest.approx(max(cfg.back_off_min, cfg.back_off_descent / np.sin(np.radians(38.0))))
+    assert cfg.back_off_min <= d < cfg.back_off_distance
+    # Nearly level: backing out descends little, so it goes the full distance.
+    assert back_off_distance(_hand(np.array([1.0, 0.0, 0.05])), True, cfg) == pytest.approx(cfg.back_off_distance)
+    # Backing out upwards (a top-down grasp), or no lift after it: the full distance.
+    assert back_off_distance(_hand(np.array([0.0, 0.0, -1.0])), True, cfg) == cfg.back_off_distance
+    assert back_off_distance(_hand(into_door), False, cfg) == cfg.back_off_distance
+    with pytest.raises(ValueError, match="back_off_min"):
+        EpisodeConfig(back_off_min=0.1, back_off_distance=0.08)
+
+
+def test_withdrawn_moves_the_hand_level_towards_the_base_and_keeps_its_orientation():
+    from grasping.episode import withdrawn
+
+    T = _hand(np.array([1.0, 0.0, 0.5]))
+    T[:3, 3] = [0.3, 0.4, 0.25]
+    base = np.eye(4)
+    out = withdrawn(T, base, 0.08)
+    np.testing.assert_allclose(out[:3, :3], T[:3, :3])
+    assert out[2, 3] == T[2, 3]
+    np.testing.assert_allclose(out[:2, 3], T[:2, 3] - 0.08 * np.array([0.6, 0.8]), atol=1e-12)
+    # Never past the base.
+    np.testing.assert_allclose(withdrawn(T, base, 5.0)[:2, 3], [0.0, 0.0], atol=1e-12)
