@@ -28,11 +28,11 @@ from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
 from grasping.feasibility import ArmModel, Clutter, clutter_hits
-from grasping.gripper import raised, retreat
-from grasping.robot import MAX_WIDTH
+from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
 from grasping.plan_types import GraspPlan, PlanFailure, PlannerConfig
+from grasping.robot import MAX_WIDTH
 from grasping.planner import GraspPlanner, PlannerFactory
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.success import SuccessConfig, held, opened, required_opening
@@ -104,16 +104,6 @@ class EpisodeConfig:
             raise ValueError(f"consensus_views must be >= 1. Got {self.consensus_views}.")
         if self.time_budget <= 0 or self.max_plans < 1:
             raise ValueError(f"time_budget must be > 0 and max_plans >= 1. Got {self.time_budget}, {self.max_plans}.")
-
-
-def withdrawn(T_world_tcp: np.ndarray, T_world_base: np.ndarray, distance: float) -> np.ndarray:
-    """The pose (4, 4) moved `distance` (m) level towards the robot base (its orientation kept)."""
-    out = np.array(T_world_tcp, dtype=np.float64)
-    towards = np.asarray(T_world_base, dtype=np.float64)[:2, 3] - out[:2, 3]
-    norm = float(np.linalg.norm(towards))
-    if norm > 1e-9:
-        out[:2, 3] += min(distance, norm) * towards / norm
-    return out
 
 
 def back_off_distance(T_world_tcp: np.ndarray, lift_after: bool, config: EpisodeConfig) -> float:
@@ -515,9 +505,9 @@ class _Episode:
     def _back_off(self, clear_view: bool = False) -> None:
         """After an abandoned grasp: open, and back off along the approach axis (best effort).
 
-        `clear_view` (a regrasp) also lifts the hand and returns the arm home, so the next view
-        of the part is not half hidden: with the hand beside a lid, its estimated state was
-        0.3 rad short.
+        `clear_view` (a regrasp) also lifts the hand, withdraws it towards the robot and, where
+        that way is clear, returns the arm home, so the next view of the part is not half
+        hidden: with the hand beside a lid, its estimated state was 0.3 rad short.
         """
         table = self.scene.world.table_id
         self.ctl.forbidden_bodies.discard(table)
@@ -532,7 +522,9 @@ class _Episode:
             # motion is checked against the points as every free motion is.
             robot = self.scene.robot
             T = self.ctl.T_world_tcp_of(robot.joint_positions())
-            any(self.ctl.move_linear(raised(T, dz)).ok for dz in (0.10, 0.05))  # the first that is reachable
+            for dz in (0.10, 0.05):  # the highest lift that is reachable
+                if self.ctl.move_linear(raised(T, dz)).ok:
+                    break
             T = self.ctl.T_world_tcp_of(robot.joint_positions())
             self.ctl.move_linear(withdrawn(T, robot.T_world_base, self.cfg.back_off_distance))
             if self._clear_way_home():
@@ -685,4 +677,4 @@ class _Episode:
         self.ctl.wait(0.3)
 
 
-__all__ = ["EpisodeConfig", "EpisodeObserver", "ObserverGroup", "run_episode", "run_attempt", "shared_ik", "back_off_distance", "withdrawn"]
+__all__ = ["EpisodeConfig", "EpisodeObserver", "ObserverGroup", "run_episode", "run_attempt", "shared_ik", "back_off_distance"]

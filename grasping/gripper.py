@@ -49,6 +49,16 @@ def raised(T: np.ndarray, dz: float) -> np.ndarray:
     return out
 
 
+def withdrawn(T_world_tcp: np.ndarray, T_world_base: np.ndarray, distance: float) -> np.ndarray:
+    """The pose (4, 4) moved `distance` (m) level towards the robot base (its orientation kept)."""
+    out = np.array(T_world_tcp, dtype=np.float64)
+    towards = np.asarray(T_world_base, dtype=np.float64)[:2, 3] - out[:2, 3]
+    norm = float(np.linalg.norm(towards))
+    if norm > 1e-9:
+        out[:2, 3] += min(distance, norm) * towards / norm
+    return out
+
+
 def flipped(T: np.ndarray) -> np.ndarray:
     """The pose turned by pi about its approach axis: a parallel gripper's twin of the same grasp."""
     out = T.copy()
@@ -139,5 +149,5 @@ def lowest_hand_z(T_world_tcp: np.ndarray, width: float) -> np.ndarray:
 
 
 __all__ = ["FINGER_TIP", "FINGER_HALF_X", "FINGER_THICKNESS", "FINGER_BACK", "HAND_HALF", "HAND_FRONT", "HAND_DEPTH",
-           "UP", "tcp_pose", "retreat", "raised", "flipped", "horizontal", "hand_hits", "finger_collisions", "points_between",
+           "UP", "tcp_pose", "retreat", "raised", "withdrawn", "flipped", "horizontal", "hand_hits", "finger_collisions", "points_between",
            "hand_corners", "lowest_z", "lowest_finger_z", "lowest_hand_z"]

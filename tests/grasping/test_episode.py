@@ -250,7 +250,7 @@ def test_back_off_from_a_door_opened_downwards_stops_before_the_hand_sinks():
 
 
 def test_withdrawn_moves_the_hand_level_towards_the_base_and_keeps_its_orientation():
-    from grasping.episode import withdrawn
+    from grasping.gripper import withdrawn
 
     T = _hand(np.array([1.0, 0.0, 0.5]))
     T[:3, 3] = [0.3, 0.4, 0.25]
