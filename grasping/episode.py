@@ -302,7 +302,8 @@ class _Episode:
                               config=config.controller, step_callback=step_cb,
                               forbidden_bodies=[scene.world.table_id])
         # The planner sees the arm through a model (same IK and RNG as the controller), not the simulator.
-        self.planner = planner(scene.spec.name, ArmModel.of_controller(self.ctl), config.planner, config.success)
+        self.arm = ArmModel.of_controller(self.ctl)
+        self.planner = planner(scene.spec.name, self.arm, config.planner, config.success)
         self.observations = 0
         self.last_estimate: ObjectEstimate | None = None
         self.last_observation: Observation | None = None  # the view `last_estimate` came from
@@ -538,7 +539,7 @@ class _Episode:
         obs = self.last_observation
         path = np.linspace(self.scene.robot.joint_positions(), self.scene.robot.home_q, 20)
         clutter = Clutter(obs.obstacles, obs.points_world())
-        hits = clutter_hits(ArmModel.of_controller(self.ctl), path, MAX_WIDTH, clutter, self.cfg.planner, True)
+        hits = clutter_hits(self.arm, path, MAX_WIDTH, clutter, self.cfg.planner, True)
         return hits <= self.cfg.planner.obstacle_tolerance
 
     # Pick -------------------------------------------------------------------------------------
