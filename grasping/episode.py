@@ -32,8 +32,8 @@ from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
 from grasping.plan_types import GraspPlan, PlanFailure, PlannerConfig
-from grasping.robot import MAX_WIDTH
 from grasping.planner import GraspPlanner, PlannerFactory
+from grasping.robot import MAX_WIDTH
 from grasping.scene import EpisodeScene, SceneConfig, build_scene
 from grasping.success import SuccessConfig, held, opened, required_opening
 from grasping.types import EpisodeResult, Phase, PhaseKind, PhaseRole, Reason
