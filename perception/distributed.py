@@ -9,6 +9,10 @@ others; it alone writes the checkpoint, the training state and the loss log. Eac
 its own noise (CFM noise, point jitter): its torch RNG is seeded from (seed, rank), and the
 state file keeps every rank's RNG so a resumed run continues each one. Backend: gloo on CPU,
 NCCL on CUDA.
+
+A run that joined the process group itself leaves it when training ends (`close`): a process
+that exits with the group still alive can abort (SIGABRT) while the interpreter shuts down,
+when gloo's threads release tensors that still refer to Python objects.
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ class Ranks:
 
     rank: int = 0
     world: int = 1
+    joined: bool = False  # this process set up the group (and so takes it down in `close`)
 
     @property
     def leader(self) -> bool:
@@ -37,9 +42,10 @@ class Ranks:
         world = int(os.environ.get("WORLD_SIZE", "1"))
         if world <= 1:
             return cls()
-        if not dist.is_initialized():
+        joined = not dist.is_initialized()
+        if joined:
             dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-        return cls(dist.get_rank(), dist.get_world_size())
+        return cls(dist.get_rank(), dist.get_world_size(), joined)
 
     def share(self, rows: Any) -> Any:
         """This rank's rows of a batch's (B,) indices."""
@@ -107,7 +113,10 @@ class Ranks:
                                f"{float(lo):.9g} to {float(hi):.9g}); their updates diverged.")
 
     def close(self) -> None:
-        if self.world > 1 and dist.is_initialized():
+        """Wait for every rank (the leader may still be writing), then leave the group this
+        process joined; a group the caller set up stays theirs."""
+        if self.world > 1 and self.joined and dist.is_initialized():
+            dist.barrier()
             dist.destroy_process_group()
 
 

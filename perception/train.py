@@ -385,5 +385,6 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
             csv_file.close()
         if bar is not None:
             bar.close()
+    ranks.close()
     model.eval()
     return TrainResult(ckpt_path, step, elapsed, float(s_per_step() or "nan"), info)

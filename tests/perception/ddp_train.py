@@ -5,6 +5,7 @@ import dataclasses
 import sys
 
 import torch
+import torch.distributed as dist
 
 from perception.train import train
 from tests.perception.conftest import tiny_train
@@ -18,4 +19,5 @@ if __name__ == "__main__":
     config = dataclasses.replace(tiny_train(out, max_steps=steps, log_every=1, checkpoint_every_s=0.0, seed=2),
                                  stream=stream, stream_workers=0, stream_label_samples=24)
     result = train(config, samples=samples)
-    print(f"rank done {result.steps}")
+    # Training left the process group it joined: exiting with it alive can abort the process.
+    print(f"rank done {result.steps}, group {'open' if dist.is_initialized() else 'closed'}")

@@ -21,12 +21,19 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def torchrun(nproc: int, *args: str) -> subprocess.CompletedProcess:
+def torchrun(nproc: int, log_dir: Path, *args: str) -> subprocess.CompletedProcess:
+    """The tiny training run under `torchrun`; each rank's output is also kept under `log_dir`."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
            "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", str(nproc), "--master-addr", "127.0.0.1",
-           "--master-port", str(_free_port()), str(ROOT / "tests" / "perception" / "ddp_train.py"), *args]
+           "--master-port", str(_free_port()), "--log-dir", str(log_dir), "--tee", "3",
+           str(ROOT / "tests" / "perception" / "ddp_train.py"), *args]
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def ranks_stderr(log_dir: Path) -> str:
+    """The tail of every rank's stderr, for a failed run's message."""
+    return "\n".join(f"--- {f.relative_to(log_dir)}\n{f.read_text()[-1500:]}" for f in sorted(log_dir.rglob("stderr.log")))
 
 
 def rows(out: Path) -> list[dict]:
@@ -39,16 +46,16 @@ def rows(out: Path) -> list[dict]:
 def test_two_processes_train_one_model_and_resume(tmp_path, stream):
     out = tmp_path / "mug.pt"
     extra = ["stream"] if stream else []
-    first = torchrun(2, str(out), "3", *extra)
-    assert first.returncode == 0, first.stderr[-2000:]
-    assert first.stdout.count("rank done 3") == 2
+    first = torchrun(2, tmp_path / "logs-first", str(out), "3", *extra)
+    assert first.returncode == 0, first.stderr[-1000:] + ranks_stderr(tmp_path / "logs-first")
+    assert first.stdout.count("rank done 3, group closed") == 2
     state = torch.load(str(out) + ".state", map_location="cpu", weights_only=True)
     assert state["world_size"] == 2 and state["step"] == 3 and len(state["torch_rng_ranks"]) == 2
     assert not torch.equal(state["torch_rng_ranks"][0], state["torch_rng_ranks"][1])  # each rank its own noise
     assert [int(r["step"]) for r in rows(out)] == [1, 2, 3]  # one log, written by rank 0
-    again = torchrun(2, str(out), "5", *extra)  # resumes at step 3
-    assert again.returncode == 0, again.stderr[-2000:]
-    assert again.stdout.count("rank done 5") == 2
+    again = torchrun(2, tmp_path / "logs-again", str(out), "5", *extra)  # resumes at step 3
+    assert again.returncode == 0, again.stderr[-1000:] + ranks_stderr(tmp_path / "logs-again")
+    assert again.stdout.count("rank done 5, group closed") == 2
     assert [int(r["step"]) for r in rows(out)] == [1, 2, 3, 4, 5]
     stats = torch.load(out, map_location="cpu", weights_only=False)["train_stats"]
     assert stats["steps"] == 5 and stats["processes"] == 2
