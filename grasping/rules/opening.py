@@ -22,22 +22,35 @@ def _joint(ctx: RuleContext) -> int:
     return 0 if ctx.joint is None else int(ctx.joint)
 
 
-def _handle(estimate: ObjectEstimate, points: np.ndarray, part: int) -> tuple[np.ndarray, float] | None:
-    """Handle centre in the part's frame from points standing out of its front (+x), and its y spread."""
-    owner = part_points(estimate, points, margin=0.01)
-    own = points[owner == part]
-    if len(own) < 10:
+# The handle search: points of the part up to HANDLE_MARGIN outside its estimated box (a box
+# 2 cm off would leave the handle out), within HANDLE_WINDOW of the part's height of where the
+# category puts handles, and its front as the HANDLE_RANK-th farthest of them (a few stray
+# points, from a mask's errors or the tub behind a door, do not set it).
+HANDLE_MARGIN = 0.03
+HANDLE_WINDOW = 0.3
+HANDLE_RANK = 20
+
+
+def _handle(estimate: ObjectEstimate, points: np.ndarray, part: int, expected_z: float) -> tuple[np.ndarray, float] | None:
+    """Handle centre in the part's frame from points standing out of its front (+x), and its y spread.
+
+    `expected_z`: the category's typical handle height in the part's frame; only points within
+    `HANDLE_WINDOW` of the part's height of it are searched. On a door turned far down the
+    handle faces away from the camera and the front found is the door's top edge, which the
+    fingers close on as they would on the bar.
+    """
+    owner = part_points(estimate, points, margin=HANDLE_MARGIN)
+    local = transform_points(invert_transform(estimate.T_world_part[part]), points[owner == part])
+    local = local[np.abs(local[:, 2] - expected_z) <= HANDLE_WINDOW * estimate.extents[part][2]]
+    if len(local) < max(10, HANDLE_RANK):
         return None
-    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
-    x_max = float(local[:, 0].max())
-    front = local[local[:, 0] > x_max - 0.012]
-    if len(front) < 3:
-        return None
+    x_front = float(np.partition(local[:, 0], len(local) - HANDLE_RANK)[len(local) - HANDLE_RANK])
+    front = local[local[:, 0] > x_front - 0.012]
     spread = float(np.percentile(front[:, 1], 95) - np.percentile(front[:, 1], 5))
-    return np.array([x_max, float(np.median(front[:, 1])), float(np.median(front[:, 2]))]), spread
+    return np.array([x_front, float(np.median(front[:, 1])), float(np.median(front[:, 2]))]), spread
 
 
-def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int, fallback_z: float,
+def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int, expected_z: float,
                         label: str) -> list[Candidate]:
     """Grasps of a handle on the part's front, centred across it (drawer and door handles are).
 
@@ -46,14 +59,14 @@ def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int,
     shoulder height from above or below.
     """
     R, c, e = root(estimate, part)
-    found = _handle(estimate, points, part)
+    found = _handle(estimate, points, part, expected_z)
     if found is not None:
         h, spread = found
         knob = spread < 0.045
         h = np.array([h[0] - (0.0045 if knob else 0.0065), 0.0, h[2]])
         width = 0.06 if knob else 0.045
     else:  # no points on the front: the category's typical handle place
-        h = np.array([e[0] / 2 - 0.007, 0.0, fallback_z])
+        h = np.array([e[0] / 2 - 0.007, 0.0, expected_z])
         width = 0.06
     pos = transform_points(estimate.T_world_part[part], h[None])[0]
     out = []

@@ -267,3 +267,28 @@ def test_drawer_handle_grasp_is_on_the_bar_and_closes_vertically():
     assert level.part == 1 and level.width == pytest.approx(0.045)
     np.testing.assert_allclose(level.T_world_tcp[:3, 2], -est.T_world_part[1][:3, 0], atol=1e-9)  # into the front
     np.testing.assert_allclose(level.T_world_tcp[:3, 1], est.T_world_part[1][:3, 2], atol=1e-9)  # closing vertically
+
+
+
+def test_a_handle_standing_out_of_the_estimated_box_is_found():
+    """A door whose estimated box ends at its face: the bar 2 cm out of it is still the handle."""
+    est, _ = scene("dishwasher")  # the door's front (+x) is its face, 1.5 cm from its centre
+    face = grid((0.015, 0.015), (-0.25, 0.25), (-0.28, 0.28), 0.01)
+    bar = grid((0.035, 0.035), (-0.1, 0.1), (0.235, 0.245), 0.0025)
+    points = transform_points(est.T_world_part[1], np.concatenate([face, bar]))
+    (level,) = [c for c in GRASP_RULES["dishwasher"](est, points, RuleContext(CONFIG, joint=0)) if c.label == "handle0"]
+    local = transform_points(invert_transform(est.T_world_part[1]), level.T_world_tcp[:3, 3][None])[0]
+    np.testing.assert_allclose(local, [0.035 - 0.0065, 0.0, 0.24], atol=1e-6)
+
+
+def test_stray_points_in_front_of_a_handle_do_not_move_the_grasp():
+    """Two clumps of stray points 5 mm farther out than the drawer's bar: one away from the height of
+    handles, one too small (9 points) to set the front. The grasp stays on the bar."""
+    est, points = scene("drawer")
+    (expected,) = [c for c in GRASP_RULES["drawer"](est, points, RuleContext(CONFIG, joint=0)) if c.label == "handle0"]
+    low = transform_points(est.T_world_part[1], grid((0.15, 0.15), (0.1, 0.15), (-0.045, -0.035), 0.0025))
+    few = transform_points(est.T_world_part[1], grid((0.15, 0.15), (-0.12, -0.11), (0.0, 0.01), 0.005))
+    (found,) = [c for c in GRASP_RULES["drawer"](est, np.concatenate([points, low, few]), RuleContext(CONFIG, joint=0))
+                if c.label == "handle0"]
+    np.testing.assert_allclose(found.T_world_tcp[:3, 3], expected.T_world_tcp[:3, 3], atol=2e-3)
+    assert found.width == pytest.approx(0.045)  # a bar (its points spread 10 cm across), not a knob
