@@ -31,7 +31,7 @@ from sim.categories import get_category
 from sim.geometry import invert_transform
 
 FLAT_LABELS = ("blade",)  # pinched with the fingertips brushing the table
-PUSH_LABELS = ("lift",)  # the part is pushed by the closed fingers, not grasped
+PUSH_LABELS = ("lift", "press")  # the part is pushed by the closed fingers, not grasped
 STAGED = ("drawer", "dishwasher")  # tall fronts: reach the pre-grasp by a straight line from further back
 # Open tasks whose grasp may turn relative to the part about an axis parallel to the hinge.
 SLIDING_GRASP = ("dishwasher", "laptop")

@@ -1,7 +1,8 @@
 """Grasp rules of the open tasks (world frame); the joint to open is `RuleContext.joint`.
 
 - drawer, dishwasher: horizontal grasp of the handle (points standing out of the part's front),
-  fingers closing vertically;
+  fingers closing vertically; a dishwasher door already turned down is also pressed open from
+  above (closed fingers on its inner face);
 - laptop: closed fingers slid flat under the lid's front edge, which they then push up.
 The opening motion itself (an arc about the hinge or a line along the slide) is the
 feasibility checks' (`grasping.feasibility.check_arc`).
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from grasping.estimators import ObjectEstimate
-from grasping.gripper import FINGER_HALF_X, finger_collisions, lowest_finger_z, tcp_pose
+from grasping.gripper import FINGER_HALF_X, FINGER_TIP, finger_collisions, lowest_finger_z, tcp_pose
 from grasping.plan_types import Candidate
 from grasping.rules import RuleContext, part_points, register_rule, root
 from sim.categories import get_category
@@ -84,11 +85,60 @@ def drawer(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> li
     return front_handle_grasps(estimate, points, part, -e[2] / 2 + 0.575 * e[2], "handle")
 
 
+# A door turned at least PRESS_FROM (rad) down is also pressed open from above: its handle then
+# faces away from the arm, low and far, while its inner face looks up at it.
+PRESS_FROM = 0.35
+PRESS_GAP = 0.006  # fingertips off the inner face before the press
+PRESS_DEPTHS = (0.05, 0.08)  # contact below the door's top edge, along the door
+PRESS_TILTS = (30.0, 15.0, 0.0)  # approach, from the face's normal towards straight down (deg)
+
+
+def door_presses(estimate: ObjectEstimate, points: np.ndarray, part: int, joint: int, label: str) -> list[Candidate]:
+    """Closed fingers on the inner face of a door turned down, near its top edge: the opening
+    arc then pushes the door further down (a push, like the laptop's lid lift).
+
+    The door's frame: +x its outer face, y along the hinge, +z towards its top edge. The inner
+    face and the top edge come from the observed points where there are enough of them (the
+    camera sees both once the door is turned down), else from the estimated box.
+    """
+    R, c, e = root(estimate, part)
+    own = points[part_points(estimate, points, margin=HANDLE_MARGIN) == part]
+    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+    upper = local[local[:, 2] > 0.0]
+    x_inner = float(np.median(upper[:, 0])) if len(upper) >= 50 else -e[0] / 2
+    z_top = float(np.percentile(upper[:, 2], 98)) if len(upper) >= 50 else e[2] / 2
+    normal = -R[:, 0]  # out of the inner face
+    hinge = estimate.joint_axis[joint] / np.linalg.norm(estimate.joint_axis[joint])
+    down = np.array([0.0, 0.0, -1.0])
+    if float(normal @ -down) <= 0.0:  # the inner face does not look up: nothing to press
+        return []
+    out = []
+    for depth in PRESS_DEPTHS:
+        for y in (0.0, 0.06, -0.06):
+            contact = transform_points(estimate.T_world_part[part], np.array([[x_inner, y, z_top - depth]]))[0]
+            for deg in PRESS_TILTS:
+                # Turned about the hinge from the face's inward normal towards straight down, no further.
+                full = np.arccos(np.clip(float(-normal @ down), -1.0, 1.0))
+                turn = min(np.radians(deg), full)
+                sign = 1.0 if float(np.cross(-normal, down) @ hinge) >= 0.0 else -1.0
+                approach = axis_angle_to_matrix(hinge, sign * turn) @ -normal
+                tip = contact + PRESS_GAP * normal
+                T = tcp_pose(tip - FINGER_TIP * approach, approach, hinge)
+                score = 0.9 - 0.002 * deg - 0.5 * abs(y) - 0.3 * (depth - PRESS_DEPTHS[0])
+                out.append(Candidate(T, 0.0, score, f"{label}{len(out)}", part))
+    return out
+
+
 @register_rule("dishwasher")
 def dishwasher(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[Candidate]:
-    part = get_category("dishwasher").joints[_joint(ctx)].child
+    """The door's handle; once the door is turned PRESS_FROM down, also presses on its inner face."""
+    j = _joint(ctx)
+    part = get_category("dishwasher").joints[j].child
     e = estimate.extents[part]
-    return front_handle_grasps(estimate, points, part, e[2] / 2 - 0.05, "handle")
+    out = front_handle_grasps(estimate, points, part, e[2] / 2 - 0.05, "handle")
+    if len(estimate.joint_state) > j and float(estimate.joint_state[j]) >= PRESS_FROM:
+        out += door_presses(estimate, points, part, j, "press")
+    return out
 
 
 def _lid_surface(local: np.ndarray, e: np.ndarray, y: float) -> tuple[float, float] | None:

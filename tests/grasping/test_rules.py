@@ -292,3 +292,42 @@ def test_stray_points_in_front_of_a_handle_do_not_move_the_grasp():
                 if c.label == "handle0"]
     np.testing.assert_allclose(found.T_world_tcp[:3, 3], expected.T_world_tcp[:3, 3], atol=2e-3)
     assert found.width == pytest.approx(0.045)  # a bar (its points spread 10 cm across), not a knob
+
+
+def _turned_door(state: float) -> tuple[ObjectEstimate, np.ndarray]:
+    """The synthetic dishwasher with its door turned `state` rad down about its bottom edge, and
+    the points of the door's inner face (the side the camera above then sees)."""
+    est, _ = scene("dishwasher")
+    hinge = np.array([0.0, 1.0, 0.0])  # world y, the door's bottom front edge (FACING_ROBOT: -y in its frame)
+    T = est.T_world_part[1].copy()
+    origin = transform_points(T, np.array([[0.015, 0.0, -0.29]]))[0]
+    turn = make_transform(axis_angle_to_matrix(hinge, -state), origin - axis_angle_to_matrix(hinge, -state) @ origin)
+    parts = est.T_world_part.copy()
+    parts[1] = turn @ T
+    door = ObjectEstimate(parts, est.extents, est.joint_type, np.array([hinge]), np.array([origin]), np.array([state]))
+    inner = transform_points(parts[1], grid((-0.015, -0.015), (-0.27, 0.27), (-0.29, 0.29), 0.01))
+    return door, inner
+
+
+def test_a_door_turned_down_is_also_pressed_on_its_inner_face_from_above():
+    closed, points = _turned_door(0.0)
+    rule = GRASP_RULES["dishwasher"]
+    assert not [c for c in rule(closed, points, RuleContext(CONFIG, joint=0)) if c.label.startswith("press")]
+    door, points = _turned_door(np.radians(40.0))
+    presses = [c for c in rule(door, points, RuleContext(CONFIG, joint=0)) if c.label.startswith("press")]
+    assert len(presses) == 18
+    R = door.T_world_part[1][:3, :3]
+    normal = -R[:, 0]  # out of the inner face: 40 deg above the horizontal
+    assert normal[2] == pytest.approx(np.sin(np.radians(40.0)), abs=1e-9)
+    for c in presses:
+        assert c.width == 0.0 and c.part == 1
+        approach = c.T_world_tcp[:3, 2]
+        tilt = np.degrees(np.arccos(np.clip(approach @ -normal, -1, 1)))
+        assert tilt <= 30.0 + 1e-6 and approach[2] < -np.sin(np.radians(40.0)) + 1e-9  # into the face, downwards
+        tip = transform_points(invert_transform(door.T_world_part[1]), (c.T_world_tcp[:3, 3] + 0.0088 * approach)[None])[0]
+        assert tip[0] == pytest.approx(-0.015 - 0.006, abs=1e-6)  # 6 mm off the observed inner face
+        assert 0.29 - 0.08 - 1e-6 <= tip[2] <= 0.29 - 0.05 + 0.01  # 5 to 8 cm below the observed top edge
+    # The fingertips stand clear of the face they will push.
+    planner = GraspPlanner("dishwasher", None)
+    kept = planner.candidates(door, points, joint=0)
+    assert {c.label for c in kept if c.label.startswith("press")} == {c.label for c in presses}
