@@ -101,7 +101,7 @@ def door_presses(estimate: ObjectEstimate, points: np.ndarray, part: int, joint:
     face and the top edge come from the observed points where there are enough of them (the
     camera sees both once the door is turned down), else from the estimated box.
     """
-    R, c, e = root(estimate, part)
+    R, _, e = root(estimate, part)
     own = points[part_points(estimate, points, margin=HANDLE_MARGIN) == part]
     local = transform_points(invert_transform(estimate.T_world_part[part]), own)
     upper = local[local[:, 2] > 0.0]
@@ -112,16 +112,15 @@ def door_presses(estimate: ObjectEstimate, points: np.ndarray, part: int, joint:
     down = np.array([0.0, 0.0, -1.0])
     if float(normal @ -down) <= 0.0:  # the inner face does not look up: nothing to press
         return []
+    # Approaches turned about the hinge from the face's inward normal towards straight down, no further.
+    full = float(np.arccos(np.clip(float(-normal @ down), -1.0, 1.0)))
+    sign = 1.0 if float(np.cross(-normal, down) @ hinge) >= 0.0 else -1.0
+    approaches = [axis_angle_to_matrix(hinge, sign * min(np.radians(deg), full)) @ -normal for deg in PRESS_TILTS]
     out = []
     for depth in PRESS_DEPTHS:
         for y in (0.0, 0.06, -0.06):
             contact = transform_points(estimate.T_world_part[part], np.array([[x_inner, y, z_top - depth]]))[0]
-            for deg in PRESS_TILTS:
-                # Turned about the hinge from the face's inward normal towards straight down, no further.
-                full = np.arccos(np.clip(float(-normal @ down), -1.0, 1.0))
-                turn = min(np.radians(deg), full)
-                sign = 1.0 if float(np.cross(-normal, down) @ hinge) >= 0.0 else -1.0
-                approach = axis_angle_to_matrix(hinge, sign * turn) @ -normal
+            for deg, approach in zip(PRESS_TILTS, approaches):
                 tip = contact + PRESS_GAP * normal
                 T = tcp_pose(tip - FINGER_TIP * approach, approach, hinge)
                 score = 0.9 - 0.002 * deg - 0.5 * abs(y) - 0.3 * (depth - PRESS_DEPTHS[0])
