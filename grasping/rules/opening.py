@@ -102,16 +102,16 @@ def door_presses(estimate: ObjectEstimate, points: np.ndarray, part: int, joint:
     camera sees both once the door is turned down), else from the estimated box.
     """
     R, _, e = root(estimate, part)
-    own = points[part_points(estimate, points, margin=HANDLE_MARGIN) == part]
-    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
-    upper = local[local[:, 2] > 0.0]
-    x_inner = float(np.median(upper[:, 0])) if len(upper) >= 50 else -e[0] / 2
-    z_top = float(np.percentile(upper[:, 2], 98)) if len(upper) >= 50 else e[2] / 2
     normal = -R[:, 0]  # out of the inner face
     hinge = estimate.joint_axis[joint] / np.linalg.norm(estimate.joint_axis[joint])
     down = np.array([0.0, 0.0, -1.0])
     if float(normal @ -down) <= 0.0:  # the inner face does not look up: nothing to press
         return []
+    own = points[part_points(estimate, points, margin=HANDLE_MARGIN) == part]
+    local = transform_points(invert_transform(estimate.T_world_part[part]), own)
+    upper = local[local[:, 2] > 0.0]
+    x_inner = float(np.median(upper[:, 0])) if len(upper) >= 50 else -e[0] / 2
+    z_top = float(np.percentile(upper[:, 2], 98)) if len(upper) >= 50 else e[2] / 2
     # Approaches turned about the hinge from the face's inward normal towards straight down, no further.
     full = float(np.arccos(np.clip(float(-normal @ down), -1.0, 1.0)))
     sign = 1.0 if float(np.cross(-normal, down) @ hinge) >= 0.0 else -1.0
@@ -120,8 +120,8 @@ def door_presses(estimate: ObjectEstimate, points: np.ndarray, part: int, joint:
     for depth in PRESS_DEPTHS:
         for y in (0.0, 0.06, -0.06):
             contact = transform_points(estimate.T_world_part[part], np.array([[x_inner, y, z_top - depth]]))[0]
+            tip = contact + PRESS_GAP * normal
             for deg, approach in zip(PRESS_TILTS, approaches):
-                tip = contact + PRESS_GAP * normal
                 T = tcp_pose(tip - FINGER_TIP * approach, approach, hinge)
                 score = 0.9 - 0.002 * deg - 0.5 * abs(y) - 0.3 * (depth - PRESS_DEPTHS[0])
                 out.append(Candidate(T, 0.0, score, f"{label}{len(out)}", part))
