@@ -52,6 +52,46 @@ class PointMLP(nn.Module):
             x = layer(x)
         return x.reshape(shape + (self.out_dim,))
 
+    def pooled(self, x: Tensor, dim: int, from_layer: int = 0) -> Tensor:
+        """`max_pool(self(x), dim)` for training, with the last layer's bias and ReLU after the max.
+
+        A per-channel constant and a monotonic map commute with a max over one channel's rows
+        (float rounding is monotonic too), so the values and the gradients are those of the
+        MLP followed by the max; but the bias, the ReLU and the ReLU's backward run on the pooled
+        tensor, k times smaller than the (B, S, k, C) activations, whose memory traffic is most
+        of a training step (docs/speed.md, "Training"). Each Linear runs as `x @ W.T`, whose
+        backward forms the weight gradient as `x.T @ grad` (W.T contiguous): for the 3-channel
+        first layer 3x faster than `F.linear`'s `grad.T @ x`.
+
+        Args:
+            x: (..., C_in) channel-last input of `layers[from_layer]` (from_layer > 0: the caller
+                ran the layers before it, e.g. the encoder's split first product for SA2).
+            dim: the dimension of x (not the last) to pool over.
+        Returns:
+            x's shape without `dim`, with out_dim channels last.
+        """
+        shape = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        layers = list(self.layers)
+        last_bias = None
+        for i in range(from_layer, len(layers) - 1):
+            layer = layers[i]
+            if isinstance(layer, nn.Linear):
+                # A contiguous W.T: autograd forms the gradient of a transposed view as grad.T @ x.
+                w_t = layer.weight.t().contiguous()
+                if i == len(layers) - 2 and layer.bias is not None:
+                    x, last_bias = torch.mm(x, w_t), layer.bias
+                elif layer.bias is not None:
+                    x = torch.addmm(layer.bias, x, w_t)
+                else:
+                    x = torch.mm(x, w_t)
+            else:
+                x = layer(x)
+        x = max_pool(x.reshape(shape + (x.shape[-1],)), dim)
+        if last_bias is not None:
+            x = x + last_bias
+        return torch.relu(x)
+
     def folded(self) -> list[tuple[Tensor, Tensor | None]]:
         """(weight, bias) per layer with eval-mode BatchNorm folded in (running statistics)."""
         out: list[tuple[Tensor, Tensor | None]] = []
@@ -74,16 +114,38 @@ class PointMLP(nn.Module):
         return out
 
 
+class _MaxPool(torch.autograd.Function):
+    """`amax` over a dimension whose backward shares each gradient evenly among the tied maxima
+    (as `amax`'s own backward does) in three passes over the input: 12 ms at (128, 128, 16, 64)
+    on two threads, against 26 ms for `max(dim)`'s forward alone and 11 ms for its backward."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, dim: int) -> Tensor:  # type: ignore[override]
+        out = x.amax(dim)
+        ctx.save_for_backward(x, out)
+        ctx.dim = dim
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        x, out = ctx.saved_tensors
+        # 1.0 at each maximum, written straight as floats (a bool mask and its casts cost 3x).
+        at_max = torch.eq(x, out.unsqueeze(ctx.dim), out=torch.empty_like(x))
+        ties = at_max.sum(ctx.dim, keepdim=True)
+        return at_max.mul_(grad.unsqueeze(ctx.dim) / ties), None
+
+
 def max_pool(x: Tensor, dim: int) -> Tensor:
     """Max over `dim`; the same values whichever way, computed the fastest way for the mode.
 
-    Training: `max(dim).values`, whose backward scatters to one index (`amax`'s backward builds
-    an equality mask over the whole (B, S, k, C) tensor: 2x slower fwd + bwd at batch 128).
-    Inference: `amax`, which skips the indices (5x faster at batch 128, 15x at batch 5, one
-    thread; NOTES.md, "Latency").
+    With gradients: `_MaxPool`, whose backward gives each tied maximum an equal share (ties are
+    common: a cloud with fewer points than the encoder takes repeats some, and a neighbourhood
+    holding both copies has equal rows). `max(dim).values` would compute indices in the forward
+    pass (10x slower than `amax` at (128, 128, 16, 64)) and scatter into a zero-filled tensor in
+    the backward. Without gradients: `amax`.
     """
     if torch.is_grad_enabled() and x.requires_grad:
-        return x.max(dim=dim).values
+        return _MaxPool.apply(x, dim)
     return x.amax(dim=dim)
 
 
@@ -112,11 +174,29 @@ class PointNet2Encoder(nn.Module):
         p = points * self.cfg.point_scale
         c1 = gather(p, idx1)  # (B, S1, 3)
         local1 = gather(p, nbr1) - c1.unsqueeze(2)  # (B, S1, k1, 3)
-        f1 = max_pool(self.sa1(local1), 2)  # (B, S1, C1)
+        f1 = self.sa1.pooled(local1, 2)  # (B, S1, C1)
         c2 = gather(c1, idx2)  # (B, S2, 3)
         local2 = gather(c1, nbr2) - c2.unsqueeze(2)  # (B, S2, k2, 3)
-        f2 = max_pool(self.sa2(torch.cat([local2, gather(f1, nbr2)], dim=-1)), 2)  # (B, S2, C2)
-        return max_pool(self.glob(torch.cat([c2, f2], dim=-1)), 1)  # (B, Cg)
+        f2 = self.sa2.pooled(self._sa2_first_product(local2, f1, nbr2), 2, from_layer=1)  # (B, S2, C2)
+        return self.glob.pooled(torch.cat([c2, f2], dim=-1), 1)  # (B, Cg)
+
+    def _sa2_first_product(self, local2: Tensor, f1: Tensor, nbr2: Tensor) -> Tensor:
+        """The SA2 MLP's first Linear on [local2, f1 gathered at nbr2], the feature part applied
+        to the S1 centroids before the gather: a Linear commutes with gathering rows, and there
+        are k2 * S2 / S1 (here 4) times fewer centroids than gathered rows.
+
+        Args:
+            local2: (B, S2, k2, 3) neighbour offsets; f1: (B, S1, C1) SA1 features; nbr2: (B, S2, k2).
+        Returns:
+            (B, S2, k2, C) the layer's output before its BatchNorm (or with its bias, without one).
+        """
+        first = self.sa2.layers[0]
+        assert isinstance(first, nn.Linear)
+        w_offset, w_feature = first.weight[:, :3], first.weight[:, 3:]
+        B, S2, k2, _ = local2.shape
+        per_centroid = torch.mm(f1.reshape(-1, f1.shape[-1]), w_feature.t().contiguous()).view(B, f1.shape[1], -1)
+        z = torch.mm(local2.reshape(-1, 3), w_offset.t().contiguous()).view(B, S2, k2, -1) + gather(per_centroid, nbr2)
+        return z if first.bias is None else z + first.bias
 
     def _infer(self, points: Tensor, idx1: Tensor, nbr1: Tensor, idx2: Tensor, nbr2: Tensor) -> Tensor:
         """`forward` without gradients, the same operations writing into reused buffers.
@@ -134,8 +214,7 @@ class PointNet2Encoder(nn.Module):
         c1 = _gather_into(ws, "c1", p, idx1, N)  # (B S1, 3)
         local1 = _gather_into(ws, "local1", p, nbr1, N).view(B, S1, k1, 3)
         local1 -= c1.view(B, S1, 1, 3)
-        f1 = _mlp_into(ws, "sa1", self.sa1, local1.view(B * S1 * k1, 3))
-        f1 = torch.amax(f1.view(B, S1, k1, -1), dim=2, out=ws.get("f1", (B, S1, f1.shape[-1]), f1)).view(B * S1, -1)
+        f1 = _pooled_into(ws, "sa1", self.sa1, local1.view(B * S1 * k1, 3), (B, S1, k1)).view(B * S1, -1)
         c2 = _gather_into(ws, "c2", c1, idx2, S1)  # (B S2, 3)
         x2 = ws.get("x2", (B, S2, k2, 3 + f1.shape[-1]), f1)
         # Both gathers read the same neighbour rows: one flat index serves them.
@@ -143,11 +222,9 @@ class PointNet2Encoder(nn.Module):
         l2 = torch.index_select(c1, 0, flat2, out=ws.get("l2", (B * S2 * k2, 3), c1)).view(B, S2, k2, 3)
         torch.sub(l2, c2.view(B, S2, 1, 3), out=x2[..., :3])
         x2[..., 3:] = torch.index_select(f1, 0, flat2, out=ws.get("g2", (B * S2 * k2, f1.shape[-1]), f1)).view(B, S2, k2, -1)
-        f2 = _mlp_into(ws, "sa2", self.sa2, x2.view(B * S2 * k2, -1))
-        f2 = torch.amax(f2.view(B, S2, k2, -1), dim=2, out=ws.get("f2", (B, S2, f2.shape[-1]), f2))
+        f2 = _pooled_into(ws, "sa2", self.sa2, x2.view(B * S2 * k2, -1), (B, S2, k2))
         x3 = torch.cat([c2.view(B, S2, 3), f2], dim=-1, out=ws.get("x3", (B, S2, 3 + f2.shape[-1]), f2))
-        g = _mlp_into(ws, "glob", self.glob, x3.view(B * S2, -1))
-        return g.view(B, S2, -1).amax(dim=1)
+        return _pooled_into(ws, "glob", self.glob, x3.view(B * S2, -1), (B, S2), fresh=True)
 
 
 class _Workspace:
@@ -198,16 +275,28 @@ def _gather_into(ws: _Workspace, name: str, x: Tensor, idx: Tensor, n: int) -> T
     return torch.index_select(x, 0, flat, out=ws.get(name, (flat.numel(), x.shape[-1]), x))
 
 
-def _mlp_into(ws: _Workspace, name: str, mlp_: "PointMLP", x: Tensor) -> Tensor:
-    """`PointMLP` inference (BatchNorm folded) on (rows, C), each layer written into its buffer."""
-    for i, (weight, bias) in enumerate(mlp_.folded()):
+def _pooled_into(ws: _Workspace, name: str, mlp_: "PointMLP", x: Tensor, rows: tuple[int, ...],
+                 fresh: bool = False) -> Tensor:
+    """`PointMLP` inference (BatchNorm folded) on x (prod(rows), C) and the max over the last of
+    `rows`, each layer written into its buffer; the last layer's bias and ReLU after the max, as
+    in `PointMLP.pooled`. Returns rows[:-1] + (out_dim,), in a buffer unless `fresh`."""
+    layers = mlp_.folded()
+    for i, (weight, bias) in enumerate(layers):
         out = ws.get(f"{name}.{i}", (x.shape[0], weight.shape[0]), x)
+        if i == len(layers) - 1:
+            torch.mm(x, weight.t(), out=out)
+            pooled_shape = rows[:-1] + (weight.shape[0],)
+            x = out.view(rows + (weight.shape[0],))
+            pooled = torch.amax(x, dim=-2) if fresh else torch.amax(x, dim=-2, out=ws.get(f"{name}.pool", pooled_shape, x))
+            if bias is not None:
+                pooled += bias
+            return pooled.relu_()
         if bias is None:
             torch.mm(x, weight.t(), out=out)
         else:
             torch.addmm(bias, x, weight.t(), out=out)
         x = out.relu_()
-    return x
+    raise ValueError(f"the {name} MLP has no layers.")
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequential:

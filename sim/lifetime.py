@@ -115,8 +115,9 @@ def release_freed_heap() -> None:
 
 
 # glibc mallopt parameters (malloc.h) and the values `keep_freed_heap` sets.
-M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD, M_MMAP_MAX = -1, -2, -3, -4
 MMAP_THRESHOLD = 32 * 1024 * 1024  # glibc's ceiling for this parameter on 64-bit
+MMAP_MAX = 0  # no allocation is an mmap of its own, however large
 TRIM_THRESHOLD = 256 * 1024 * 1024
 TOP_PAD = 64 * 1024 * 1024
 
@@ -125,11 +126,12 @@ def keep_freed_heap() -> bool:
     """Let glibc reuse freed heap instead of returning it to the system after every free
     (a no-op elsewhere; returns whether it took effect).
 
-    A training step allocates the same 10 to 50 MB activations every step; by default each is a
-    fresh `mmap` whose pages the kernel faults in (zeroed) on first touch, and `free` unmaps it
-    again. Keeping blocks up to 32 MiB on the heap, and up to 256 MiB of freed top, makes the step
-    reuse warm memory (docs/speed.md, "Training"). For processes whose heap is their working set
-    (training); a process that builds and drops simulators calls `release_freed_heap` instead.
+    A training step allocates the same 10 to 70 MB activations every step; by default each block
+    of 32 MiB or more is a fresh `mmap` whose pages the kernel faults in (zeroed) on first touch,
+    and `free` unmaps it again: a 67 MB fill then took 28 ms instead of 4. With no allocation
+    mmapped and up to 256 MiB of freed top kept, every step reuses warm memory
+    (docs/speed.md, "Training"). For processes whose heap is their working set (training); a
+    process that builds and drops simulators calls `release_freed_heap` instead.
     """
     try:
         import ctypes
@@ -138,7 +140,8 @@ def keep_freed_heap() -> bool:
     except (OSError, AttributeError):
         return False
     return all(mallopt(param, value) == 1 for param, value in
-               ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)))
+               ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_MMAP_MAX, MMAP_MAX), (M_TRIM_THRESHOLD, TRIM_THRESHOLD),
+                (M_TOP_PAD, TOP_PAD)))
 
 
 __all__ = ["exit_with_parent", "remove_stale_temps", "release_freed_heap", "keep_freed_heap"]

@@ -63,3 +63,45 @@ def test_inference_buffers_serve_inference_mode_and_no_grad_calls_in_either_orde
     with torch.inference_mode():
         c = enc(pts, *args)
     assert torch.equal(a, b) and torch.equal(a, c)
+
+
+def test_the_pooled_mlp_equals_the_mlp_then_the_max_in_values_and_gradients():
+    # `PointMLP.pooled` moves the last bias and ReLU after the max; BatchNorm must stay before it
+    # (its scale may be negative, and its batch statistics are over every row).
+    from perception.encoder import PointMLP
+
+    for norm in (False, True):
+        torch.manual_seed(0)
+        net = PointMLP(5, (8, 6), norm=norm).double().train()
+        with torch.no_grad():
+            for m in net.modules():
+                if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.Linear)) and m.bias is not None:
+                    m.weight.copy_(torch.randn_like(m.weight))
+                    m.bias.copy_(torch.randn_like(m.bias))
+        x = torch.randn(4, 7, 9, 5, dtype=torch.float64, requires_grad=True)
+        params = [x, *net.parameters()]
+        ref = max_pool(net(x), 2)
+        out = net.pooled(x, 2)
+        assert out.shape == ref.shape == (4, 7, 6) and (ref == 0).any() and (ref > 0).any()
+        torch.testing.assert_close(out, ref, rtol=1e-12, atol=1e-12)
+        w = torch.randn_like(ref)
+        for g_out, g_ref in zip(torch.autograd.grad((out * w).sum(), params), torch.autograd.grad((ref * w).sum(), params)):
+            torch.testing.assert_close(g_out, g_ref, rtol=1e-12, atol=1e-12)
+
+
+def test_max_pool_gradient_goes_to_the_maximum_and_is_shared_evenly_among_ties():
+    torch.manual_seed(0)
+    x = torch.randn(3, 5, 6, 4, dtype=torch.float64)
+    x[:, :, 4] = x[:, :, 1]  # a neighbourhood holding a repeated point: rows 1 and 4 tie everywhere
+    x[0, 0, 1] = 10.0  # and one clear maximum
+    x[0, 0, 4] = 10.0
+    x[1, 1, 2] = 20.0
+    x.requires_grad_(True)
+    g = torch.randn(3, 5, 4, dtype=torch.float64)
+    (ours,) = torch.autograd.grad((max_pool(x, 2) * g).sum(), x)
+    (ref,) = torch.autograd.grad((x.amax(dim=2) * g).sum(), x)
+    torch.testing.assert_close(ours, ref, rtol=0, atol=1e-15)
+    torch.testing.assert_close(ours[0, 0, 1], g[0, 0] / 2)
+    torch.testing.assert_close(ours[1, 1, 2], g[1, 1])
+    assert torch.equal(ours[1, 1, 1], torch.zeros(4, dtype=torch.float64))
+    assert torch.equal(max_pool(x, 2), x.amax(dim=2))
