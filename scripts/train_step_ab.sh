@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Training-step speed of this checkout against an older commit, alternated ROUNDS times on the
+# same machine (run it otherwise idle): `python -m tools.estimator_bench --threads 2 --steps 4`
+# in each (Flow6D and regression steps at batch 128 on synthetic mug clouds; wall and CPU s).
+# Usage: scripts/train_step_ab.sh OLD_COMMIT [ROUNDS (default 2)]   Output: runs/train-step-ab.txt
+set -euo pipefail
+old=$1
+rounds=${2:-2}
+here=$(pwd)
+tree=$(mktemp -d)
+trap 'git worktree remove --force "$tree"' EXIT
+git worktree add -q --detach "$tree" "$old"
+out=runs/train-step-ab.txt
+mkdir -p runs
+echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
+for r in $(seq "$rounds"); do
+  for side in new old; do
+    dir=$here
+    [ "$side" = old ] && dir=$tree
+    (cd "$dir" && PYTHONPATH="$dir" python -m tools.estimator_bench --threads 2 --steps 4) 2>&1 \
+        | grep "train step" | sed "s/^/$side round $r: /" | tee -a "$out"
+  done
+done
