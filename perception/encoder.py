@@ -116,8 +116,9 @@ class PointMLP(nn.Module):
 
 class _MaxPool(torch.autograd.Function):
     """`amax` over a dimension whose backward shares each gradient evenly among the tied maxima
-    (as `amax`'s own backward does) in three passes over the input: 12 ms at (128, 128, 16, 64)
-    on two threads, against 26 ms for `max(dim)`'s forward alone and 11 ms for its backward."""
+    (as `amax`'s own backward does) in three passes over the input: 22.5 ms forward and backward
+    at (128, 128, 16, 64) on two threads, against 37.9 ms for `max(dim)`'s forward alone
+    (scripts/train_ops_bench.py)."""
 
     @staticmethod
     def forward(ctx, x: Tensor, dim: int) -> Tensor:  # type: ignore[override]
@@ -141,7 +142,7 @@ def max_pool(x: Tensor, dim: int) -> Tensor:
     With gradients: `_MaxPool`, whose backward gives each tied maximum an equal share (ties are
     common: a cloud with fewer points than the encoder takes repeats some, and a neighbourhood
     holding both copies has equal rows). `max(dim).values` would compute indices in the forward
-    pass (10x slower than `amax` at (128, 128, 16, 64)) and scatter into a zero-filled tensor in
+    pass (11x slower than `amax` at (128, 128, 16, 64)) and scatter into a zero-filled tensor in
     the backward. Without gradients: `amax`.
     """
     if torch.is_grad_enabled() and x.requires_grad:

@@ -128,7 +128,8 @@ def keep_freed_heap() -> bool:
 
     A training step allocates the same 10 to 70 MB activations every step; by default each block
     of 32 MiB or more is a fresh `mmap` whose pages the kernel faults in (zeroed) on first touch,
-    and `free` unmaps it again: a 67 MB fill then took 28 ms instead of 4. With no allocation
+    and `free` unmaps it again: a 262144 x 32 by 32 x 64 product then took 36 ms instead of 13
+    (scripts/train_ops_bench.py). With no allocation
     mmapped and up to 256 MiB of freed top kept, every step reuses warm memory
     (docs/speed.md, "Training"). For processes whose heap is their working set (training); a
     process that builds and drops simulators calls `release_freed_heap` instead.
