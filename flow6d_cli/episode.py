@@ -52,10 +52,12 @@ class PhasePrinter:
 
 
 def run(args: argparse.Namespace) -> int:
-    from grasping.episode import EpisodeConfig, ObserverGroup, run_episode
+    import torch
 
+    from grasping.episode import EPISODE_THREADS, EpisodeConfig, ObserverGroup, run_episode
     from grasping.scene import SceneConfig
 
+    torch.set_num_threads(EPISODE_THREADS)  # as in the benchmark's workers: a trial's seed replays it exactly
     # Refuses a bad count before any recording opens.
     config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, [args.category])),
                            hypotheses=args.hypotheses)

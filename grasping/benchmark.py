@@ -98,9 +98,9 @@ def _init(estimator: str | None, factory: EstimatorFactory | None, checkpoint_di
     if episode_fn is None:
         import torch
 
-        from grasping.episode import run_episode
+        from grasping.episode import EPISODE_THREADS, run_episode
 
-        torch.set_num_threads(1)  # one process per core: intra-op threads would fight over them
+        torch.set_num_threads(EPISODE_THREADS)  # one process per core; and `flow6d episode` replays a trial
         episode_fn = run_episode
     _job.update(estimator=estimator, factory=factory, checkpoint_dir=checkpoint_dir, disturb=disturb,
                 config=config, cache={}, episode_fn=episode_fn, custom=custom, planner=planner)

@@ -44,6 +44,11 @@ from sim.masks import MaskErrorConfig
 from sim.noise import DepthNoiseConfig
 from sim.seeding import make_rng
 
+# Torch's intra-op threads while an episode runs, in benchmark workers and `flow6d episode` alike.
+# Estimates round differently with the thread count, and a grasp on the edge of a limit (a close
+# phase's timeout) can flip with them, so a trial replays exactly only with the same count.
+EPISODE_THREADS = 1
+
 
 @dataclass(frozen=True)
 class EpisodeConfig:

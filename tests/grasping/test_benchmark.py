@@ -76,3 +76,38 @@ def test_benchmark_writes_json_lines_and_repeats(tmp_path):
 def test_missing_checkpoint_is_counted_not_raised(tmp_path):
     s = benchmark(["mug"], 1, seed=0, estimator="flow6d", checkpoint_dir=str(tmp_path))
     assert s["per_category"]["mug"]["failures"] == {"bad_input": 1}
+
+
+# One benchmark trial in a fresh process (the one-worker path, which sets up the job as a worker
+# does) and the same trial's seed through `flow6d episode`, in another: prints each outcome.
+_TRIAL = """
+import json, sys
+from grasping.benchmark import Trial, episode_seed, run_trials
+category, index = sys.argv[1], int(sys.argv[2])
+print(json.dumps(next(run_trials([Trial(category, index, episode_seed(0, category, index))], "flow6d"))))
+"""
+
+
+@pytest.mark.slow
+def test_flow6d_episode_replays_a_benchmark_trial_from_its_seed():
+    # Benchmark seed 0, eyeglasses trial 40: its grasp is on the edge of the close phase's timeout,
+    # and with torch's default two threads (the episode command before it set one) the shipped
+    # estimates rounded differently enough to hold instead of timing out.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+
+    def outcome(cmd: list[str]) -> dict:
+        run = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300)  # a failed episode exits 1
+        assert run.stdout.strip(), run.stderr[-2000:]
+        row = json.loads(run.stdout.strip().splitlines()[-1])
+        return {k: row[k] for k in ("success", "reason", "seed", "detail", "info")}
+
+    trial = outcome([sys.executable, "-c", _TRIAL, "eyeglasses", "40"])
+    episode = outcome([sys.executable, "-c", "import sys; from flow6d_cli.main import main; sys.exit(main(sys.argv[1:]))",
+                       "episode", "--category", "eyeglasses", "--seed", str(trial["seed"]), "--estimator", "flow6d",
+                       "--json"])
+    assert trial["seed"] == episode_seed(0, "eyeglasses", 40)
+    assert episode == trial

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import sys
 
 import torch
@@ -12,6 +13,7 @@ from tests.perception.conftest import tiny_train
 from tests.perception.synthetic import make_samples
 
 if __name__ == "__main__":
+    faulthandler.enable()  # an abort (SIGABRT) prints every thread's Python stack to stderr
     out, steps = sys.argv[1], int(sys.argv[2])
     stream = len(sys.argv) > 3 and sys.argv[3] == "stream"
     torch.set_num_threads(1)
@@ -20,4 +22,4 @@ if __name__ == "__main__":
                                  stream=stream, stream_workers=0, stream_label_samples=24)
     result = train(config, samples=samples)
     # Training left the process group it joined: exiting with it alive can abort the process.
-    print(f"rank done {result.steps}, group {'open' if dist.is_initialized() else 'closed'}")
+    print(f"rank done {result.steps}, group {'open' if dist.is_initialized() else 'closed'}", flush=True)

@@ -32,8 +32,10 @@ def torchrun(nproc: int, log_dir: Path, *args: str) -> subprocess.CompletedProce
 
 
 def ranks_stderr(log_dir: Path) -> str:
-    """The tail of every rank's stderr, for a failed run's message."""
-    return "\n".join(f"--- {f.relative_to(log_dir)}\n{f.read_text()[-1500:]}" for f in sorted(log_dir.rglob("stderr.log")))
+    """The tail of every rank's stdout and stderr, for a failed run's message (stdout says whether
+    the rank finished training; stderr holds the Python stacks of an abort)."""
+    logs = sorted(log_dir.rglob("stdout.log")) + sorted(log_dir.rglob("stderr.log"))
+    return "\n".join(f"--- {f.relative_to(log_dir)}\n{f.read_text()[-3000:]}" for f in logs)
 
 
 def rows(out: Path) -> list[dict]:
