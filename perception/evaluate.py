@@ -149,8 +149,11 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         re = rotation_errors_deg(R_pred[:, p], gt_T[:, p, :3, :3], sym_all)
         te = np.linalg.norm(t_pred[:, p] - gt_T[:, p, :3, 3], axis=-1)
         diag = np.linalg.norm(np.stack([np.asarray(samples[i]["part_extents"], dtype=np.float64)[p] for i in range(M)]), axis=-1)
-        parts.append({"name": part_names[p] if p < len(part_names) else str(p), "rot_err_deg_mean": float(re.mean()), "trans_err_m_mean": float(te.mean()),
-                      "trans_err_norm_mean": float((te / diag).mean())})
+        # The mean is the target's figure; the median and the share of gross misses say whether
+        # it is a spread of small errors or a few objects turned by a symmetry-like flip.
+        parts.append({"name": part_names[p] if p < len(part_names) else str(p), "rot_err_deg_mean": float(re.mean()),
+                      "rot_err_deg_median": float(np.median(re)), "rot_over_15deg": float((re > 15.0).mean()),
+                      "trans_err_m_mean": float(te.mean()), "trans_err_norm_mean": float((te / diag).mean())})
     joints, ax, org, st = [], None, None, None
     if J > 0:
         ax, org, st = np.concatenate(ax_all), np.concatenate(org_all), np.concatenate(st_all)
@@ -270,7 +273,9 @@ def format_table(report: Mapping[str, Any]) -> str:
     ]
     if len(report.get("parts", [])) > 1:
         for p, part in enumerate(report["parts"]):
-            lines.append(f"  part {p}: rot {part['rot_err_deg_mean']:.2f} deg  trans {100 * part['trans_err_m_mean']:.2f} cm "
+            spread = (f" (median {part['rot_err_deg_median']:.2f}, {100 * part['rot_over_15deg']:.1f}% over 15)"
+                      if "rot_err_deg_median" in part else "")  # reports written before these fields
+            lines.append(f"  part {p}: rot {part['rot_err_deg_mean']:.2f} deg{spread}  trans {100 * part['trans_err_m_mean']:.2f} cm "
                          f"({part['trans_err_norm_mean']:.3f} of its diagonal)")
     for j in report.get("joints", []):
         lines.append(f"  joint {j['name']}: axis {j['axis_err_deg_mean']:.2f} deg  origin {100 * j['origin_err_m_mean']:.2f} cm  "

@@ -183,7 +183,11 @@ def test_evaluate_reports_parts_and_joints(laptop_ckpt, laptop_samples, tmp_path
     res = evaluate(est, laptop_samples[:6], batch_size=4, latency_samples=2)
     rep = res.report
     assert [p["name"] for p in rep["parts"]] == ["base", "lid"]
-    assert set(rep["parts"][1]) >= {"rot_err_deg_mean", "trans_err_m_mean", "trans_err_norm_mean"}
+    assert set(rep["parts"][1]) >= {"rot_err_deg_mean", "rot_err_deg_median", "rot_over_15deg", "trans_err_m_mean",
+                                    "trans_err_norm_mean"}
+    for part in rep["parts"]:
+        assert 0.0 <= part["rot_over_15deg"] <= 1.0 and part["rot_err_deg_median"] >= 0.0
+    assert rep["parts"][0]["rot_err_deg_mean"] == rep["metrics"]["rot_err_deg_mean"]  # the root part is the headline
     (j,) = rep["joints"]
     assert j["name"] == "lid_hinge" and j["state_unit"] == "rad"
     assert set(j) >= {"axis_err_deg_mean", "origin_err_m_mean", "state_err_mean", "state_unit"}
