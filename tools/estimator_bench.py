@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -44,6 +44,22 @@ ENCODERS = {
 }
 BATCHES = (1, 8, 32)
 STAGE_COLUMNS = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
+
+
+def training_step(model_type: str, enc: EncoderConfig, data: Any, batch: Any) -> Callable[[], None]:
+    """One optimizer step of a fresh `model_type` ("flow6d" or "regression") on `batch`, as a closure."""
+    cfg = TrainConfig(out="-", model=model_type, flow6d=Flow6DConfig(encoder=enc), regression=RegressionConfig(encoder=enc),
+                      minutes=1)
+    model = build_model(cfg, data).train()
+    opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
+
+    def step() -> None:
+        loss, _ = model.compute_loss(batch)  # type: ignore[operator]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    return step
 
 
 def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
@@ -83,16 +99,7 @@ def train_bench(args: argparse.Namespace) -> None:
     print(f"encoder forward, batch 1: {ms:.2f} ms")
 
     for model_type in ("flow6d", "regression"):
-        cfg = TrainConfig(out="-", model=model_type, flow6d=Flow6DConfig(encoder=enc), regression=RegressionConfig(encoder=enc), minutes=1)
-        model = build_model(cfg, data).train()
-        opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
-
-        def step() -> None:
-            loss, _ = model.compute_loss(batch)  # type: ignore[operator]
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-
+        step = training_step(model_type, enc, data, batch)
         s = _median_ms(step, args.steps) / 1e3
         # CPU time of this process: what the step costs whatever else shares the machine.
         cpu = _median_ms(step, args.steps, time.process_time) / 1e3

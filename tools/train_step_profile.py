@@ -1,6 +1,6 @@
 """Where a training step's time goes, operation by operation (docs/speed.md, "Training").
 
-    python scripts/train_step_profile.py [--model flow6d|regression] [--threads 1] [--steps 4]
+    python -m tools.train_step_profile [--model flow6d|regression] [--threads 1] [--steps 4]
 
 One batch-128 step of synthetic mug clouds (as `tools.estimator_bench --steps` times it), after
 `sim.lifetime.keep_freed_heap` (as `flow6d train` runs), repeated `--steps` times under a torch
@@ -18,11 +18,11 @@ import time
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from perception.config import EncoderConfig, Flow6DConfig, RegressionConfig, TrainConfig
+from perception.config import EncoderConfig
 from perception.processor import prepare_dataset, to_torch
 from perception.synthetic import make_samples
-from perception.train import build_model
 from sim.lifetime import keep_freed_heap
+from tools.estimator_bench import training_step
 
 
 class OpTimer(TorchDispatchMode):
@@ -54,17 +54,7 @@ def main() -> None:
     enc = EncoderConfig()
     data = prepare_dataset(make_samples(128, seed=0, category="mug", num_points=enc.num_points), "gravity", enc)
     batch = to_torch(data)
-    cfg = TrainConfig(out="-", model=args.model, flow6d=Flow6DConfig(encoder=enc), regression=RegressionConfig(encoder=enc),
-                      minutes=1)
-    model = build_model(cfg, data).train()
-    opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
-
-    def step() -> None:
-        loss, _ = model.compute_loss(batch)  # type: ignore[operator]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-
+    step = training_step(args.model, enc, data, batch)
     for _ in range(2):
         step()
     timer = OpTimer()
