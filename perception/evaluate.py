@@ -24,6 +24,8 @@ from perception.metrics import (VISIBILITY_BUCKETS, axis_errors_deg, grouped, gt
 from perception.processor import symmetry_order
 from sim.scene import REST_POSES
 
+GROSS_MISS_DEG = 15.0  # a part's rotation off by more than this is a miss, not a spread (`rot_over_15deg`)
+
 ESTIMATORS: tuple[str, ...] = ("flow6d", "stage1", "regression")
 
 
@@ -152,7 +154,7 @@ def evaluate(estimator: Flow6DEstimator, samples: Sequence[Mapping[str, Any]], k
         # The mean is the target's figure; the median and the share of gross misses say whether
         # it is a spread of small errors or a few objects turned by a symmetry-like flip.
         parts.append({"name": part_names[p] if p < len(part_names) else str(p), "rot_err_deg_mean": float(re.mean()),
-                      "rot_err_deg_median": float(np.median(re)), "rot_over_15deg": float((re > 15.0).mean()),
+                      "rot_err_deg_median": float(np.median(re)), "rot_over_15deg": float((re > GROSS_MISS_DEG).mean()),
                       "trans_err_m_mean": float(te.mean()), "trans_err_norm_mean": float((te / diag).mean())})
     joints, ax, org, st = [], None, None, None
     if J > 0:

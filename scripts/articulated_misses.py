@@ -26,14 +26,15 @@ import numpy as np
 import torch
 
 from perception.estimator import Flow6DEstimator
-from perception.evaluate import VisibleSubset, evaluate
+from perception.evaluate import GROSS_MISS_DEG, VisibleSubset, evaluate
 from sim.categories import get_category
 from sim.dataset import load
 from sim.geometry import matrix_to_quat, rotation_angle_deg
+from sim.sampling import GenerationConfig
 
-MISSED_DEG = 15.0
+MISSED_DEG = GROSS_MISS_DEG
 STATE_MISS = {"revolute": np.radians(15.0), "prismatic": 0.05}
-CLOSED_SPAN = 0.1  # sim.sampling.SceneConfig.closed_span
+CLOSED_SPAN = GenerationConfig.closed_span  # how `--closed-fraction` draws a closed object
 SEEN_SHARE = 0.02  # a child part with fewer of the cloud's points (about 20 of 1024) is hardly seen
 
 
