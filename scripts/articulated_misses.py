@@ -82,6 +82,15 @@ def main() -> None:
                   f"missed {100 * missed[seen].mean():.1f} %; under it: n={(~seen).sum()}, mean "
                   f"{e[~seen].mean() if (~seen).any() else float('nan'):.2f} deg, missed "
                   f"{100 * missed[~seen].mean() if (~seen).any() else float('nan'):.1f} %")
+            if joint is not None and (~seen).any():
+                # What a part the camera hardly sees can be scored at: its joint state against a
+                # guess that ignores the cloud (the split's median state), and its root's error.
+                scale, unit = (np.degrees(1.0), "deg") if spec.joints[joint].type == "revolute" else (100.0, "cm")
+                guess = np.abs(states[~seen, joint] - np.median(states[:, joint])).mean() * scale
+                print(f"  under it: joint state error {state_err[~seen, joint].mean() * scale:.2f} {unit} against "
+                      f"{guess:.2f} for the split's median state whatever the cloud; root mean {err[~seen, 0].mean():.2f} "
+                      f"deg (median {np.median(err[~seen, 0]):.2f}, over 15 deg {100 * root_missed[~seen].mean():.1f} %), "
+                      f"against {err[seen, 0].mean():.2f} where it is seen")
     q = matrix_to_quat(np.einsum("mji,mjk->mik", R_gt[:, 0], R_pred[:, 0]))  # the root's error, object frame
     axis = q[:, :3] / np.maximum(np.linalg.norm(q[:, :3], axis=1, keepdims=True), 1e-12)
     about_z = np.abs(axis[:, 2]) > np.cos(np.radians(10.0))
