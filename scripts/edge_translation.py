@@ -8,8 +8,9 @@ seed 0) and splits each root translation error (camera frame) into three parts: 
 image direction (positive: toward the hidden side), across it in the image plane, and along the
 camera's depth axis. Beside them, the shift of the kept points' centroid from the whole cloud's
 along the same direction: what an estimate that took the visible points' centre would be off by,
-before any learned correction. Prints the means, the share of objects off by more than 5 cm,
-and for those, which part is the largest.
+before any learned correction. Prints the root's box diagonal (what the 5 cm threshold is
+against), the means, the share of objects off by more than 5 cm, and for those, which part is
+the largest.
 """
 from __future__ import annotations
 
@@ -64,6 +65,8 @@ def main() -> None:
     off = np.linalg.norm(err, axis=1) > OFF_CM
     print(f"{args.data} under the occluding edge ({len(samples)} objects, {est.category}): translation mean "
           f"{np.linalg.norm(err, axis=1).mean():.2f} cm, over {OFF_CM:g} cm {100 * off.mean():.1f} %")
+    diag = np.array([np.linalg.norm(np.asarray(s["part_extents"], dtype=np.float64)[0]) for s in samples]) * 100.0
+    print(f"  root box diagonal: mean {diag.mean():.1f} cm; {OFF_CM:g} cm is {100 * np.mean(OFF_CM / diag):.1f} % of it (mean)")
     names = ("along the cut", "across it", "depth")
     for k, name in enumerate(names):
         print(f"  {name:14s} mean |error| {np.abs(parts[:, k]).mean():.2f} cm, mean signed {parts[:, k].mean():+.2f} cm")
