@@ -5,7 +5,9 @@
 
 Without `--latency` / `--throughput`: grouping ms per cloud, encoder ms at batch 1, Flow6D and
 regression s/step at batch 128 (wall and CPU time: with `--threads 1` the CPU figure is what a
-step costs on a shared machine), and end-to-end estimator ms at batch 1, on synthetic clouds.
+step costs on a shared machine) beside the step's matmul GFLOP and the time they would take at
+the machine's measured matmul rate (the floor for the same network), and end-to-end estimator
+ms at batch 1, on synthetic clouds.
 
 `--latency`: for every shipped checkpoint (Flow6D and regression), batch-1 ms per stage
 (median of repeats; wall time, plus the process CPU time of the whole call, which a loaded
@@ -46,8 +48,9 @@ BATCHES = (1, 8, 32)
 STAGE_COLUMNS = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
 
 
-def training_step(model_type: str, enc: EncoderConfig, data: Any, batch: Any) -> Callable[[], None]:
-    """One optimizer step of a fresh `model_type` ("flow6d" or "regression") on `batch`, as a closure."""
+def training_step(model_type: str, enc: EncoderConfig, data: Any, batch: Any) -> tuple[Callable[[], None], torch.nn.Module]:
+    """One optimizer step of a fresh `model_type` ("flow6d" or "regression") on `batch`, as a
+    closure, and the model it trains."""
     cfg = TrainConfig(out="-", model=model_type, flow6d=Flow6DConfig(encoder=enc), regression=RegressionConfig(encoder=enc),
                       minutes=1)
     model = build_model(cfg, data).train()
@@ -59,7 +62,16 @@ def training_step(model_type: str, enc: EncoderConfig, data: Any, batch: Any) ->
         loss.backward()
         opt.step()
 
-    return step
+    return step, model
+
+
+def step_gflop(step: Callable[[], None]) -> float:
+    """The matmul GFLOP of one call of `step` that `torch.utils.flop_counter` counts (forward and backward)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return counter.get_total_flops() / 1e9
 
 
 def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
@@ -98,17 +110,22 @@ def train_bench(args: argparse.Namespace) -> None:
         ms = _median_ms(lambda: e(one["points"], *[one[k] for k in keys]), 20)
     print(f"encoder forward, batch 1: {ms:.2f} ms")
 
+    gflops = matmul_gflops(args.threads)
+    print(f"matmul {gflops:.1f} GFLOP/s (float32, 512 x 512, best of 20)")
     for model_type in ("flow6d", "regression"):
-        step = training_step(model_type, enc, data, batch)
+        step, model = training_step(model_type, enc, data, batch)
         s = _median_ms(step, args.steps) / 1e3
         # CPU time of this process: what the step costs whatever else shares the machine.
         cpu = _median_ms(step, args.steps, time.process_time) / 1e3
-        print(f"{model_type} train step, batch {args.batch}: {s:.2f} s wall, {cpu:.2f} CPU s  "
-              f"(params {sum(p.numel() for p in model.parameters())})")
+        work = step_gflop(step)
+        print(f"{model_type} train step, batch {args.batch}: {s:.2f} s wall, {cpu:.2f} CPU s, "
+              f"{args.batch / s:.0f} samples/s  (params {sum(p.numel() for p in model.parameters())}; "
+              f"{work:.1f} GFLOP in matmuls, {work / gflops:.2f} s at the matmul rate)")
         est = Flow6DEstimator(model.eval())
         timings = []
         for i in range(15):
-            timings.append(est.estimate(samples[i]["points"], T_world_cam=samples[i]["T_world_cam"], seed=i).timings_ms)
+            cloud = samples[i % len(samples)]
+            timings.append(est.estimate(cloud["points"], T_world_cam=cloud["T_world_cam"], seed=i).timings_ms)
         med = {k: float(np.median([t[k] for t in timings[3:]])) for k in timings[0]}
         print(f"{model_type} estimate, batch 1 (median ms): " + "  ".join(f"{k} {v:.2f}" for k, v in med.items()))
 

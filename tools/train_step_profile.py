@@ -54,7 +54,7 @@ def main() -> None:
     enc = EncoderConfig()
     data = prepare_dataset(make_samples(128, seed=0, category="mug", num_points=enc.num_points), "gravity", enc)
     batch = to_torch(data)
-    step = training_step(args.model, enc, data, batch)
+    step, _ = training_step(args.model, enc, data, batch)
     for _ in range(2):
         step()
     timer = OpTimer()
