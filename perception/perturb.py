@@ -34,14 +34,19 @@ def occluding_edge_indices(points: np.ndarray, rng: np.random.Generator,
     """(N,) indices into the (N, 3) camera-frame cloud that `occluding_edge` keeps, in its order
     (the kept points, then repeats of them), for cutting per-point arrays alike."""
     p = np.asarray(points)
-    f = rng.uniform(*fraction)
-    angle = rng.uniform(-np.pi, np.pi)
+    f, angle = occluding_edge_draw(rng, fraction)
     # The edge is a line in the image: project onto the image-plane direction (x, y over depth).
     uv = p[:, :2] / np.maximum(p[:, 2:3], 1e-6)
     s = uv @ np.array([np.cos(angle), np.sin(angle)])
     keep = np.flatnonzero(s <= np.quantile(s, 1.0 - f))
     fill = rng.choice(keep, len(p) - len(keep), replace=True)
     return np.concatenate([keep, fill])
+
+
+def occluding_edge_draw(rng: np.random.Generator, fraction: tuple[float, float] = (0.2, 0.4)) -> tuple[float, float]:
+    """The random part of one occluding edge, in the order it is drawn: the hidden fraction of
+    the cloud and the angle (rad) of the image direction toward the hidden side."""
+    return float(rng.uniform(*fraction)), float(rng.uniform(-np.pi, np.pi))
 
 
 def stray_points(points: np.ndarray, rng: np.random.Generator, fraction: float = 0.02) -> np.ndarray:
@@ -81,4 +86,4 @@ class PerturbedSamples(Sequence):
         return sample
 
 
-__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_indices", "stray_points", "perturb"]
+__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_draw", "occluding_edge_indices", "stray_points", "perturb"]

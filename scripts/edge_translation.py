@@ -21,7 +21,7 @@ import torch
 
 from perception.estimator import Flow6DEstimator
 from perception.evaluate import evaluate
-from perception.perturb import PerturbedSamples, occluding_edge_indices
+from perception.perturb import PerturbedSamples, occluding_edge_draw, occluding_edge_indices
 from sim.dataset import load
 from sim.seeding import make_rng
 
@@ -32,9 +32,7 @@ OFF_CM = 5.0  # the 10deg5cm translation threshold
 def cut_direction(i: int, seed: int) -> np.ndarray:
     """(3,) camera-frame unit vector of sample i's cut, pointing to the hidden side: the image
     direction `perception.perturb.occluding_edge_indices` draws, in the camera's x-y plane."""
-    rng = make_rng("perturb", KIND, seed, i)
-    rng.uniform(0.2, 0.4)  # the hidden fraction, drawn first
-    angle = rng.uniform(-np.pi, np.pi)
+    _, angle = occluding_edge_draw(make_rng("perturb", KIND, seed, i))
     return np.array([np.cos(angle), np.sin(angle), 0.0])
 
 
