@@ -419,6 +419,9 @@ class TrainConfig(_Serializable):
     # the cloud away (`perception.perturb.occluding_edge`; drawn once, before training): partial
     # views whose centre is not the cloud's.
     occluded_copies: float = 0.0
+    # Streamed runs only: each sample's cloud (after any cut) gets 2 % stray points with this
+    # probability (`perception.perturb.stray_points`, labelled off the object), drawn per batch.
+    stray_points: float = 0.0
     # Stream the data (`perception.stream`): read shards and prepare each batch as it is needed,
     # in bounded memory, instead of preparing every sample up front. Batch j then depends on
     # (seed, j) only; the bins and joint priors are fit on `stream_label_samples` samples.
@@ -439,6 +442,10 @@ class TrainConfig(_Serializable):
         _choice("model", self.model, MODEL_TYPES)
         if not 0.0 <= self.occluded_copies <= 1.0:
             raise ValueError(f"occluded_copies must be in [0, 1]. Got {self.occluded_copies}.")
+        if not 0.0 <= self.stray_points <= 1.0:
+            raise ValueError(f"stray_points must be in [0, 1]. Got {self.stray_points}.")
+        if self.stray_points > 0 and not self.stream:
+            raise ValueError("stray_points draws strays per streamed batch: it needs stream (flow6d train --stream).")
         if self.stream_workers < 0 or self.stream_group_shards < 1 or self.stream_label_samples < 1:
             raise ValueError("stream_workers must be >= 0, stream_group_shards and stream_label_samples >= 1.")
         if self.debug and self.max_steps == 0:

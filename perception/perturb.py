@@ -53,12 +53,22 @@ def stray_points(points: np.ndarray, rng: np.random.Generator, fraction: float =
     """(N, 3) cloud -> (N, 3) cloud with `fraction` of its points replaced by uniform strays in its
     bounding box grown by half its size on every side."""
     p = np.array(points, copy=True)
+    idx, strays = stray_replacement(p, rng, fraction)
+    p[idx] = strays
+    return p
+
+
+def stray_replacement(points: np.ndarray, rng: np.random.Generator, fraction: float = 0.02
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The draw of `stray_points`: (count,) indices of the (N, 3) cloud's points to replace and
+    (count, 3) strays to put there, in the cloud's dtype (count = round(fraction * N)). Per-point
+    arrays (part labels) can then mark the replaced points as foreign."""
+    p = np.asarray(points)
     lo, hi = p.min(0), p.max(0)
     pad = (hi - lo) / 2
     count = int(round(fraction * len(p)))
     idx = rng.choice(len(p), count, replace=False)
-    p[idx] = rng.uniform(lo - pad, hi + pad, size=(count, 3)).astype(p.dtype)
-    return p
+    return idx, rng.uniform(lo - pad, hi + pad, size=(count, 3)).astype(p.dtype)
 
 
 def perturb(points: np.ndarray, kind: str, rng: np.random.Generator) -> np.ndarray:
@@ -86,4 +96,4 @@ class PerturbedSamples(Sequence):
         return sample
 
 
-__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_draw", "occluding_edge_indices", "stray_points", "perturb"]
+__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_draw", "occluding_edge_indices", "stray_points", "stray_replacement", "perturb"]

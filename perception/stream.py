@@ -8,7 +8,9 @@ trains on exactly the batches of an uninterrupted one:
   that sequence into n // B batches of B (the last partial batch of an epoch is dropped);
 - batch j's clouds are prepared (`perception.processor.prepare_dataset`) with a generator drawn
   from (seed, j); with `occluded_fraction` > 0 each of its samples is cut by an occluding edge
-  with that probability (`perception.perturb`), the streaming form of occluded copies.
+  with that probability (`perception.perturb`), the streaming form of occluded copies; with
+  `stray_fraction` > 0 each sample (cut or not) then gets 2 % stray points with that probability,
+  labelled foreign (part -1) as a bled mask's pixels are.
 
 Only the batches in flight and `2 * group` shards per dataset folder are in memory; DataLoader
 workers (`workers`) prepare the next batches while the model trains on this one.
@@ -23,7 +25,7 @@ import numpy as np
 import torch
 
 from perception.config import EncoderConfig
-from perception.perturb import occluding_edge_indices
+from perception.perturb import occluding_edge_indices, stray_replacement
 from perception.processor import prepare_dataset
 from sim.seeding import derive_seed, make_rng
 
@@ -95,9 +97,10 @@ class StreamedBatches(torch.utils.data.Dataset):
     """Item j is batch j, prepared: numpy arrays of `prepare_dataset` (for `processor.to_torch`)."""
 
     def __init__(self, samples: Sequence[Mapping[str, Any]], plan: BatchPlan, frame: str, encoder: EncoderConfig,
-                 occluded_fraction: float = 0.0, share: tuple[int, int] = (0, 1)):
+                 occluded_fraction: float = 0.0, share: tuple[int, int] = (0, 1), stray_fraction: float = 0.0):
         self.samples, self.plan, self.frame, self.encoder = samples, plan, frame, encoder
         self.occluded_fraction = float(occluded_fraction)
+        self.stray_fraction = float(stray_fraction)
         self.share = share  # (rank, processes): this process prepares rows rank, rank + processes, ...
 
     def __len__(self) -> int:
@@ -117,8 +120,28 @@ class StreamedBatches(torch.utils.data.Dataset):
                         if key in row:
                             row[key] = np.asarray(row[key])[keep]
                     rows[k] = row
+        if self.stray_fraction > 0:  # its own generator: the cuts stay those of a run without strays
+            rng = make_rng("stream-strays", self.plan.seed, int(j), rank)
+            for k, row in enumerate(rows):
+                if rng.uniform() < self.stray_fraction:
+                    rows[k] = with_strays(row, rng)
         return prepare_dataset(rows, self.frame, self.encoder,
                                seed=derive_seed("stream-batch", self.plan.seed, int(j), rank))
+
+
+def with_strays(row: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """A copy of the sample with 2 % of its cloud replaced by strays (`perception.perturb.stray_points`),
+    their part labels (where the sample has them) set to -1, the label of a point off the object."""
+    row = dict(row)
+    points = np.array(row["points"], copy=True)
+    idx, strays = stray_replacement(points, rng)
+    points[idx] = strays
+    row["points"] = points
+    if "part_labels" in row:
+        labels = np.array(row["part_labels"], copy=True)
+        labels[idx] = -1
+        row["part_labels"] = labels
+    return row
 
 
 class _From(torch.utils.data.Sampler):

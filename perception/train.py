@@ -285,7 +285,8 @@ def train(config: TrainConfig, samples: Sequence[Mapping[str, Any]] | None = Non
         # Occluded copies add a fraction f of the samples again; streamed, each sample is cut with
         # probability f / (1 + f): the same mixture.
         f = config.occluded_copies
-        batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f), (ranks.rank, ranks.world))
+        batches = StreamedBatches(samples, plan, mc.frame, mc.encoder, f / (1.0 + f), (ranks.rank, ranks.world),
+                                  stray_fraction=config.stray_points)
         stream = stream_batches(batches, step, config.stream_workers)
     perm: np.ndarray | None
     if stream is not None:

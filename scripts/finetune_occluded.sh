@@ -9,7 +9,8 @@
 #   LR (default the training config's 5e-4): the peak learning rate of the cosine schedule;
 #   SUPPORT_MARGIN (default 0.006 m): table-point removal; 0 for the scissors, whose blades lie within 6 mm of the table;
 #   STREAM=1: stream the batches (`flow6d train --stream`, bounded memory; the occluded copies become each sample
-#   cut with probability COPIES / (1 + COPIES), the same mixture). Writes OUT_DIR/CATEGORY.pt (resumable: rerun the same
+#   cut with probability COPIES / (1 + COPIES), the same mixture); STRAYS (with STREAM=1): the probability that a
+#   sample also gets 2 % stray points (TrainConfig.stray_points). Writes OUT_DIR/CATEGORY.pt (resumable: rerun the same
 #   command); then scripts/evaluate_hard.sh -d OUT_DIR -o OUT_DIR/eval CATEGORY
 set -euo pipefail
 category=$1
@@ -21,4 +22,5 @@ mkdir -p "$out"
 flow6d train --category "$category" --model flow6d --data "data/$category-train" "data/$category-hard-train" "$@" \
     --out "$out/$category.pt" --init-from "${INIT:-assets/checkpoints/$category.pt}" --init-new-bins --max-steps "$steps" --minutes 600 \
     --seed 0 --no-progress --threads "${THREADS:-1}" --set "flow6d.encoder.support_margin=${SUPPORT_MARGIN:-0.006}" \
-    --set flow6d.encoder.outlier_factor=4 --set "occluded_copies=$copies" ${LR:+--set "lr=$LR"} ${STREAM:+--stream --stream-workers 0}
+    --set flow6d.encoder.outlier_factor=4 --set "occluded_copies=$copies" ${LR:+--set "lr=$LR"} ${STREAM:+--stream --stream-workers 0} \
+    ${STRAYS:+--set "stray_points=$STRAYS"}

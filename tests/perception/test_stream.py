@@ -127,3 +127,73 @@ def test_flow6d_train_streams_two_dataset_folders_from_their_shards(tmp_path):
                  "--no-progress", "--threads", "1"]) == 0
     stats = torch.load(ckpt, map_location="cpu", weights_only=False)["train_stats"]
     assert stats["steps"] == 3 and stats["num_samples"] == 16
+
+
+def test_with_strays_replaces_two_percent_of_the_cloud_and_labels_them_off_the_object():
+    from perception.perturb import stray_points
+    from perception.stream import with_strays
+    from sim.seeding import make_rng
+
+    points = np.random.default_rng(0).normal(size=(1000, 3)).astype(np.float32)
+    labels = np.random.default_rng(1).integers(0, 3, size=1000)
+    row = {"points": points, "part_labels": labels, "category": "laptop"}
+    out = with_strays(row, make_rng("t", 0))
+    moved = np.flatnonzero(np.any(out["points"] != points, axis=1))
+    assert len(moved) == 20 and out["points"].dtype == np.float32
+    assert np.all(out["part_labels"][moved] == -1)
+    keep = np.setdiff1d(np.arange(1000), moved)
+    assert np.array_equal(out["part_labels"][keep], labels[keep])
+    assert row["points"] is points and not np.any(labels == -1)  # the sample itself is untouched
+    # The same draw as the stray-points test sets' perturbation.
+    assert np.array_equal(out["points"], stray_points(points, make_rng("t", 0)))
+
+
+def test_stray_points_keep_the_draw_order_of_the_perturbed_test_sets():
+    from perception.perturb import stray_points
+
+    p = np.random.default_rng(3).uniform(-1, 1, size=(500, 3))
+    rng = np.random.default_rng(9)
+    idx = rng.choice(500, 10, replace=False)
+    expect = p.copy()
+    expect[idx] = rng.uniform(p.min(0) - (p.max(0) - p.min(0)) / 2, p.max(0) + (p.max(0) - p.min(0)) / 2, size=(10, 3))
+    assert np.array_equal(stray_points(p, np.random.default_rng(9)), expect)
+
+
+def test_streamed_strays_draw_per_batch_and_leave_the_cuts_as_they_were(samples):
+    p = plan(n=len(samples), B=8, group=2, shard=8)
+    enc = tiny_encoder()
+    plain = StreamedBatches(samples, p, "camera", enc)[3]
+    noisy = StreamedBatches(samples, p, "camera", enc, stray_fraction=1.0)[3]
+    assert not np.array_equal(noisy["points"], plain["points"])
+    assert np.array_equal(noisy["points"], StreamedBatches(samples, p, "camera", enc, stray_fraction=1.0)[3]["points"])
+    assert np.array_equal(StreamedBatches(samples, p, "camera", enc, stray_fraction=0.0)[3]["points"], plain["points"])
+    # The poses are the samples' own: the same rotations, and the same camera-frame positions
+    # once the translation, relative to the (moved) cloud centroid, is put back.
+    assert np.array_equal(plain["R"], noisy["R"]) and not np.allclose(plain["centroid"], noisy["centroid"])
+
+    def position(d):
+        return np.einsum("bpi,bij->bpj", d["t"], d["R_work_cam"]) + d["centroid"][:, None]
+
+    assert np.allclose(position(plain), position(noisy), atol=1e-6)
+
+
+def test_stray_points_need_a_streamed_run_and_a_probability():
+    from perception.config import TrainConfig
+
+    with pytest.raises(ValueError, match="needs stream"):
+        TrainConfig(stray_points=0.3, max_steps=1)
+    with pytest.raises(ValueError, match="stray_points must be in"):
+        TrainConfig(stray_points=1.5, stream=True, max_steps=1)
+    assert TrainConfig(stray_points=0.3, stream=True, max_steps=1).stray_points == 0.3
+
+
+def test_a_streamed_run_with_stray_points_trains_and_records_them(samples, tmp_path):
+    from perception import checkpoint as ckpt_io
+
+    out = tmp_path / "mug.pt"
+    cfg = dataclasses.replace(tiny_train(out, max_steps=2, num_threads=1), stream=True, stream_label_samples=20,
+                              stream_workers=0, stray_points=0.5)
+    train(cfg, samples=samples)
+    state = torch.load(paths_for(str(out))[1], map_location="cpu", weights_only=True)
+    assert state["step"] == 2 and state["train_config"]["stray_points"] == 0.5
+    assert ckpt_io.load(str(out)).model is not None
