@@ -71,6 +71,31 @@ def stray_replacement(points: np.ndarray, rng: np.random.Generator, fraction: fl
     return idx, rng.uniform(lo - pad, hi + pad, size=(count, 3)).astype(p.dtype)
 
 
+def occluded_sample(sample: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """A copy of the sample whose cloud, and per-point part labels alike, `occluding_edge` cut."""
+    sample = dict(sample)
+    keep = occluding_edge_indices(np.asarray(sample["points"]), rng)
+    for key in ("points", "part_labels"):
+        if key in sample:
+            sample[key] = np.asarray(sample[key])[keep]
+    return sample
+
+
+def with_strays(sample: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """A copy of the sample with 2 % of its cloud replaced by strays (`stray_points`), their part
+    labels (where the sample has them) set to -1, the label of a point off the object."""
+    sample = dict(sample)
+    points = np.array(sample["points"], copy=True)
+    idx, strays = stray_replacement(points, rng)
+    points[idx] = strays
+    sample["points"] = points
+    if "part_labels" in sample:
+        labels = np.array(sample["part_labels"], copy=True)
+        labels[idx] = -1
+        sample["part_labels"] = labels
+    return sample
+
+
 def perturb(points: np.ndarray, kind: str, rng: np.random.Generator) -> np.ndarray:
     if kind == "occluding-edge":
         return occluding_edge(points, rng)
@@ -96,4 +121,4 @@ class PerturbedSamples(Sequence):
         return sample
 
 
-__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_draw", "occluding_edge_indices", "stray_points", "stray_replacement", "perturb"]
+__all__ = ["PERTURBATIONS", "PerturbedSamples", "occluding_edge", "occluding_edge_draw", "occluding_edge_indices", "occluded_sample", "stray_points", "stray_replacement", "with_strays", "perturb"]

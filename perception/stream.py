@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from perception.config import EncoderConfig
-from perception.perturb import occluding_edge_indices, stray_replacement
+from perception.perturb import occluded_sample, with_strays
 from perception.processor import prepare_dataset
 from sim.seeding import derive_seed, make_rng
 
@@ -114,12 +114,7 @@ class StreamedBatches(torch.utils.data.Dataset):
             rng = make_rng("stream-occlusion", self.plan.seed, int(j), rank)
             for k, row in enumerate(rows):
                 if rng.uniform() < self.occluded_fraction:
-                    row = dict(row)
-                    keep = occluding_edge_indices(np.asarray(row["points"]), rng)
-                    for key in ("points", "part_labels"):
-                        if key in row:
-                            row[key] = np.asarray(row[key])[keep]
-                    rows[k] = row
+                    rows[k] = occluded_sample(row, rng)
         if self.stray_fraction > 0:  # its own generator: the cuts stay those of a run without strays
             rng = make_rng("stream-strays", self.plan.seed, int(j), rank)
             for k, row in enumerate(rows):
@@ -127,21 +122,6 @@ class StreamedBatches(torch.utils.data.Dataset):
                     rows[k] = with_strays(row, rng)
         return prepare_dataset(rows, self.frame, self.encoder,
                                seed=derive_seed("stream-batch", self.plan.seed, int(j), rank))
-
-
-def with_strays(row: Mapping[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """A copy of the sample with 2 % of its cloud replaced by strays (`perception.perturb.stray_points`),
-    their part labels (where the sample has them) set to -1, the label of a point off the object."""
-    row = dict(row)
-    points = np.array(row["points"], copy=True)
-    idx, strays = stray_replacement(points, rng)
-    points[idx] = strays
-    row["points"] = points
-    if "part_labels" in row:
-        labels = np.array(row["part_labels"], copy=True)
-        labels[idx] = -1
-        row["part_labels"] = labels
-    return row
 
 
 class _From(torch.utils.data.Sampler):

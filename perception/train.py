@@ -34,7 +34,7 @@ from perception.bins import PoseBins
 from perception.config import Flow6DConfig, TrainConfig
 from perception.distributed import Ranks
 from perception.model import Flow6D
-from perception.perturb import occluding_edge_indices
+from perception.perturb import occluded_sample
 from perception.processor import index_batch, prepare_dataset, to_torch
 from perception.stream import BatchPlan, StreamedBatches, label_subset, shard_ranges, stream_batches
 from perception.regression import RegressionModel
@@ -167,15 +167,8 @@ def occluded_copies(samples: Sequence[Mapping[str, Any]], n: int, fraction: floa
     if count == 0:
         return []
     picks = make_rng("occluded-copies", seed).choice(n, count, replace=False)
-    out = []
-    for k, i in enumerate(sorted(int(i) for i in picks)):
-        sample = dict(samples[i])
-        keep = occluding_edge_indices(np.asarray(sample["points"]), make_rng("occluded-copies", seed, k))
-        for key in ("points", "part_labels"):
-            if key in sample:
-                sample[key] = np.asarray(sample[key])[keep]
-        out.append(sample)
-    return out
+    return [occluded_sample(samples[i], make_rng("occluded-copies", seed, k))
+            for k, i in enumerate(sorted(int(i) for i in picks))]
 
 
 def load_samples(config: TrainConfig) -> Sequence[Mapping[str, Any]]:

@@ -130,8 +130,7 @@ def test_flow6d_train_streams_two_dataset_folders_from_their_shards(tmp_path):
 
 
 def test_with_strays_replaces_two_percent_of_the_cloud_and_labels_them_off_the_object():
-    from perception.perturb import stray_points
-    from perception.stream import with_strays
+    from perception.perturb import stray_points, with_strays
     from sim.seeding import make_rng
 
     points = np.random.default_rng(0).normal(size=(1000, 3)).astype(np.float32)
@@ -159,7 +158,7 @@ def test_stray_points_keep_the_draw_order_of_the_perturbed_test_sets():
     assert np.array_equal(stray_points(p, np.random.default_rng(9)), expect)
 
 
-def test_streamed_strays_draw_per_batch_and_leave_the_cuts_as_they_were(samples):
+def test_streamed_strays_draw_per_batch_and_keep_the_samples_poses(samples):
     p = plan(n=len(samples), B=8, group=2, shard=8)
     enc = tiny_encoder()
     plain = StreamedBatches(samples, p, "camera", enc)[3]
