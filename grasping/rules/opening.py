@@ -51,30 +51,66 @@ def _handle(estimate: ObjectEstimate, points: np.ndarray, part: int, expected_z:
     return np.array([x_front, float(np.median(front[:, 1])), float(np.median(front[:, 2]))]), spread
 
 
+# The handle grasps' approach pitches about the bar's axis (deg), the level one first.
+HANDLE_PITCHES = (0.0, 20.0, -20.0, 40.0, -40.0)
+# Fallbacks, ranked FALLBACK_PENALTY below every grasp above so that they are checked only when
+# none of those reaches the handle or finds its path: the arm's reach is uneven where low handles
+# sit (a level grasp out of reach by 16 mm can be reached pitched by 10 deg or turned about the
+# vertical), and a neighbour may block the corridor to a bar's middle but not to its side.
+# (pitch, yaw) turns at the middle, yaw about the fingers' closing axis:
+FALLBACK_TURNS = ((10.0, 0.0), (-10.0, 0.0), (0.0, 15.0), (0.0, -15.0), (0.0, 30.0), (0.0, -30.0))
+# Along a bar (not a knob): offsets to half-way and all the way to where the fingers stay
+# ALONG_BAR_CLEARANCE inside the bar's observed ends (its posts stand there), with these pitches.
+ALONG_BAR_PITCHES = (0.0, 20.0, -20.0)
+ALONG_BAR_CLEARANCE = 0.012
+ALONG_BAR_MAX = 0.08
+FALLBACK_PENALTY = 0.5
+
+
+def along_bar_offsets(spread: float) -> tuple[float, ...]:
+    """Offsets (m) off a bar's middle for a bar whose observed points spread `spread` (m) across:
+    half-way and all the way to the farthest place the fingers fit, each side; none on a short bar."""
+    reach = min(spread / 2 - FINGER_HALF_X - ALONG_BAR_CLEARANCE, ALONG_BAR_MAX)
+    return () if reach < 0.01 else (reach / 2, -reach / 2, reach, -reach)
+
+
 def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int, expected_z: float,
                         label: str) -> list[Candidate]:
     """Grasps of a handle on the part's front, centred across it (drawer and door handles are).
 
     The fingers close across the handle's horizontal bar (or knob), so the approach may pitch
     about the bar's axis; the arm reaches low handles best level and handles near its
-    shoulder height from above or below.
+    shoulder height from above or below. Labels: `{label}{k}` for the k-th of `HANDLE_PITCHES`,
+    `{label}-alt{n}` for the fallbacks (`FALLBACK_TURNS`, then `along_bar_offsets`).
     """
     R, c, e = root(estimate, part)
     found = _handle(estimate, points, part, expected_z)
+    offsets: tuple[float, ...] = ()
     if found is not None:
         h, spread = found
         knob = spread < 0.045
         h = np.array([h[0] - (0.0045 if knob else 0.0065), 0.0, h[2]])
         width = 0.06 if knob else 0.045
+        if not knob:
+            offsets = along_bar_offsets(spread)
     else:  # no points on the front: the category's typical handle place
         h = np.array([e[0] / 2 - 0.007, 0.0, expected_z])
         width = 0.06
-    pos = transform_points(estimate.T_world_part[part], h[None])[0]
+    # (offset along the bar, pitch, yaw) of each grasp, the ranked ones first.
+    grasps = [(0.0, deg, 0.0) for deg in HANDLE_PITCHES] + [(0.0, p, yaw) for p, yaw in FALLBACK_TURNS]
+    grasps += [(y, deg, 0.0) for y in offsets for deg in ALONG_BAR_PITCHES]
     out = []
-    for k, deg in enumerate((0.0, 20.0, -20.0, 40.0, -40.0)):
-        Rp = axis_angle_to_matrix(R[:, 1], np.radians(deg))
-        T = tcp_pose(pos, Rp @ -R[:, 0], Rp @ R[:, 2])
-        out.append(Candidate(T, width, 1.0 - 0.003 * abs(deg), f"{label}{k}", part))
+    for k, (y, pitch, yaw) in enumerate(grasps):
+        pos = transform_points(estimate.T_world_part[part], (h + np.array([0.0, y, 0.0]))[None])[0]
+        Rp = axis_angle_to_matrix(R[:, 1], np.radians(pitch))
+        Ry = axis_angle_to_matrix(R[:, 2], np.radians(yaw))
+        T = tcp_pose(pos, Ry @ Rp @ -R[:, 0], Rp @ R[:, 2])
+        score = 1.0 - 0.003 * (abs(pitch) + abs(yaw))
+        if k < len(HANDLE_PITCHES):
+            out.append(Candidate(T, width, score, f"{label}{k}", part))
+        else:
+            n = k - len(HANDLE_PITCHES)
+            out.append(Candidate(T, width, score - FALLBACK_PENALTY - abs(y), f"{label}-alt{n}", part))
     return out
 
 

@@ -171,6 +171,24 @@ def test_oracle_succeeds_on_more_categories(category):
     assert result.success, result.detail
 
 
+class PlanLabels(EpisodeObserver):
+    def __init__(self):
+        self.labels: list[str] = []
+
+    def on_plan(self, plan):
+        self.labels.append(plan.candidate.label)
+
+
+@pytest.mark.slow
+def test_a_low_knob_out_of_level_reach_is_opened_by_a_fallback_grasp():
+    """Seed 2096445464: the drawer's knob sits where the level grasp is 13 mm out of the arm's reach
+    (with any number of IK restarts) and the pitched ones hit its front; a fallback turn reaches it."""
+    observer = PlanLabels()
+    result = run_episode("drawer", 2096445464, "oracle", observer=observer)
+    assert result.success, result.detail
+    assert observer.labels and all("-alt" in label for label in observer.labels)
+
+
 @pytest.mark.slow
 def test_disturbed_pick_recovers():
     result = run_episode("box", 1, "oracle", disturb=True)

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from grasping.estimators import ObjectEstimate
-from grasping.gripper import UP
+from grasping.gripper import FINGER_HALF_X, UP
 from grasping.plan_types import PlannerConfig
 from grasping.planner import GraspPlanner
 from grasping.rules import GRASP_RULES, RuleContext, register_rule, rule_for
+from grasping.rules.opening import (ALONG_BAR_CLEARANCE, ALONG_BAR_MAX, ALONG_BAR_PITCHES,
+                                    FALLBACK_TURNS, HANDLE_PITCHES, along_bar_offsets)
 from sim.categories import CATEGORIES, get_category
 from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
 
@@ -268,6 +270,46 @@ def test_drawer_handle_grasp_is_on_the_bar_and_closes_vertically():
     np.testing.assert_allclose(level.T_world_tcp[:3, 2], -est.T_world_part[1][:3, 0], atol=1e-9)  # into the front
     np.testing.assert_allclose(level.T_world_tcp[:3, 1], est.T_world_part[1][:3, 2], atol=1e-9)  # closing vertically
 
+
+
+def test_handle_fallbacks_rank_below_the_centred_grasps_and_keep_the_fingers_on_the_bar():
+    est, points = scene("drawer")  # the bar spans 10 cm across (|y| <= 0.05)
+    candidates = GRASP_RULES["drawer"](est, points, RuleContext(CONFIG, joint=0))
+    centred = [c for c in candidates if "-alt" not in c.label]
+    fallbacks = [c for c in candidates if "-alt" in c.label]
+    assert [c.label for c in centred] == [f"handle{k}" for k in range(len(HANDLE_PITCHES))]
+    assert len(fallbacks) == len(FALLBACK_TURNS) + 4 * len(ALONG_BAR_PITCHES)
+    assert max(c.score for c in fallbacks) <= min(c.score for c in centred) - 0.35  # checked after them all
+    R = est.T_world_part[1][:3, :3]
+    along = []
+    for c in fallbacks:
+        local = transform_points(invert_transform(est.T_world_part[1]), c.T_world_tcp[:3, 3][None])[0]
+        assert local[0] == pytest.approx(0.145 - 0.0065) and local[2] == pytest.approx(0.0, abs=1e-9)
+        assert abs(local[1]) + FINGER_HALF_X <= 0.05 - ALONG_BAR_CLEARANCE + 0.005  # inside the bar's ends
+        assert c.T_world_tcp[:3, 2] @ -R[:, 0] >= np.cos(np.radians(30.0)) - 1e-9  # still into the front
+        assert abs(c.T_world_tcp[:3, 1] @ R[:, 1]) < 1e-9  # fingers close across the bar
+        along.append(round(float(local[1]), 4))
+    assert max(along) > 0.02 and min(along) < -0.02
+
+
+def test_a_knob_gets_turned_fallbacks_but_none_along_it():
+    est, points = scene("drawer")
+    front = points[transform_points(invert_transform(est.T_world_part[1]), points)[:, 0] < 0.13]
+    knob = transform_points(est.T_world_part[1], grid((0.14, 0.145), (-0.01, 0.01), (-0.01, 0.01), 0.0025))
+    candidates = GRASP_RULES["drawer"](est, np.concatenate([front, knob]), RuleContext(CONFIG, joint=0))
+    fallbacks = [c for c in candidates if "-alt" in c.label]
+    assert len(fallbacks) == len(FALLBACK_TURNS) and all(c.width == pytest.approx(0.06) for c in candidates)
+    centre = candidates[0].T_world_tcp[:3, 3]
+    for c in fallbacks:
+        np.testing.assert_allclose(c.T_world_tcp[:3, 3], centre, atol=1e-9)
+
+
+def test_along_bar_offsets_fit_the_fingers_between_the_bar_ends():
+    assert along_bar_offsets(0.05) == ()  # 2.5 cm half-spread: no room beside the middle
+    offsets = along_bar_offsets(0.12)
+    reach = 0.06 - FINGER_HALF_X - ALONG_BAR_CLEARANCE
+    assert offsets == pytest.approx((reach / 2, -reach / 2, reach, -reach))
+    assert max(along_bar_offsets(0.4)) == pytest.approx(ALONG_BAR_MAX)
 
 
 def test_a_handle_standing_out_of_the_estimated_box_is_found():
