@@ -181,8 +181,8 @@ class PlanLabels(EpisodeObserver):
 
 @pytest.mark.slow
 def test_a_low_knob_out_of_level_reach_is_opened_by_a_fallback_grasp():
-    """Seed 2096445464: the drawer's knob sits where the level grasp is 13 mm out of the arm's reach
-    (with any number of IK restarts) and the pitched ones hit its front; a fallback turn reaches it."""
+    """Seed 2096445464: the drawer's knob sits where the level grasp is out of the arm's reach and
+    the pitched ones hit its front; a fallback turn reaches it."""
     observer = PlanLabels()
     result = run_episode("drawer", 2096445464, "oracle", observer=observer)
     assert result.success, result.detail
