@@ -55,8 +55,9 @@ def _handle(estimate: ObjectEstimate, points: np.ndarray, part: int, expected_z:
 HANDLE_PITCHES = (0.0, 20.0, -20.0, 40.0, -40.0)
 # Fallbacks, ranked FALLBACK_PENALTY below every grasp above so that they are checked only when
 # none of those reaches the handle or finds its path: the arm's reach is uneven where low handles
-# sit (a level grasp out of reach by 16 mm can be reached pitched by 10 deg or turned about the
+# sit (a level grasp just out of reach can be reached pitched by 10 deg or turned about the
 # vertical), and a neighbour may block the corridor to a bar's middle but not to its side.
+# Among them, the farther along the bar the lower (1 per metre off the middle).
 # (pitch, yaw) turns at the middle, yaw about the fingers' closing axis:
 FALLBACK_TURNS = ((10.0, 0.0), (-10.0, 0.0), (0.0, 15.0), (0.0, -15.0), (0.0, 30.0), (0.0, -30.0))
 # Along a bar (not a knob): offsets to half-way and all the way to where the fingers stay
