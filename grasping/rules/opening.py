@@ -97,22 +97,21 @@ def front_handle_grasps(estimate: ObjectEstimate, points: np.ndarray, part: int,
     else:  # no points on the front: the category's typical handle place
         h = np.array([e[0] / 2 - 0.007, 0.0, expected_z])
         width = 0.06
-    # (offset along the bar, pitch, yaw) of each grasp, the ranked ones first.
-    grasps = [(0.0, deg, 0.0) for deg in HANDLE_PITCHES] + [(0.0, p, yaw) for p, yaw in FALLBACK_TURNS]
-    grasps += [(y, deg, 0.0) for y in offsets for deg in ALONG_BAR_PITCHES]
-    out = []
-    for k, (y, pitch, yaw) in enumerate(grasps):
+
+    def grasp(y: float, pitch: float, yaw: float, name: str, fallback: bool) -> Candidate:
+        """`y` (m) along the bar off its middle, pitched about the bar and turned about the closing axis (deg)."""
         pos = transform_points(estimate.T_world_part[part], (h + np.array([0.0, y, 0.0]))[None])[0]
         Rp = axis_angle_to_matrix(R[:, 1], np.radians(pitch))
         Ry = axis_angle_to_matrix(R[:, 2], np.radians(yaw))
         T = tcp_pose(pos, Ry @ Rp @ -R[:, 0], Rp @ R[:, 2])
         score = 1.0 - 0.003 * (abs(pitch) + abs(yaw))
-        if k < len(HANDLE_PITCHES):
-            out.append(Candidate(T, width, score, f"{label}{k}", part))
-        else:
-            n = k - len(HANDLE_PITCHES)
-            out.append(Candidate(T, width, score - FALLBACK_PENALTY - abs(y), f"{label}-alt{n}", part))
-    return out
+        return Candidate(T, width, score - FALLBACK_PENALTY - abs(y) if fallback else score, name, part)
+
+    centred = [grasp(0.0, deg, 0.0, f"{label}{k}", False) for k, deg in enumerate(HANDLE_PITCHES)]
+    turns = [(0.0, pitch, yaw) for pitch, yaw in FALLBACK_TURNS]
+    turns += [(y, deg, 0.0) for y in offsets for deg in ALONG_BAR_PITCHES]
+    fallbacks = [grasp(y, pitch, yaw, f"{label}-alt{n}", True) for n, (y, pitch, yaw) in enumerate(turns)]
+    return centred + fallbacks
 
 
 @register_rule("drawer")
