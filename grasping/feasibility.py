@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from grasping.actuation import actuation_waypoints
+from grasping.arm_hulls import ARM_LINKS, link_hulls, lowest_hull_z
 from grasping.control import ControllerConfig, MotionResult, plan_line
 from grasping.estimators import ObjectEstimate
 from grasping.gripper import flipped, hand_hits, lowest_hand_z, raised, retreat
@@ -45,6 +46,7 @@ class Kinematics(Protocol):
                     ) -> tuple[np.ndarray | None, MotionResult | None]: ...
     def T_world_tcp_of(self, q: np.ndarray) -> np.ndarray: ...
     def link_positions(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]: ...
+    def lowest_link_z(self, q: np.ndarray) -> np.ndarray: ...
 
 
 class ArmModel:
@@ -98,10 +100,21 @@ class ArmModel:
 
     def link_positions(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
         """(K, 7) joints -> one (K, 3) array of base-frame link origins per name."""
+        return [T[:, :3, 3] for T in self._link_frames(q, names)]
+
+    def lowest_link_z(self, q: np.ndarray) -> np.ndarray:
+        """(K, 7) joints -> (K,) world z of the lowest point of the arm's links 1 to 7 (their
+        collision hulls, `grasping.arm_hulls`)."""
+        hulls = link_hulls(self.ik.urdf_path)
+        frames = [self.T_world_base @ T for T in self._link_frames(q, ARM_LINKS)]
+        return lowest_hull_z(frames, [hulls[n] for n in ARM_LINKS])
+
+    def _link_frames(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
+        """(K, 7) joints -> one (K, 4, 4) base-frame link pose array per name."""
         qt = torch.as_tensor(np.asarray(q, dtype=np.float64).reshape(-1, 7), dtype=self.ik.dtype)
         with torch.no_grad():
             frames = self.ik.chain.forward_kinematics(qt, end_only=False)
-        return [frames[n].get_matrix()[:, :3, 3].numpy() for n in names]
+        return [frames[n].get_matrix().numpy() for n in names]
 
 
 # Clearance and posture -------------------------------------------------------------------------
@@ -127,7 +140,15 @@ def arm_height(kin: Kinematics, path: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def path_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig, wrist_floor: float | None = None) -> bool:
     """The path (K, 7) keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
     above it; the wrist never lower than at the path's ends, where a low grasp brings it down,
-    or than `wrist_floor` when given (an opening motion must not lower it below the grasp's)."""
+    or than `wrist_floor` when given (an opening motion must not lower it below the grasp's);
+    and no link's collision hull within `link_clearance` of it unless an end of the path is (a
+    pull may end with the wrist housing near the table), nor ever within `link_floor` unless the
+    path starts there (the motion away from such an end), nor ever in it."""
+    path = np.ascontiguousarray(path, dtype=np.float64)
+    links = kin.lowest_link_z(path)
+    floor = min(config.link_floor, max(links[0] - 0.002, 0.0))
+    if links.min() < max(min(config.link_clearance, links[0], links[-1]) - 0.002, floor):
+        return False
     arm, wrist = arm_height(kin, path)
     limit = min(config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
     limit -= 0.005

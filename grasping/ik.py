@@ -130,7 +130,8 @@ class PandaIK:
                  tcp_offset: float = TCP_OFFSET) -> None:
         self.config = config if config is not None else IKConfig()
         self.dtype = torch.float64  # float32 Jacobians stall short of a 0.5 mm tolerance
-        self.chain = _load_chain(urdf_path or panda_urdf_path()).to(dtype=self.dtype)
+        self.urdf_path = urdf_path or panda_urdf_path()
+        self.chain = _load_chain(self.urdf_path).to(dtype=self.dtype)
         names = tuple(self.chain.get_joint_parameter_names())
         if names != ARM_JOINTS:
             raise ValueError(f"expected the chain's joints to be {ARM_JOINTS}. Got {names}.")

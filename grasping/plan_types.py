@@ -57,6 +57,13 @@ class PlannerConfig:
     # a free motion that would dip lower goes through a pose `via_height` above its goal.
     arm_clearance: float = 0.07
     via_height: float = 0.15
+    # No link's collision hull (`grasping.arm_hulls`, exact where the centre lines are a
+    # thickness guess: the wrist housing reaches centimetres below the wrist's line) comes
+    # `link_clearance` close to the table unless the path starts or ends that close, nor ever
+    # `link_floor` close (tracking error; PyBullet reports contacts a little before touching)
+    # unless it starts there.
+    link_clearance: float = 0.01
+    link_floor: float = 0.005
     # Observed obstacles (grasping.obstacles): every motion keeps the hand's boxes grown by
     # `obstacle_margin` and the arm's centre line (shoulder to flange, `arm_radius` thick) off
     # them; up to `obstacle_tolerance` points inside (depth noise, a thin mask ring) are allowed.
