@@ -293,17 +293,23 @@ class Controller:
         angle = rotation_angle_deg(np.broadcast_to(T_now[:3, :3], T[:, :3, :3].shape), T[:, :3, :3])
         return T[int(np.argmin(angle))]
 
-    def move_linear(self, T_world_goal: np.ndarray) -> MotionResult:
+    def move_linear(self, T_world_goal: np.ndarray,
+                    path_check: Callable[[np.ndarray], str | None] | None = None) -> MotionResult:
         """Straight-line TCP motion (position linear, orientation slerp) to `T_world_goal`.
 
         Args:
             T_world_goal: (4, 4) goal, or (N, 4, 4) equivalent alternatives of which the one
                 nearest the current orientation is taken (see `nearest_alternative`).
+            path_check: called with the planned joint path (K, 7) before it runs; a message
+                back refuses it (UNREACHABLE, the arm does not move).
         """
         T_world_goal = self.nearest_alternative(T_world_goal)
         path, failure = self.plan_linear(T_world_goal)
         if failure is not None:
             return failure
+        refusal = path_check(path) if path_check is not None else None
+        if refusal is not None:
+            return MotionResult(False, Reason.UNREACHABLE, refusal)
         T_start = self.T_world_tcp_of(path[0])
         dist = float(np.linalg.norm(T_world_goal[:3, 3] - T_start[:3, 3]))
         angle = float(np.radians(rotation_angle_deg(T_start[:3, :3], T_world_goal[:3, :3])))

@@ -27,7 +27,7 @@ import numpy as np
 from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
-from grasping.feasibility import ArmModel, Clutter, clutter_hits
+from grasping.feasibility import ArmModel, Clutter, clutter_hits, links_clear
 from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
@@ -613,7 +613,9 @@ class _Episode:
             amount = min(step, todo)
             T_next = hand_motion(typ, axis, origin, amount, T_now, plan.follow)
             moved += amount
-            result = self.ctl.move_linear(T_next)
+            # The segment runs from re-estimates, not along the planned arc: held to the
+            # planner's test of the links against the table, it stops short where it would touch.
+            result = self.ctl.move_linear(T_next, path_check=self._links_check)
             _call(self.observer, "on_phase", f"actuate{k}", result)
             if not result.ok:
                 failure = (result.reason, f"actuation segment {k}: {result.detail}")
@@ -638,6 +640,9 @@ class _Episode:
                               reason=failure[0] if failure is not None else Reason.TIMEOUT, regrasp=True)
         self._release(plan)
         return self._open_success(j, failure)
+
+    def _links_check(self, path: np.ndarray) -> str | None:
+        return None if links_clear(self.arm, path, self.cfg.planner) else "the arm would touch the table"
 
     def _release(self, plan: GraspPlan) -> None:
         """Let go and back off along the approach axis (best effort: a failure here is not the task's)."""

@@ -137,17 +137,23 @@ def arm_height(kin: Kinematics, path: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return low(UPPER_ARM), low(WRIST)
 
 
+def links_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig) -> bool:
+    """No link's collision hull along the path (K, 7) comes within `link_clearance` of the table
+    unless an end of the path does (a pull may end with the wrist housing near the table), nor
+    ever within `link_floor` unless the path starts there (the motion away from such an end),
+    nor ever into it. The episode holds the segments it runs to this too."""
+    links = kin.lowest_link_z(np.ascontiguousarray(path, dtype=np.float64))
+    floor = min(config.link_floor, max(links[0] - 0.002, 0.0))
+    return bool(links.min() >= max(min(config.link_clearance, links[0], links[-1]) - 0.002, floor))
+
+
 def path_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig, wrist_floor: float | None = None) -> bool:
     """The path (K, 7) keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
     above it; the wrist never lower than at the path's ends, where a low grasp brings it down,
     or than `wrist_floor` when given (an opening motion must not lower it below the grasp's);
-    and no link's collision hull within `link_clearance` of it unless an end of the path is (a
-    pull may end with the wrist housing near the table), nor ever within `link_floor` unless the
-    path starts there (the motion away from such an end), nor ever in it."""
+    and the links' hulls as `links_clear` says."""
     path = np.ascontiguousarray(path, dtype=np.float64)
-    links = kin.lowest_link_z(path)
-    floor = min(config.link_floor, max(links[0] - 0.002, 0.0))
-    if links.min() < max(min(config.link_clearance, links[0], links[-1]) - 0.002, floor):
+    if not links_clear(kin, path, config):
         return False
     arm, wrist = arm_height(kin, path)
     limit = min(config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
@@ -386,17 +392,29 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
             goal = state + cfg.max_relative_turn / (1.0 - follow)
         waypoints = actuation_waypoints(c.T_world_tcp, estimate, joint, goal, step, follow)
         reached, q = state, q_at
-        failure: PlanFailure | None = None
-        for k, (T, s_k) in enumerate(waypoints):
+
+        def segment(T: np.ndarray, k: int) -> tuple[np.ndarray | None, PlanFailure | None]:
             path, fail = kin.plan_linear(T, q_start=q)
             if fail is not None:
-                failure = PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
-                break
+                return None, PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
             if not path_clear(kin, path, cfg, wrist_floor):
-                failure = PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
-                break
-            failure = _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}")
+                return None, PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
+            return path, _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}")
+
+        failure: PlanFailure | None = None
+        for k, (T, s_k) in enumerate(waypoints):
+            path, failure = segment(T, k)
             if failure is not None:
+                # Where a segment fails, the arc goes on in `arc_refine` times finer steps up to
+                # the first that fails too: the motion ends near where the arm must stop, not
+                # up to a whole segment before it.
+                for T_fine, s_fine in actuation_waypoints(c.T_world_tcp, estimate, joint, s_k, step / cfg.arc_refine, follow):
+                    if s_fine <= reached + 1e-9 or s_fine >= s_k - 1e-9:
+                        continue
+                    path, fine_failure = segment(T_fine, k)
+                    if fine_failure is not None:
+                        break
+                    q, reached = path[-1], s_fine
                 break
             q, reached = path[-1], s_k
         if failure is None and reached >= enough:
@@ -415,5 +433,5 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
     return first_failure, 1.0, False
 
 
-__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "path_clear", "posture_cost", "reachable_grasps", "Reach",
+__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "links_clear", "path_clear", "posture_cost", "reachable_grasps", "Reach",
            "check_reach", "check_lift", "check_arc"]

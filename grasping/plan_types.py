@@ -48,6 +48,9 @@ class PlannerConfig:
     # The wrist (forearm end to hand) stays this high along an opening motion.
     actuation_wrist_clearance: float = 0.05
     arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
+    # A planned arc or slide whose segment fails goes on in steps this many times finer, up to
+    # the first that fails too.
+    arc_refine: int = 4
     line_step: float = 0.03
     retreat_distance: float = 0.08
     # Open tasks: a free motion goes to this much further back, then a straight line to the

@@ -152,3 +152,17 @@ def test_timeout(scene, ik):
     ctl.set_timeout(0.2)
     result = ctl.move_to_q(scene.robot.home_q + 0.5)
     assert not result.ok and result.reason is Reason.TIMEOUT
+
+
+def test_a_refused_line_leaves_the_arm_where_it_was(scene, ik):
+    ctl = _controller(scene, ik)
+    _start_above(ctl, BOX_XY)
+    q0 = ctl.robot.joint_positions()
+    goal = _raised(ctl.T_world_tcp_of(q0), -0.05)
+    seen = []
+    result = ctl.move_linear(goal, path_check=lambda path: seen.append(path) or "too low")
+    assert not result.ok and result.reason is Reason.UNREACHABLE and result.detail == "too low"
+    assert len(seen) == 1 and seen[0].shape[1] == 7
+    np.testing.assert_allclose(seen[0][0], q0, atol=1e-9)
+    np.testing.assert_allclose(ctl.robot.joint_positions(), q0, atol=1e-9)
+    assert ctl.move_linear(goal, path_check=lambda path: None).ok

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from grasping.estimators import ObjectEstimate
-from grasping.feasibility import ArmModel, arm_height, check_lift, check_reach, path_clear, reachable_grasps
+from grasping.control import MotionResult
+from grasping.feasibility import ArmModel, arm_height, check_arc, check_lift, check_reach, path_clear, reachable_grasps
 from grasping.gripper import tcp_pose
 from grasping.plan_types import Candidate, GraspPlan, PlanFailure, PlannerConfig
 from grasping.planner import GraspPlanner
@@ -114,3 +115,34 @@ def test_a_whole_pick_plan_without_a_simulator(ik):
     T_far[0, 0, 3] = 1.7
     failure = planner(Points(np.zeros((0, 3))), dataclasses.replace(est, T_world_part=T_far))
     assert isinstance(failure, PlanFailure) and failure.reason is Reason.NO_GRASP and failure.candidates
+
+
+class WalledArm(ArmModel):
+    """The arm, with every straight line whose goal lies behind x = `wall` out of reach."""
+
+    def __init__(self, ik, wall: float):
+        super().__init__(ik, rng=np.random.default_rng(0))
+        self.wall = wall
+
+    def plan_linear(self, T_world_goal, q_start):
+        if T_world_goal[0, 3] < self.wall:
+            return None, MotionResult(False, Reason.IK_FAILURE, "behind the wall")
+        return super().plan_linear(T_world_goal, q_start)
+
+
+def test_an_opening_cut_short_goes_on_in_finer_steps_to_where_the_arm_must_stop(ik):
+    # A drawer sliding towards the robot (-x) from a grasp at x = 0.55; lines ending behind
+    # x = 0.472 fail. In 3 cm segments the slide stops at 6 cm; in the finer steps at 7.5 cm.
+    kin = WalledArm(ik, wall=0.472)
+    c = top_down(0.55, 0.0, 0.15)
+    q_at = kin.solve_ik(c.T_world_tcp, q_seed=np.asarray(HOME_Q)).q[0]
+    drawer = ObjectEstimate(T_world_part=np.stack([make_transform(np.eye(3), np.array([0.7, 0.0, 0.1]))] * 2),
+                            extents=np.full((2, 3), 0.2), joint_type=("prismatic",),
+                            joint_axis=np.array([[-1.0, 0.0, 0.0]]), joint_origin=np.zeros((1, 3)), joint_state=np.zeros(1))
+    coarse = dataclasses.replace(CONFIG, arc_refine=1)
+    reached, _, partial = check_arc(kin, c, q_at, drawer, 0, 0.12, 0.1, (1.0,), coarse)
+    assert partial and reached == pytest.approx(0.06)
+    reached, _, partial = check_arc(kin, c, q_at, drawer, 0, 0.12, 0.1, (1.0,), CONFIG)
+    assert partial and reached == pytest.approx(0.075)
+    # Where the goal is in reach, the arc is the plain one.
+    assert check_arc(kin, c, q_at, drawer, 0, 0.06, 0.05, (1.0,), CONFIG) == (pytest.approx(0.06), 1.0, False)
