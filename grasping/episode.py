@@ -664,8 +664,8 @@ class _Episode:
             return Reason.COLLISION, f"object knocked over ({tilt:.0f} deg tilt); {progress}"
         if opened(spec.type, q0, q1, spec.upper, success):
             return Reason.SUCCESS, progress
-        if failure is not None:
-            return failure[0], f"{failure[1]}; {progress}"
+        if failure is not None:  # (judged once already when a regrasp's opening ended the episode)
+            return failure[0], failure[1] if failure[1].endswith(progress) else f"{failure[1]}; {progress}"
         return Reason.TIMEOUT, f"actuation ended short: {progress}"
 
     # Disturbance ------------------------------------------------------------------------------
