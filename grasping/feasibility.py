@@ -367,6 +367,9 @@ def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerC
     return T_lift if hit is None else hit
 
 
+TABLE_TOUCH = "the arm would touch the table"
+
+
 def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int,
               target: float, enough: float, follows: tuple[float, ...], config: PlannerConfig,
               clutter: Clutter = Clutter()) -> tuple[float | PlanFailure, float, bool]:
@@ -398,16 +401,19 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
             if fail is not None:
                 return None, PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
             if not path_clear(kin, path, cfg, wrist_floor):
-                return None, PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: the arm would touch the table")
+                return None, PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: {TABLE_TOUCH}")
             return path, _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}")
 
         failure: PlanFailure | None = None
         for k, (T, s_k) in enumerate(waypoints):
             path, failure = segment(T, k)
             if failure is not None:
-                # Where a segment fails, the arc goes on in `arc_refine` times finer steps up to
-                # the first that fails too: the motion ends near where the arm must stop, not
-                # up to a whole segment before it.
+                if not failure.detail.endswith(TABLE_TOUCH):
+                    break
+                # Where the table stops a segment, the arc goes on in `arc_refine` times finer
+                # steps up to the first that the table stops too: the pull ends near where the
+                # arm must stop, not up to a whole segment before it. (Not at a joint jump or
+                # the edge of reach, which are no place to go closer to.)
                 for T_fine, s_fine in actuation_waypoints(c.T_world_tcp, estimate, joint, s_k, step / cfg.arc_refine, follow):
                     if s_fine <= reached + 1e-9 or s_fine >= s_k - 1e-9:
                         continue

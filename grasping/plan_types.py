@@ -48,8 +48,8 @@ class PlannerConfig:
     # The wrist (forearm end to hand) stays this high along an opening motion.
     actuation_wrist_clearance: float = 0.05
     arc_step: float = np.radians(8.0)  # per actuation segment (re-estimated between segments)
-    # A planned arc or slide whose segment fails goes on in steps this many times finer, up to
-    # the first that fails too.
+    # A planned arc or slide whose segment the table test stops goes on in steps this many
+    # times finer, up to the first that it stops too.
     arc_refine: int = 4
     line_step: float = 0.03
     retreat_distance: float = 0.08

@@ -118,21 +118,27 @@ def test_a_whole_pick_plan_without_a_simulator(ik):
 
 
 class WalledArm(ArmModel):
-    """The arm, with every straight line whose goal lies behind x = `wall` out of reach."""
+    """The arm, with the table "reaching" every configuration whose TCP lies behind x = `wall`
+    (or, with `ik_wall`, every straight line ending there out of reach)."""
 
-    def __init__(self, ik, wall: float):
+    def __init__(self, ik, wall: float, ik_wall: bool = False):
         super().__init__(ik, rng=np.random.default_rng(0))
-        self.wall = wall
+        self.wall, self.ik_wall = wall, ik_wall
 
     def plan_linear(self, T_world_goal, q_start):
-        if T_world_goal[0, 3] < self.wall:
+        if self.ik_wall and T_world_goal[0, 3] < self.wall:
             return None, MotionResult(False, Reason.IK_FAILURE, "behind the wall")
         return super().plan_linear(T_world_goal, q_start)
 
+    def lowest_link_z(self, q):
+        behind = self.T_world_tcp_of(np.asarray(q).reshape(-1, 7))[:, 0, 3] < self.wall
+        return np.where(behind, -1.0, super().lowest_link_z(q))
 
-def test_an_opening_cut_short_goes_on_in_finer_steps_to_where_the_arm_must_stop(ik):
-    # A drawer sliding towards the robot (-x) from a grasp at x = 0.55; lines ending behind
-    # x = 0.472 fail. In 3 cm segments the slide stops at 6 cm; in the finer steps at 7.5 cm.
+
+def test_a_pull_the_table_cuts_short_goes_on_in_finer_steps_to_where_the_arm_must_stop(ik):
+    # A drawer sliding towards the robot (-x) from a grasp at x = 0.55; configurations behind
+    # x = 0.472 are in the table. In 3 cm segments the slide stops at 6 cm; in the finer steps
+    # at 7.5 cm.
     kin = WalledArm(ik, wall=0.472)
     c = top_down(0.55, 0.0, 0.15)
     q_at = kin.solve_ik(c.T_world_tcp, q_seed=np.asarray(HOME_Q)).q[0]
@@ -146,3 +152,7 @@ def test_an_opening_cut_short_goes_on_in_finer_steps_to_where_the_arm_must_stop(
     assert partial and reached == pytest.approx(0.075)
     # Where the goal is in reach, the arc is the plain one.
     assert check_arc(kin, c, q_at, drawer, 0, 0.06, 0.05, (1.0,), CONFIG) == (pytest.approx(0.06), 1.0, False)
+    # The edge of reach is not approached in finer steps.
+    reach = WalledArm(ik, wall=0.472, ik_wall=True)
+    reached, _, partial = check_arc(reach, c, q_at, drawer, 0, 0.12, 0.1, (1.0,), CONFIG)
+    assert partial and reached == pytest.approx(0.06)
