@@ -17,6 +17,8 @@ import numpy as np
 import trimesh
 import yourdfpy
 
+from sim.urdf_files import resolve_mesh_filename
+
 # The moving links that must never touch the table (the base, panda_link0, is mounted on it;
 # the hand and fingers have their own boxes in `grasping.gripper`).
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(1, 8))
@@ -39,7 +41,7 @@ def link_hulls(urdf_path: str, names: tuple[str, ...] = ARM_LINKS) -> dict[str, 
             mesh = collision.geometry.mesh
             if mesh is None:
                 raise ValueError(f"{urdf}: link {name!r} has a collision that is not a mesh.")
-            path = _resolve(mesh.filename, urdf.parent)
+            path = resolve_mesh_filename(mesh.filename, urdf.parent)
             if not path.is_file():
                 raise ValueError(f"{urdf}: link {name!r}'s collision mesh {mesh.filename!r} is not at {path}.")
             v = np.asarray(trimesh.load(str(path), force="mesh").convex_hull.vertices, dtype=np.float64)
@@ -51,15 +53,6 @@ def link_hulls(urdf_path: str, names: tuple[str, ...] = ARM_LINKS) -> dict[str, 
             raise ValueError(f"{urdf}: link {name!r} has no collision geometry.")
         hulls[name] = np.concatenate(vertices)
     return hulls
-
-
-def _resolve(filename: str, urdf_dir: Path) -> Path:
-    """A mesh reference as a path: `package://` and relative names from the URDF's folder."""
-    for prefix in ("package://", "file://"):
-        if filename.startswith(prefix):
-            filename = filename[len(prefix):]
-    path = Path(filename)
-    return path if path.is_absolute() else urdf_dir / path
 
 
 def lowest_hull_z(T_world_links: list[np.ndarray], hulls: list[np.ndarray]) -> np.ndarray:

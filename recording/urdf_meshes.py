@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.geometry import transform_points, transform_vectors
+from sim.urdf_files import resolve_mesh_filename
 
 GEOMETRY_KINDS = ("visual", "collision")
 DEFAULT_RGB = (180, 180, 180)  # links whose URDF gives no colour
@@ -111,14 +112,6 @@ def _rgb(material) -> tuple[int, int, int] | None:
     return tuple(int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in np.asarray(color.rgba, dtype=np.float64)[:3])
 
 
-def _resolve(filename: str, folder: Path) -> Path:
-    for prefix in ("package://", "file://"):
-        if filename.startswith(prefix):
-            filename = filename[len(prefix):]
-    p = Path(filename)
-    return p if p.is_absolute() else folder / p
-
-
 def _element_mesh(element, folder: Path, materials: dict) -> LinkMesh | None:
     import trimesh  # a dataset recorder that never logs a URDF does not pay for trimesh
 
@@ -129,7 +122,7 @@ def _element_mesh(element, folder: Path, materials: dict) -> LinkMesh | None:
     rgb = None if material is None else (_rgb(material) or materials.get(material.name))
     colors = None
     if geometry.mesh is not None:
-        file = _resolve(geometry.mesh.filename or "", folder)
+        file = resolve_mesh_filename(geometry.mesh.filename or "", folder)
         try:
             mesh = trimesh.load(file, force="mesh")
         except (OSError, ValueError) as exc:
