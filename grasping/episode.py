@@ -27,7 +27,7 @@ import numpy as np
 from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
-from grasping.feasibility import ArmModel, Clutter, clutter_hits, links_clear
+from grasping.feasibility import TABLE_TOUCH, ArmModel, Clutter, clutter_hits, links_clear
 from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
@@ -642,7 +642,7 @@ class _Episode:
         return self._open_success(j, failure)
 
     def _links_check(self, path: np.ndarray) -> str | None:
-        return None if links_clear(self.arm, path, self.cfg.planner) else "the arm would touch the table"
+        return None if links_clear(self.arm, path, self.cfg.planner) else TABLE_TOUCH
 
     def _release(self, plan: GraspPlan) -> None:
         """Let go and back off along the approach axis (best effort: a failure here is not the task's)."""

@@ -367,7 +367,7 @@ def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerC
     return T_lift if hit is None else hit
 
 
-TABLE_TOUCH = "the arm would touch the table"
+TABLE_TOUCH = "the arm would touch the table"  # how a table-test failure of a motion reads
 
 
 def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectEstimate, joint: int,
@@ -396,19 +396,20 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
         waypoints = actuation_waypoints(c.T_world_tcp, estimate, joint, goal, step, follow)
         reached, q = state, q_at
 
-        def segment(T: np.ndarray, k: int) -> tuple[np.ndarray | None, PlanFailure | None]:
+        def segment(T: np.ndarray, k: int) -> tuple[np.ndarray | None, PlanFailure | None, bool]:
+            """The joint path to T from q, or why not, and whether the table is why."""
             path, fail = kin.plan_linear(T, q_start=q)
             if fail is not None:
-                return None, PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}")
+                return None, PlanFailure(fail.reason, f"{c.label} actuation segment {k}: {fail.detail}"), False
             if not path_clear(kin, path, cfg, wrist_floor):
-                return None, PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: {TABLE_TOUCH}")
-            return path, _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}")
+                return None, PlanFailure(Reason.COLLISION, f"{c.label} actuation segment {k}: {TABLE_TOUCH}"), True
+            return path, _hits_clutter(kin, path, c.width, clutter, cfg, False, f"{c.label} actuation segment {k}"), False
 
         failure: PlanFailure | None = None
         for k, (T, s_k) in enumerate(waypoints):
-            path, failure = segment(T, k)
+            path, failure, table = segment(T, k)
             if failure is not None:
-                if not failure.detail.endswith(TABLE_TOUCH):
+                if not table:
                     break
                 # Where the table stops a segment, the arc goes on in `arc_refine` times finer
                 # steps up to the first that the table stops too: the pull ends near where the
@@ -417,7 +418,7 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
                 for T_fine, s_fine in actuation_waypoints(c.T_world_tcp, estimate, joint, s_k, step / cfg.arc_refine, follow):
                     if s_fine <= reached + 1e-9 or s_fine >= s_k - 1e-9:
                         continue
-                    path, fine_failure = segment(T_fine, k)
+                    path, fine_failure, _ = segment(T_fine, k)
                     if fine_failure is not None:
                         break
                     q, reached = path[-1], s_fine
@@ -439,5 +440,5 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
     return first_failure, 1.0, False
 
 
-__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "links_clear", "path_clear", "posture_cost", "reachable_grasps", "Reach",
+__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "links_clear", "path_clear", "TABLE_TOUCH", "posture_cost", "reachable_grasps", "Reach",
            "check_reach", "check_lift", "check_arc"]
