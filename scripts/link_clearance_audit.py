@@ -36,6 +36,10 @@ def main() -> int:
         print("usage: python scripts/link_clearance_audit.py AUDIT.jsonl -- BENCHMARK_ARGS...", file=sys.stderr)
         return 2
     audit_path, bench_args = sys.argv[1], sys.argv[3:]
+    workers = bench_args[bench_args.index("--workers") + 1] if "--workers" in bench_args[:-1] else "1"
+    if workers != "1" or "--ray" in bench_args:
+        print("link_clearance_audit: the audit wraps the planner in this process; pass --workers 1 (no --ray).", file=sys.stderr)
+        return 2
     run_trial = benchmark.run_trial
 
     def audited_trial(trial):
