@@ -1,6 +1,7 @@
 """Data pipeline: raw clouds -> fixed-size, centred, working-frame clouds with grouping indices.
 
-Farthest point sampling and kNN grouping run here, once per cloud, in numpy. A rigid motion of
+Farthest point sampling and kNN grouping run here, once per cloud (`perception/neighbours.py`,
+compiled loops). A rigid motion of
 the cloud (the stage-2 canonicalization) changes neither FPS order nor neighbour sets, so the
 same index tensors serve both encoder passes, and training never groups inside its step.
 
@@ -8,10 +9,11 @@ Everything here is numpy; `to_torch` moves a prepared batch to tensors on a devi
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
-import fpsample
 import numpy as np
 import torch
 
@@ -19,6 +21,7 @@ from perception.config import EncoderConfig
 from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation, symmetry_code
 from perception.joints import KinematicTree, joint_targets
+from perception.neighbours import farthest_point_sample, kth_nearest_distance, knn
 from sim.categories import get_category
 from sim.categories.spec import unit_hint
 
@@ -97,20 +100,6 @@ def resample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray
     return points[idx]
 
 
-def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
-    """(S, 3), (M, 3) -> (S, k) indices of the k nearest `ref` points to each query (nearest first).
-
-    Exact distances (`torch.cdist` without its matrix-product shortcut, which rounds differently
-    and would let a near tie flip under a rotation of the cloud) and `topk`: 0.47 ms for
-    128 x 1024 against 1.4 ms for the numpy version it replaced (a coordinate-wise distance
-    matrix and `argpartition`), with the same neighbour sets (NOTES.md, "Latency").
-    """
-    q = torch.from_numpy(np.ascontiguousarray(query))
-    r = torch.from_numpy(np.ascontiguousarray(ref, dtype=query.dtype))
-    d = torch.cdist(q, r, compute_mode="donot_use_mm_for_euclid_dist")
-    return d.topk(k, dim=-1, largest=False).indices.numpy()
-
-
 @dataclass
 class Grouping:
     """Index tensors of the two set-abstraction levels for one cloud.
@@ -131,16 +120,17 @@ class Grouping:
 def compute_grouping(points: np.ndarray, cfg: EncoderConfig) -> Grouping:
     """Exact FPS (start at point 0, so deterministic given the point order) and kNN for both levels.
 
-    fpsample's bucket/kd-line variants are faster but approximate and not invariant to a rotation
-    of the cloud; the exact one costs ~0.4 ms for 1024 -> 128 points.
+    Exact, not approximate FPS (fpsample's bucket and kd-line variants are neither exact nor
+    invariant to a rotation of the cloud); `perception.neighbours` gives the same indices as
+    `fpsample.fps_sampling(points, n, start_idx=0)`.
     """
     p = np.ascontiguousarray(points, dtype=np.float32)
-    idx1 = fpsample.fps_sampling(p, cfg.sa1_centroids, start_idx=0).astype(np.int64)
+    idx1 = farthest_point_sample(p, cfg.sa1_centroids)
     c1 = p[idx1]
     nbr1 = knn(c1, p, cfg.sa1_neighbors)
-    idx2 = fpsample.fps_sampling(c1, cfg.sa2_centroids, start_idx=0).astype(np.int64)
+    idx2 = farthest_point_sample(c1, cfg.sa2_centroids)
     nbr2 = knn(c1[idx2], c1, cfg.sa2_neighbors)
-    return Grouping(idx1, nbr1.astype(np.int64), idx2, nbr2.astype(np.int64))
+    return Grouping(idx1, nbr1, idx2, nbr2)
 
 
 def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float) -> np.ndarray:
@@ -162,10 +152,9 @@ def isolation(points: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N,) distance from each point to its OUTLIER_NEIGHBOURS-th nearest among the
     first OUTLIER_REFERENCE points (the second nearest, so a reference point's zero distance to
     itself does not count)."""
-    p = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32))
-    d = torch.cdist(p, p[:OUTLIER_REFERENCE])
-    k = min(OUTLIER_NEIGHBOURS, d.shape[1])
-    return d.topk(k, dim=-1, largest=False).values[:, k - 1].numpy()
+    p = np.ascontiguousarray(points, dtype=np.float32)
+    ref = p[:OUTLIER_REFERENCE]
+    return kth_nearest_distance(p, ref, min(OUTLIER_NEIGHBOURS, len(ref)))
 
 
 def drop_isolated(points: np.ndarray, factor: float, rng: np.random.Generator) -> np.ndarray:
@@ -178,6 +167,26 @@ def drop_isolated(points: np.ndarray, factor: float, rng: np.random.Generator) -
         return points
     fill = rng.choice(keep, len(points) - len(keep), replace=True)
     return points[np.concatenate([keep, fill])]
+
+
+def prepare_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
+                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """`prepare_cloud` without the grouping: the part that draws from `rng`.
+
+    Returns points (n, 3) float32, centroid (3,) float64 and R_work_cam (3, 3) float64, as
+    `prepare_cloud` does.
+    """
+    p = (points_cam if checked else check_points(points_cam)).astype(np.float64)
+    if cfg.support_margin > 0 and T_world_cam is not None:
+        p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
+    p = resample(p, cfg.num_points, rng)
+    if cfg.outlier_factor > 0:
+        p = drop_isolated(p, cfg.outlier_factor, rng)
+    centroid = p.mean(0)
+    R_wc = R_work_cam if R_work_cam is not None else \
+        work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))
+    pw = ((p - centroid) @ R_wc.T).astype(np.float32)
+    return {"points": pw, "centroid": centroid, "R_work_cam": R_wc}
 
 
 def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
@@ -194,19 +203,46 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
         R_work_cam (3, 3) float64.
         idx1, nbr1, idx2, nbr2: grouping (see `Grouping`).
     """
-    p = (points_cam if checked else check_points(points_cam)).astype(np.float64)
-    if cfg.support_margin > 0 and T_world_cam is not None:
-        p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
-    p = resample(p, cfg.num_points, rng)
-    if cfg.outlier_factor > 0:
-        p = drop_isolated(p, cfg.outlier_factor, rng)
-    centroid = p.mean(0)
-    R_wc = R_work_cam if R_work_cam is not None else \
-        work_rotation(frame, None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64))
-    pw = ((p - centroid) @ R_wc.T).astype(np.float32)
-    g = compute_grouping(pw, cfg)
-    return {"points": pw, "centroid": centroid, "R_work_cam": R_wc, "idx1": g.idx1, "nbr1": g.nbr1,
-            "idx2": g.idx2, "nbr2": g.nbr2}
+    row = prepare_points(points_cam, T_world_cam, frame, cfg, rng, checked, R_work_cam)
+    row.update(vars(compute_grouping(row["points"], cfg)))
+    return row
+
+
+def add_groupings(rows: Sequence[dict[str, np.ndarray]], cfg: EncoderConfig, threads: int = 1) -> None:
+    """Add idx1, nbr1, idx2, nbr2 (see `Grouping`) to each row of `prepare_points`, in place.
+
+    With `threads` > 1 and several rows, the rows are grouped on that many threads: the kernels
+    release the GIL, and a row's grouping depends on its points alone, so the result is the
+    same as on one thread.
+    """
+    if threads > 1 and len(rows) > 1:
+        groups = list(_thread_pool(threads).map(lambda r: compute_grouping(r["points"], cfg), rows))
+    else:
+        groups = [compute_grouping(r["points"], cfg) for r in rows]
+    for r, g in zip(rows, groups):
+        r.update(vars(g))
+
+
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _thread_pool(threads: int) -> ThreadPoolExecutor:
+    """One pool per process, rebuilt when another size is asked for (and after a fork, whose
+    child inherits the pool object but none of its threads)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != threads:
+        if _POOL is not None:
+            _POOL[1].shutdown(wait=False)
+        _POOL = (threads, ThreadPoolExecutor(threads, thread_name_prefix="grouping"))
+    return _POOL[1]
+
+
+def _forget_pool() -> None:
+    global _POOL
+    _POOL = None
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 
 
 def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], frame: str) -> dict[str, np.ndarray]:

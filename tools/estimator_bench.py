@@ -3,9 +3,10 @@
     python -m tools.estimator_bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
     python -m tools.estimator_bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
 
-Without `--latency` / `--throughput`: grouping ms per cloud, encoder ms at batch 1, Flow6D and
-regression s/step at batch 128 (wall and CPU time: with `--threads 1` the CPU figure is what a
-step costs on a shared machine) beside the step's matmul GFLOP and the time they would take at
+Without `--latency` / `--throughput`: grouping ms per cloud, ms to prepare a training batch (what
+`perception.stream` does for every batch), encoder ms at batch 1, Flow6D and regression s/step
+at batch 128 (wall and CPU time: with `--threads 1` the CPU figure is what a step costs on a
+shared machine) beside the step's matmul GFLOP and the time they would take at
 the machine's measured matmul rate (the floor for the same network), and end-to-end estimator
 ms at batch 1, on synthetic clouds.
 
@@ -100,6 +101,9 @@ def train_bench(args: argparse.Namespace) -> None:
     pts = samples[0]["points"].astype(np.float32)
     print(f"encoder={args.encoder} threads={args.threads} params={sum(p.numel() for p in PointNet2Encoder(enc).parameters())}")
     print(f"grouping (FPS + kNN) per cloud: {_median_ms(lambda: compute_grouping(pts, enc), 20):.2f} ms")
+    # What a streamed training batch costs to prepare (perception.stream prepares every batch so).
+    ms = _median_ms(lambda: prepare_dataset(samples, "gravity", enc), 5)
+    print(f"preparing a training batch of {args.batch} (prepare_dataset): {ms:.1f} ms")
 
     data = prepare_dataset(samples, "gravity", enc)
     batch = to_torch(data)

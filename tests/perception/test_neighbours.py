@@ -1,0 +1,82 @@
+"""The compiled neighbourhood kernels against independent references: fpsample's exact FPS,
+float64 brute-force distances, and the documented tie conventions."""
+import fpsample
+import numpy as np
+import pytest
+
+from perception.neighbours import farthest_point_sample, knn, kth_nearest_distance
+
+
+def _clouds(seed: int, n: int = 12):
+    """Random clouds, some with repeated points (exact FPS ties), some on a 5 mm grid (distance ties)."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        p = rng.normal(size=(600, 3)) * rng.uniform(0.02, 0.2)
+        if i % 3 == 0:
+            p[rng.integers(0, 600, 200)] = p[rng.integers(0, 600, 200)]
+        if i % 4 == 1:
+            p = np.round(p * 200) / 200
+        yield p.astype(np.float32)
+
+
+def test_fps_equals_fpsample_including_ties():
+    for p in _clouds(0):
+        for n in (1, 7, 128):
+            expected = fpsample.fps_sampling(p, n, start_idx=0).astype(np.int64)
+            assert np.array_equal(farthest_point_sample(p, n), expected)
+
+
+def test_fps_picks_the_farthest_point_each_time():
+    p = next(_clouds(1)).astype(np.float64)
+    idx = farthest_point_sample(p, 20)
+    assert idx[0] == 0 and len(set(idx.tolist())) == 20
+    for s in range(1, 20):
+        nearest = np.min(((p[:, None] - p[idx[:s]][None]) ** 2).sum(-1), axis=1)
+        assert nearest[idx[s]] == pytest.approx(nearest.max(), rel=1e-5)
+
+
+def test_knn_matches_brute_force_nearest_first():
+    rng = np.random.default_rng(2)
+    ref = rng.normal(size=(500, 3)).astype(np.float32)
+    query = rng.normal(size=(40, 3)).astype(np.float32)
+    got = knn(query, ref, 16)
+    d = ((query[:, None].astype(np.float64) - ref[None]) ** 2).sum(-1)
+    assert np.array_equal(got, np.argsort(d, axis=1, kind="stable")[:, :16])
+
+
+def test_knn_sets_hold_the_k_smallest_distances_under_ties():
+    for p in _clouds(3):
+        q = p[::7]
+        got = knn(q, p, 16)
+        d = ((q[:, None].astype(np.float64) - p[None]) ** 2).sum(-1)
+        kth = np.sort(d, axis=1)[:, 15]
+        chosen = np.take_along_axis(d, got, 1)
+        assert np.all(chosen <= kth[:, None] * (1 + 1e-5) + 1e-12)
+        assert np.all(np.diff(chosen, axis=1) >= -1e-9 * (1 + chosen[:, 1:]))  # nearest first
+        assert all(len(set(row.tolist())) == 16 for row in got)
+
+
+def test_knn_equal_distances_keep_the_lower_index_first():
+    ref = np.array([[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [3, 0, 0]], dtype=np.float32)
+    assert knn(np.zeros((1, 3), np.float32), ref, 3).tolist() == [[0, 1, 2]]
+
+
+def test_kth_nearest_distance():
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(300, 3)).astype(np.float32)
+    ref = p[:64]
+    d = np.sqrt(((p[:, None].astype(np.float64) - ref[None]) ** 2).sum(-1))
+    for k in (1, 2, 5):
+        np.testing.assert_allclose(kth_nearest_distance(p, ref, k), np.sort(d, axis=1)[:, k - 1], rtol=1e-5, atol=1e-6)
+    assert np.all(kth_nearest_distance(ref, ref, 1) == 0)  # a reference point is its own nearest
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: farthest_point_sample(np.zeros((10, 2)), 3), "shape"),
+    (lambda: farthest_point_sample(np.zeros((10, 3)), 11), "cannot sample 11 of 10"),
+    (lambda: knn(np.zeros((2, 3)), np.zeros((5, 3)), 6), "cannot take 6 nearest of 5"),
+    (lambda: kth_nearest_distance(np.zeros((2, 3)), np.zeros((5, 3)), 0), "cannot take 0 nearest"),
+])
+def test_bad_input_is_one_line(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
