@@ -16,7 +16,9 @@ Conventions, which the tests hold to:
   place is a convention.
 
 The kernels release the GIL (`nogil`), so batches can run on Python threads, and use no numba
-thread pool of their own, so worker processes can fork after a call. Inputs: C-contiguous
+thread pool of their own, so worker processes can fork after a call. The first call after an
+install compiles them; the machine code is cached beside this file (`__pycache__`, or numba's
+user-wide cache where that is not writable) for every later process. Inputs: C-contiguous
 float32 arrays; the wrappers below convert.
 """
 from __future__ import annotations
