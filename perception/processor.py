@@ -54,7 +54,10 @@ def check_points(points: np.ndarray) -> np.ndarray:
     # Degenerate clouds: every pose explains them equally, so an estimate would be noise. Planar
     # clouds (one face of a box) are fine; a point or a line is not.
     q = p.astype(np.float64)
-    s = np.linalg.svd(q - q.mean(0), compute_uv=False)
+    c = q - q.mean(0)
+    # The singular values of the centred cloud, from its 3 x 3 scatter matrix (an SVD of the
+    # (N, 3) cloud gives the same values and costs more).
+    s = np.sqrt(np.clip(np.linalg.eigvalsh(c.T @ c), 0.0, None))[::-1]
     scale = max(float(np.abs(q).max()), 1e-12)
     if s[0] <= 1e-9 * scale * np.sqrt(len(q)):
         raise ValueError(f"the point cloud is degenerate: all {p.shape[0]} points are the same point.")
@@ -72,8 +75,24 @@ EXTENT_TOO_SMALL = 1.0 / 20.0
 def cloud_extent(points: np.ndarray) -> float:
     """Diagonal (metres, if the points are) of the box of the 1st to 99th percentile per axis of
     a (N, 3) cloud: its size, robust to a few stray points."""
-    lo, hi = np.percentile(np.asarray(points, dtype=np.float64), [1.0, 99.0], axis=0)
+    lo, hi = _percentiles(np.asarray(points, dtype=np.float64), 1.0, 99.0)
     return float(np.linalg.norm(hi - lo))
+
+
+def _percentiles(x: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """The `lo` and `hi` percentiles (0 to 100) of each column of (N, D) `x`, linear
+    interpolation between order statistics as `np.percentile` does by default, from one partial
+    sort of the four order statistics it needs."""
+    n = x.shape[0]
+    ranks = [(n - 1) * q / 100.0 for q in (lo, hi)]
+    below = [int(np.floor(r)) for r in ranks]
+    kth = sorted({k for b in below for k in (b, min(b + 1, n - 1))})
+    part = np.partition(x, kth, axis=0)
+    out = []
+    for r, b in zip(ranks, below):
+        a, c = part[b], part[min(b + 1, n - 1)]
+        out.append(a + (c - a) * (r - b))
+    return out[0], out[1]
 
 
 def check_extent(points: np.ndarray, category: str) -> None:

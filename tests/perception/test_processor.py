@@ -180,3 +180,27 @@ def test_outlier_factor_moves_the_centroid_back_onto_the_object():
 def test_outlier_factor_must_be_off_or_above_one(factor):
     with pytest.raises(ValueError, match="outlier_factor"):
         EncoderConfig(outlier_factor=factor)
+
+
+def test_cloud_extent_uses_numpys_percentiles():
+    from perception.processor import cloud_extent
+
+    rng = np.random.default_rng(8)
+    for n in (32, 33, 100, 1024, 4999):
+        p = rng.normal(size=(n, 3)) * rng.uniform(0.01, 1.0, size=3)
+        lo, hi = np.percentile(p, [1.0, 99.0], axis=0)
+        assert cloud_extent(p) == pytest.approx(float(np.linalg.norm(hi - lo)), rel=1e-12)
+
+
+def test_degenerate_cloud_checks_at_their_thresholds():
+    rng = np.random.default_rng(9)
+    line = np.outer(rng.uniform(-0.1, 0.1, 200), [0.3, 0.5, 0.8]) + [0.2, 0.1, 1.0]
+    with pytest.raises(ValueError, match="one line"):
+        check_points(line)
+    with pytest.raises(ValueError, match="same point"):
+        check_points(np.tile([0.2, 0.1, 1.0], (100, 1)))
+    # A plane (one face of a box) and a line with millimetre noise across it are fine.
+    plane = np.c_[rng.uniform(-0.05, 0.05, (200, 2)), np.zeros(200)] + [0.0, 0.0, 0.8]
+    assert check_points(plane) is plane
+    noisy = line + rng.normal(scale=1e-3, size=line.shape)
+    assert check_points(noisy) is noisy
