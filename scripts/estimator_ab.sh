@@ -5,13 +5,7 @@
 # where they exist. The old commit runs this checkout's tools/estimator_bench.py, so both sides
 # measure the same way. Then `scripts/estimator_ab_table.py` prints the two sides' means.
 # Usage: scripts/estimator_ab.sh OLD_COMMIT [ROUNDS (default 2)]   Output: runs/estimator-ab/
-set -euo pipefail
-old=$1
-rounds=${2:-2}
-here=$(pwd)
-tree=$(mktemp -d)
-trap 'git worktree remove --force "$tree"' EXIT
-git worktree add -q --detach "$tree" "$old"
+. "$(dirname "$0")/old_worktree.sh" "$@"
 cp tools/estimator_bench.py "$tree/tools/estimator_bench.py"
 out=runs/estimator-ab
 mkdir -p "$out"

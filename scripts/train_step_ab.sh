@@ -3,13 +3,7 @@
 # same machine (run it otherwise idle): `python -m tools.estimator_bench --threads 2 --steps 4`
 # in each (Flow6D and regression steps at batch 128 on synthetic mug clouds; wall and CPU s).
 # Usage: scripts/train_step_ab.sh OLD_COMMIT [ROUNDS (default 2)]   Output: runs/train-step-ab.txt
-set -euo pipefail
-old=$1
-rounds=${2:-2}
-here=$(pwd)
-tree=$(mktemp -d)
-trap 'git worktree remove --force "$tree"' EXIT
-git worktree add -q --detach "$tree" "$old"
+. "$(dirname "$0")/old_worktree.sh" "$@"
 out=runs/train-step-ab.txt
 mkdir -p runs
 echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
