@@ -14,6 +14,10 @@ Conventions, which the tests hold to:
 - `knn` returns the k nearest, nearest first; among equal distances the lower index comes
   first. Any k nearest set is exact; only which of several equidistant points fills the last
   place is a convention.
+- Reference sets of GRID_MIN_REFERENCES points or more are searched through a uniform grid
+  (each query visits the cells around its own until nothing unvisited can be nearer): on the
+  surface of an object a kNN query then looks at a tenth of the points. Ranked by (distance,
+  index), it returns what the brute-force loop returns, index for index.
 
 The kernels release the GIL (`nogil`), so batches can run on Python threads, and use no numba
 thread pool of their own, so worker processes can fork after a call. The first call after an
@@ -87,6 +91,113 @@ def _smallest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, n
     return idx, dist
 
 
+# Reference sets at least this large are searched through a grid (`_grid_smallest`); smaller
+# ones, where the grid's bookkeeping costs more than it saves, by brute force (`_smallest`).
+# On test clouds the grid speeds up SA1's kNN (128 centroids among 1024 or 2048 points) and not
+# the isolation distances (every point among 256 references), which stay brute force.
+GRID_MIN_REFERENCES = 512
+# The grid has about M / GRID_POINTS_PER_CELL cells for M reference points (fewer along a flat
+# axis); the points of a surface fill few of them, so an occupied cell holds more.
+GRID_POINTS_PER_CELL = 1.0
+
+
+@njit(cache=True, nogil=True)
+def _grid_smallest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """`_smallest` through a uniform grid over `ref`: each query visits shells of cells around
+    its own until no unvisited point can be nearer than its k-th. The same result, index for
+    index: candidates are ranked by (distance, index), so visiting order does not matter."""
+    S, M = query.shape[0], ref.shape[0]
+    lo = np.empty(3, np.float64)
+    hi = np.empty(3, np.float64)
+    for a in range(3):
+        lo[a] = ref[0, a]
+        hi[a] = ref[0, a]
+    for j in range(M):
+        for a in range(3):
+            lo[a] = min(lo[a], ref[j, a])
+            hi[a] = max(hi[a], ref[j, a])
+    side = max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
+    G = max(1, int(np.ceil((M / GRID_POINTS_PER_CELL) ** (1.0 / 3.0))))
+    h = side / G * 1.0001 + 1e-12  # cell side (m)
+    margin = 1e-3 * h  # slack on every boundary distance, far above float32 rounding of a coordinate
+    n = np.empty(3, np.int64)
+    for a in range(3):
+        n[a] = min(G, int((hi[a] - lo[a]) / h) + 1)
+    # Counting sort of the points by cell; within a cell in index order.
+    cell = np.empty(M, np.int64)
+    start = np.zeros(n[0] * n[1] * n[2] + 1, np.int64)
+    for j in range(M):
+        cx = min(n[0] - 1, int((ref[j, 0] - lo[0]) / h))
+        cy = min(n[1] - 1, int((ref[j, 1] - lo[1]) / h))
+        cz = min(n[2] - 1, int((ref[j, 2] - lo[2]) / h))
+        cell[j] = (cx * n[1] + cy) * n[2] + cz
+        start[cell[j] + 1] += 1
+    for c in range(len(start) - 1):
+        start[c + 1] += start[c]
+    order = np.empty(M, np.int64)
+    fill = start[:-1].copy()
+    for j in range(M):
+        order[fill[cell[j]]] = j
+        fill[cell[j]] += 1
+    x = np.empty(M, np.float32)
+    y = np.empty(M, np.float32)
+    z = np.empty(M, np.float32)
+    for t in range(M):
+        x[t], y[t], z[t] = ref[order[t], 0], ref[order[t], 1], ref[order[t], 2]
+
+    idx = np.empty((S, k), np.int64)
+    dist = np.empty((S, k), np.float32)
+    for i in range(S):
+        qx, qy, qz = query[i, 0], query[i, 1], query[i, 2]
+        g0 = min(max(int(np.floor((qx - lo[0]) / h)), 0), n[0] - 1)
+        g1 = min(max(int(np.floor((qy - lo[1]) / h)), 0), n[1] - 1)
+        g2 = min(max(int(np.floor((qz - lo[2]) / h)), 0), n[2] - 1)
+        d, ix = dist[i], idx[i]
+        for m in range(k):
+            d[m] = np.inf
+            ix[m] = M
+        r = 0
+        while True:
+            for cx in range(max(g0 - r, 0), min(g0 + r, n[0] - 1) + 1):
+                for cy in range(max(g1 - r, 0), min(g1 + r, n[1] - 1) + 1):
+                    for cz in range(max(g2 - r, 0), min(g2 + r, n[2] - 1) + 1):
+                        if max(abs(cx - g0), abs(cy - g1), abs(cz - g2)) != r:
+                            continue  # an inner shell's cell, visited before
+                        c = (cx * n[1] + cy) * n[2] + cz
+                        for t in range(start[c], start[c + 1]):
+                            dx = x[t] - qx
+                            dy = y[t] - qy
+                            dz = z[t] - qz
+                            dd = dx * dx + dy * dy + dz * dz
+                            j = order[t]
+                            if dd < d[k - 1] or (dd == d[k - 1] and j < ix[k - 1]):
+                                pos = k - 1
+                                while pos > 0 and (d[pos - 1] > dd or (d[pos - 1] == dd and ix[pos - 1] > j)):
+                                    d[pos] = d[pos - 1]
+                                    ix[pos] = ix[pos - 1]
+                                    pos -= 1
+                                d[pos] = dd
+                                ix[pos] = j
+            if g0 - r <= 0 and g1 - r <= 0 and g2 - r <= 0 and g0 + r >= n[0] - 1 and g1 + r >= n[1] - 1 \
+                    and g2 + r >= n[2] - 1:
+                break  # every cell visited
+            # An unvisited point lies outside the block of visited cells, so at least this far away.
+            b = min(qx - (lo[0] + (g0 - r) * h), lo[0] + (g0 + r + 1) * h - qx,
+                    qy - (lo[1] + (g1 - r) * h), lo[1] + (g1 + r + 1) * h - qy,
+                    qz - (lo[2] + (g2 - r) * h), lo[2] + (g2 + r + 1) * h - qz) - margin
+            if b > 0 and d[k - 1] < b * b:
+                break
+            r += 1
+    return idx, dist
+
+
+def _nearest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(S, k) indices and squared distances of the k nearest, by grid or brute force by size."""
+    if ref.shape[0] >= GRID_MIN_REFERENCES:
+        return _grid_smallest(query, ref, k)
+    return _smallest(query, ref, k)
+
+
 def _f32(a: np.ndarray, name: str) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float32)
     if a.ndim != 2 or a.shape[1] != 3:
@@ -107,7 +218,7 @@ def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
     q, r = _f32(query, "query"), _f32(ref, "ref")
     if not 1 <= k <= r.shape[0]:
         raise ValueError(f"cannot take {k} nearest of {r.shape[0]} points.")
-    return _smallest(q, r, int(k))[0]
+    return _nearest(q, r, int(k))[0]
 
 
 def kth_nearest_distance(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
@@ -116,4 +227,4 @@ def kth_nearest_distance(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarr
     q, r = _f32(query, "query"), _f32(ref, "ref")
     if not 1 <= k <= r.shape[0]:
         raise ValueError(f"cannot take {k} nearest of {r.shape[0]} points.")
-    return np.sqrt(_smallest(q, r, int(k))[1][:, k - 1])
+    return np.sqrt(_nearest(q, r, int(k))[1][:, k - 1])

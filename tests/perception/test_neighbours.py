@@ -80,3 +80,26 @@ def test_kth_nearest_distance():
 def test_bad_input_is_one_line(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+def _surface(rng, n):
+    """Points on a cylinder's side with millimetre noise, as a depth view of a can gives."""
+    theta, h = rng.uniform(0, 2 * np.pi, n), rng.uniform(-0.05, 0.05, n)
+    return (np.c_[0.04 * np.cos(theta), 0.04 * np.sin(theta), h] + rng.normal(scale=1e-3, size=(n, 3))).astype(np.float32)
+
+
+def test_grid_search_returns_the_brute_force_result_index_for_index():
+    from perception.neighbours import _grid_smallest, _smallest
+
+    rng = np.random.default_rng(5)
+    clouds = [_surface(rng, 1024), _surface(rng, 2048), *_clouds(6, 6),
+              np.tile(np.float32([[0.1, 0.2, 0.3]]), (300, 1)),  # one point repeated: a grid of one cell
+              np.c_[rng.uniform(0, 0.1, 400), np.zeros(400), np.zeros(400)].astype(np.float32)]  # flat along two axes
+    for p in clouds:
+        p = np.ascontiguousarray(p, dtype=np.float32)
+        assert len(p) >= 256  # the sizes the grid is used for start at GRID_MIN_REFERENCES
+        outside = (p[:20] * 3 + 0.5).astype(np.float32)  # queries beyond the grid's box
+        for query, k in ((p[::8], 16), (p, 2), (outside, 5)):
+            query = np.ascontiguousarray(query)
+            expected, got = _smallest(query, p, k), _grid_smallest(query, p, k)
+            assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
