@@ -22,7 +22,7 @@ from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import work_rotation
 from perception.hypotheses import pool_hypotheses
-from perception.processor import add_groupings, check_extent, check_points, prepare_points, symmetry_order, to_torch
+from perception.processor import check_extent, check_points, group_rows, prepare_points, symmetry_order, to_torch
 from sim.categories import get_category
 
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
@@ -261,11 +261,11 @@ class Flow6DEstimator:
         if self.frame == "gravity" and Tw is None:
             raise ValueError("this model works in the gravity-aligned frame: pass T_world_cam (camera extrinsics).")
         R_wc_all = work_rotation(self.frame, Tw)  # (B, 3, 3), or (3, 3) for the camera frame without extrinsics
-        rows = [prepare_points(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng, checked=True,
-                               R_work_cam=R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i])
-                for i, c in enumerate(clouds) for _ in range(H)]
-        # The grouping draws nothing from rng, so it can run on the threads torch may use.
-        add_groupings(rows, self.config.encoder, torch.get_num_threads())
+        # The grouping draws nothing from rng: it runs on the threads torch may use, each row's
+        # while the next row is prepared.
+        rows = group_rows((prepare_points(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng,
+                                          checked=True, R_work_cam=R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i])
+                           for i, c in enumerate(clouds) for _ in range(H)), self.config.encoder, torch.get_num_threads())
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         return B, batch_np, to_torch(batch_np, self.device)
 

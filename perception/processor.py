@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -227,19 +227,27 @@ def prepare_cloud(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame:
     return row
 
 
-def add_groupings(rows: Sequence[dict[str, np.ndarray]], cfg: EncoderConfig, threads: int = 1) -> None:
-    """Add idx1, nbr1, idx2, nbr2 (see `Grouping`) to each row of `prepare_points`, in place.
+def group_rows(rows: Iterable[dict[str, np.ndarray]], cfg: EncoderConfig, threads: int = 1) -> list[dict[str, np.ndarray]]:
+    """Add idx1, nbr1, idx2, nbr2 (see `Grouping`) to each row of `prepare_points`; returns the rows.
 
-    With `threads` > 1 and several rows, the rows are grouped on that many threads: the kernels
-    release the GIL, and a row's grouping depends on its points alone, so the result is the
-    same as on one thread.
+    `rows` may be a generator that prepares them: with `threads` > 1 each row is grouped on a
+    pool of that many threads while the next one is prepared (the grouping kernels release the
+    GIL, and a row's grouping depends on its points alone, so the result is the same as on one
+    thread, and the rows are drawn from the generator in order, as the caller's RNG needs).
     """
-    if threads > 1 and len(rows) > 1:
-        groups = list(_thread_pool(threads).map(lambda r: compute_grouping(r["points"], cfg), rows))
-    else:
-        groups = [compute_grouping(r["points"], cfg) for r in rows]
-    for r, g in zip(rows, groups):
-        r.update(vars(g))
+    if threads <= 1:
+        out = list(rows)
+        for r in out:
+            r.update(vars(compute_grouping(r["points"], cfg)))
+        return out
+    pool = _thread_pool(threads)
+    out, pending = [], []
+    for r in rows:
+        out.append(r)
+        pending.append(pool.submit(compute_grouping, r["points"], cfg))
+    for r, g in zip(out, pending):
+        r.update(vars(g.result()))
+    return out
 
 
 _POOL: tuple[int, ThreadPoolExecutor] | None = None

@@ -3,8 +3,8 @@ import pytest
 
 from perception.config import EncoderConfig
 from perception.geometry import FLIP
-from perception.processor import (add_groupings, check_points, compute_grouping, prepare_cloud, prepare_dataset,
-                                  prepare_points, prepare_targets, symmetry_order)
+from perception.processor import (check_points, compute_grouping, prepare_cloud, prepare_dataset,
+                                  group_rows, prepare_points, prepare_targets, symmetry_order)
 from sim.geometry import euler_to_matrix
 from tests.perception.conftest import tiny_encoder
 
@@ -39,17 +39,15 @@ def test_prepare_cloud_is_prepare_points_then_grouping():
     cfg = EncoderConfig()
     points = np.random.default_rng(6).normal(size=(1500, 3)) * 0.05
     whole = prepare_cloud(points, None, "camera", cfg, np.random.default_rng(7))
-    rows = [prepare_points(points, None, "camera", cfg, np.random.default_rng(7))]
-    add_groupings(rows, cfg)
+    rows = group_rows([prepare_points(points, None, "camera", cfg, np.random.default_rng(7))], cfg)
     assert whole.keys() == rows[0].keys()
     assert all(np.array_equal(whole[k], rows[0][k]) for k in whole)
 
 
 def test_grouping_on_threads_equals_one_thread():
     cfg = EncoderConfig()
-    one, two = _rows(5, cfg), _rows(5, cfg)
-    add_groupings(one, cfg, threads=1)
-    add_groupings(two, cfg, threads=2)
+    one = group_rows(_rows(5, cfg), cfg, threads=1)
+    two = group_rows(iter(_rows(5, cfg)), cfg, threads=2)
     for a, b in zip(one, two):
         assert all(np.array_equal(a[k], b[k]) for k in ("idx1", "nbr1", "idx2", "nbr2"))
 
@@ -59,7 +57,7 @@ def test_grouping_threads_work_in_a_forked_child():
     import multiprocessing as mp
 
     cfg = EncoderConfig()
-    add_groupings(_rows(3, cfg), cfg, threads=2)  # the parent's pool exists
+    group_rows(_rows(3, cfg), cfg, threads=2)  # the parent's pool exists
     ctx = mp.get_context("fork")
     with ctx.Pool(1) as pool:
         result = pool.apply_async(_group_in_child)
@@ -68,8 +66,7 @@ def test_grouping_threads_work_in_a_forked_child():
 
 def _group_in_child() -> int:
     cfg = EncoderConfig()
-    rows = _rows(3, cfg)
-    add_groupings(rows, cfg, threads=2)
+    rows = group_rows(_rows(3, cfg), cfg, threads=2)
     return sum("nbr1" in r for r in rows)
 
 
