@@ -10,6 +10,7 @@ Everything here is numpy; `to_torch` moves a prepared batch to tensors on a devi
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
@@ -250,23 +251,24 @@ def group_rows(rows: Iterable[dict[str, np.ndarray]], cfg: EncoderConfig, thread
     return out
 
 
-_POOL: tuple[int, ThreadPoolExecutor] | None = None
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
 
 
 def _thread_pool(threads: int) -> ThreadPoolExecutor:
-    """One pool per process, rebuilt when another size is asked for (and after a fork, whose
-    child inherits the pool object but none of its threads)."""
-    global _POOL
-    if _POOL is None or _POOL[0] != threads:
-        if _POOL is not None:
-            _POOL[1].shutdown(wait=False)
-        _POOL = (threads, ThreadPoolExecutor(threads, thread_name_prefix="grouping"))
-    return _POOL[1]
+    """One pool per size per process, kept for the process's life (a caller on another thread
+    may still be submitting to it), and forgotten after a fork, whose child inherits the pool
+    objects but none of their threads."""
+    with _POOLS_LOCK:
+        if threads not in _POOLS:
+            _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="grouping")
+        return _POOLS[threads]
 
 
 def _forget_pool() -> None:
-    global _POOL
-    _POOL = None
+    global _POOLS_LOCK
+    _POOLS.clear()
+    _POOLS_LOCK = threading.Lock()  # the parent's may have been held at the fork
 
 
 os.register_at_fork(after_in_child=_forget_pool)
