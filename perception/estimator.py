@@ -207,10 +207,11 @@ class Flow6DEstimator:
         t_pre = (time.perf_counter() - t0) * 1e3
 
         gen = torch.Generator(device=self.device).manual_seed(seed)
+        # Pooling too: its many small tensor operations cost less without autograd's bookkeeping.
         with torch.inference_mode():
             pred = self.model.predict(batch, top_n_bins=top_n, stage1_only=stage1_only, generator=gen,
                                       return_trace=return_trace)  # type: ignore[operator]
-        return self._to_estimate(pred, batch_np, B, H, t0, t_pre, return_trace)
+            return self._to_estimate(pred, batch_np, B, H, t0, t_pre, return_trace)
 
     def refine(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None,
                T_cam_prior: np.ndarray, start_step: int, seed: int | None = None) -> PoseEstimate:
@@ -240,7 +241,7 @@ class Flow6DEstimator:
         with torch.inference_mode():
             pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
                                      start_step=start_step)
-        return self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
+            return self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
 
     def _prepare(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None, H: int,
                  rng: np.random.Generator) -> tuple[int, dict[str, np.ndarray], dict[str, torch.Tensor]]:
