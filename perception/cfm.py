@@ -121,7 +121,7 @@ class ConditionedVelocity:
         self.rest = head.net[1:]
         self.predict = predict
         self.a = 1 - path.sigma_min
-        self.denom = [1 - self.a * t for t in times]
+        self.denom = 1 - self.a * times  # (S + 1,): the same elementwise products as one per step
 
     def step(self, z: Tensor, i: int) -> Tensor:
         """z (B, D) at grid step i -> velocity (B, D)."""
