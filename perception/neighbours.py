@@ -15,9 +15,9 @@ Conventions, which the tests hold to:
   first. Any k nearest set is exact; only which of several equidistant points fills the last
   place is a convention.
 - Reference sets of GRID_MIN_REFERENCES points or more are searched through a uniform grid
-  (each query visits the cells around its own until nothing unvisited can be nearer): on the
-  surface of an object a kNN query then looks at a tenth of the points. Ranked by (distance,
-  index), it returns what the brute-force loop returns, index for index.
+  (each query visits the cells around its own until nothing unvisited can be nearer), so a
+  query on an object's surface looks at the points near it, not at all of them. Ranked by
+  (distance, index), it returns what the brute-force loop returns, index for index.
 
 The kernels release the GIL (`nogil`), so batches can run on Python threads, and use no numba
 thread pool of their own, so worker processes can fork after a call. The first call after an
@@ -42,6 +42,8 @@ def _fps(points: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - compil
     cur = 0
     for s in range(n):
         out[s] = cur
+        if s == n - 1:
+            break  # the last pick needs no distances after it
         cx, cy, cz = x[cur], y[cur], z[cur]
         for j in range(N):
             dx = x[j] - cx
