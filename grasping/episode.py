@@ -478,7 +478,11 @@ class _Episode:
     def _move(self, phase: Phase, plan: GraspPlan) -> MotionResult:
         if plan.q_first is None:
             return self._phase(phase)
-        result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
+        if plan.q_way is not None and len(plan.q_way):  # the path the planner searched and checked
+            q_now = self.scene.robot.joint_positions()
+            result = self.ctl.follow_path(np.concatenate([[q_now], plan.q_way, [plan.q_first]]))
+        else:
+            result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
         if not result.ok:
             result.detail = f"phase {phase.name!r}: {result.detail}"
         _call(self.observer, "on_phase", phase.name, result)

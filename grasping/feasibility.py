@@ -19,8 +19,10 @@ from grasping.actuation import actuation_waypoints
 from grasping.arm_hulls import ARM_LINKS, link_hulls, lowest_hull_z
 from grasping.control import ControllerConfig, MotionResult, plan_line
 from grasping.estimators import ObjectEstimate
+from grasping.free_motion import connect, edge_points
 from grasping.gripper import flipped, hand_hits, lowest_hand_z, raised, retreat
 from grasping.ik import IKResult, PandaIK
+from grasping.obstacles import thin_points
 from grasping.plan_types import Candidate, PlanFailure, PlannerConfig
 from grasping.robot import HOME_Q, MAX_WIDTH
 from grasping.types import Phase, PhaseKind, PhaseRole, Reason
@@ -36,6 +38,7 @@ class Kinematics(Protocol):
 
     T_world_base: np.ndarray
     home_q: np.ndarray  # (7,) the relaxed posture solutions are ranked against
+    rng: np.random.Generator  # IK restarts and joint-space search samples
     lower: np.ndarray  # (7,) joint limits
     upper: np.ndarray
 
@@ -143,26 +146,43 @@ def links_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig) -> boo
     ever within `link_floor` unless the path starts there (the motion away from such an end),
     nor ever into it. The episode holds the segments it runs to this too."""
     links = kin.lowest_link_z(np.ascontiguousarray(path, dtype=np.float64))
-    floor = min(config.link_floor, max(links[0] - 0.002, 0.0))
-    return bool(links.min() >= max(min(config.link_clearance, links[0], links[-1]) - 0.002, floor))
+    return bool(_links_ok(links, links[0], links[-1], config).all())
+
+
+def _links_ok(links: np.ndarray, first: float, last: float, config: PlannerConfig) -> np.ndarray:
+    """`links_clear`'s rule per configuration: links (K,) lowest hull z, first / last the ends'."""
+    floor = min(config.link_floor, max(first - 0.002, 0.0))
+    return links >= max(min(config.link_clearance, first, last) - 0.002, floor)
+
+
+def _heights(kin: Kinematics, path: np.ndarray) -> np.ndarray:
+    """(K, 7) -> (K, 4) world z per configuration: the lowest link hull, the forearm's and the
+    wrist's centre lines, the open hand."""
+    path = np.ascontiguousarray(path, dtype=np.float64).reshape(-1, 7)
+    arm, wrist = arm_height(kin, path)
+    hand = lowest_hand_z(kin.T_world_tcp_of(path), MAX_WIDTH)
+    return np.stack([kin.lowest_link_z(path), arm, wrist, hand], axis=1)
+
+
+def _heights_ok(h: np.ndarray, first: np.ndarray, last: np.ndarray, config: PlannerConfig,
+                wrist_floor: float | None = None) -> np.ndarray:
+    """`path_clear`'s rule per configuration: h (K, 4) `_heights`, first / last (4,) the ends'."""
+    wrist_limit = (min(config.arm_clearance, first[2], last[2]) if wrist_floor is None else wrist_floor) - 0.005
+    # The hand itself (20 cm across its closing axis, which stands vertical at a door's bar)
+    # reaches below the wrist line: no lower than the table clearance, or than at the ends.
+    hand_limit = min(config.table_clearance, first[3], last[3]) - 0.005
+    return (_links_ok(h[:, 0], first[0], last[0], config) & (h[:, 1] >= config.arm_clearance)
+            & (h[:, 2] >= wrist_limit) & (h[:, 3] >= hand_limit))
 
 
 def path_clear(kin: Kinematics, path: np.ndarray, config: PlannerConfig, wrist_floor: float | None = None) -> bool:
     """The path (K, 7) keeps the arm off the table: the forearm (6 cm thick) always `arm_clearance`
     above it; the wrist never lower than at the path's ends, where a low grasp brings it down,
     or than `wrist_floor` when given (an opening motion must not lower it below the grasp's);
-    and the links' hulls as `links_clear` says."""
-    path = np.ascontiguousarray(path, dtype=np.float64)
-    if not links_clear(kin, path, config):
-        return False
-    arm, wrist = arm_height(kin, path)
-    limit = min(config.arm_clearance, wrist[0], wrist[-1]) if wrist_floor is None else wrist_floor
-    limit -= 0.005
-    # The hand itself (20 cm across its closing axis, which stands vertical at a door's bar)
-    # reaches below the wrist line: no lower than the table clearance, or than at the ends.
-    hand = lowest_hand_z(kin.T_world_tcp_of(np.asarray(path).reshape(-1, 7)), MAX_WIDTH)
-    hand_limit = min(config.table_clearance, hand[0], hand[-1]) - 0.005
-    return bool(arm.min() >= config.arm_clearance and wrist.min() >= limit and hand.min() >= hand_limit)
+    the open hand never below `table_clearance` or its ends; and the links' hulls as
+    `links_clear` says."""
+    h = _heights(kin, path)
+    return bool(_heights_ok(h, h[0], h[-1], config, wrist_floor).all())
 
 
 def _empty() -> np.ndarray:
@@ -209,16 +229,22 @@ def clutter_hits(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutt
     """The most observed points the open hand and the arm hold at any configuration of a joint
     path (K, 7): of the others (the hand grown by `obstacle_margin`, its closing region included)
     and, for a free motion (`free`), of the target's as well (the hand as it is)."""
+    return int(clutter_counts(kin, path, width, clutter, config, free).max(initial=0))
+
+
+def clutter_counts(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutter, config: PlannerConfig,
+                   free: bool) -> np.ndarray:
+    """`clutter_hits` per configuration of a joint path (K, 7): (K,) int64."""
     q = np.asarray(path, dtype=np.float64).reshape(-1, 7)
     if len(clutter.others) == 0 and not (free and len(clutter.target)):
-        return 0
+        return np.zeros(len(q), dtype=np.int64)
     T = kin.T_world_tcp_of(q)
     hits = hand_hits(T, width, clutter.others, margin=config.obstacle_margin, between=True)
     arm_points = clutter.others
     if free and len(clutter.target):
         hits = hits + hand_hits(T, width, clutter.target)
         arm_points = np.concatenate([clutter.others, clutter.target])
-    return int((hits + arm_hits(kin, q, arm_points, config.arm_radius)).max())
+    return hits + arm_hits(kin, q, arm_points, config.arm_radius)
 
 
 def _hits_clutter(kin: Kinematics, path: np.ndarray, width: float, clutter: Clutter, config: PlannerConfig,
@@ -281,11 +307,92 @@ def reachable_grasps(kin: Kinematics, candidates: list[Candidate], config: Plann
 @dataclass(frozen=True)
 class Reach:
     """The checked way into a grasp: phases from opening the hand to the end of the approach,
-    q_first (7,) the free motion's goal, q_at (7,) the joints at the grasp."""
+    q_first (7,) the free motion's goal, q_at (7,) the joints at the grasp, q_way (K, 7) the
+    free motion's waypoints between the arm's joints and q_first (none for a joint-space line)."""
 
     phases: tuple[Phase, ...]
     q_first: np.ndarray
     q_at: np.ndarray
+    q_way: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+
+
+def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal: np.ndarray, config: PlannerConfig,
+                 blocked: Callable[[np.ndarray, bool, str], PlanFailure | None], clutter: Clutter, width: float
+                 ) -> tuple[list[Phase], np.ndarray, np.ndarray, np.ndarray] | PlanFailure:
+    """A free motion to `T_goal` (4, 4) that goes round above: to the pose `via_height` above the
+    goal, then straight down to it. The way to that pose, the first that is clear:
+    1. a joint-space line from where the arm is;
+    2. straight up from where the hand is to the via's height first;
+    3. a joint-space search round what the line would hit (`grasping.free_motion`): a hand in
+       front of a door it has just let go, the door's top edge between it and a goal beyond, the
+       wrist near a limit so that no straight Cartesian line leaves the place.
+
+    Returns the phases up to the descent (which the caller names), the waypoints (K, 7) between
+    the arm's joints and the move's goal (K = 0 but for the search), the move's goal joints (7,)
+    and the joints at the goal (7,); or why no way is clear."""
+    cfg = config
+    T_via = raised(T_goal, cfg.via_height)
+    rv = kin.solve_ik(T_via, q_seed=q_goal, num_restarts=0)
+    if not rv.success[0]:
+        return PlanFailure(Reason.COLLISION, "the free motion to it would hit the table")
+    q_via = rv.q[0]
+    descent, failure = kin.plan_linear(T_goal, q_start=q_via)
+    if failure is not None or not path_clear(kin, descent, cfg):
+        return PlanFailure(Reason.IK_FAILURE, "no straight descent from above")
+    descent_hit = blocked(descent, True, "the descent to it")
+    if descent_hit is not None:
+        return descent_hit
+    via = Phase("via", PhaseKind.MOVE, T_world_tcp=T_via)
+    none = np.zeros((0, 7))
+    T_now = kin.T_world_tcp_of(q_now)
+    rise = max(cfg.via_height, float(T_via[2, 3] - T_now[2, 3]))
+    first: PlanFailure | None = None
+    for up in dict.fromkeys((0.0, rise, cfg.via_height)):  # the move from where the hand is, then after a rise
+        phases, q_move = [], q_now
+        if up > 0.0:
+            T_up = raised(T_now, up)
+            line, failure = kin.plan_linear(T_up, q_start=q_now)
+            if failure is not None or not path_clear(kin, np.concatenate([[q_now], line]), cfg):
+                continue
+            if blocked(line, True, "the rise above it") is not None:
+                continue
+            phases, q_move = [Phase("rise", PhaseKind.LINEAR, T_world_tcp=T_up)], line[-1]
+        move = np.linspace(q_move, q_via, 20)
+        failure = (None if path_clear(kin, move, cfg) else
+                   PlanFailure(Reason.COLLISION, "the free motion to it would hit the table"))
+        failure = failure or blocked(move, True, "the free motion above it")
+        if failure is None:
+            return phases + [via], none, q_via, descent[-1]
+        first = first or failure
+    waypoints = _search_round(kin, q_now, q_via, cfg, clutter, width)
+    if waypoints is not None:
+        dense = np.concatenate([edge_points(a, b, cfg.free_motion.resolution)[:-1]
+                                for a, b in zip(waypoints[:-1], waypoints[1:])] + [waypoints[-1:]])
+        if path_clear(kin, dense, cfg) and blocked(dense, True, "the searched motion above it") is None:
+            return [via], waypoints[1:-1], q_via, descent[-1]
+    assert first is not None
+    return first
+
+
+def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, config: PlannerConfig,
+                  clutter: Clutter, width: float) -> np.ndarray | None:
+    """RRT-Connect from q_start to q_goal (7,) over the configurations clear of the table (as
+    `path_clear` holds a path between those two ends) and of the observed points: thinned to
+    one per `search_voxel` cube, of which no more may be in the way than at either end, and
+    never more than `obstacle_tolerance` (the caller checks the path found against all of them).
+    Returns (K, 7) waypoints, the ends included, or None. The IK's RNG draws the samples."""
+    points = Clutter(thin_points(clutter.others, config.search_voxel),
+                     thin_points(clutter.target, config.search_voxel))
+    ends = np.stack([q_start, q_goal])
+    heights = _heights(kin, ends)
+    allowed = min(int(clutter_counts(kin, ends, width, points, config, True).max()), config.obstacle_tolerance)
+
+    def valid(qs: np.ndarray) -> np.ndarray:
+        ok = _heights_ok(_heights(kin, qs), heights[0], heights[1], config)
+        ok[ok] = clutter_counts(kin, qs[ok], width, points, config, True) <= allowed
+        return ok
+
+    return connect(q_start, q_goal, valid, kin.lower, kin.upper, kin.rng, config.free_motion)
 
 
 def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: PlannerConfig,
@@ -308,6 +415,7 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
         return PlanFailure(Reason.IK_FAILURE, f"{c.label}: {'staging' if staged else 'pre-grasp'} pose not reachable")
     q = res.q[0]
     q_first = q.copy()
+    q_way = np.zeros((0, 7))
     q_now = kin.current_q()
     phases = [Phase("open", PhaseKind.OPEN, width=c.width)]
     first, role = ("staging", PhaseRole.MOTION) if staged else ("pregrasp", PhaseRole.PREGRASP)
@@ -317,21 +425,11 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
     if not on_table and hit is None:
         phases.append(Phase(first, PhaseKind.MOVE, T_world_tcp=T_first, role=role))
     else:  # the free motion would sweep the arm through the table or an object: go via a pose above
-        T_via = raised(T_first, cfg.via_height)
-        rv = kin.solve_ik(T_via, q_seed=q, num_restarts=0)
-        if not rv.success[0] or not path_clear(kin, np.linspace(q_now, rv.q[0], 20), cfg):
-            return hit or PlanFailure(Reason.COLLISION, f"{c.label}: the free motion to it would hit the table")
-        path, failure = kin.plan_linear(T_first, q_start=rv.q[0])
-        if failure is not None or not path_clear(kin, path, cfg):
-            return hit or PlanFailure(Reason.IK_FAILURE, f"{c.label}: no straight descent from above")
-        via_hit = (blocked(np.linspace(q_now, rv.q[0], 20), True, "the free motion above it")
-                   or blocked(path, True, "the descent to it"))
-        if via_hit is not None:
-            return hit or via_hit
-        q_first = rv.q[0]
-        q = path[-1]
-        phases += [Phase("via", PhaseKind.MOVE, T_world_tcp=T_via),
-                   Phase(first, PhaseKind.LINEAR, T_world_tcp=T_first, role=role)]
+        route = _route_above(kin, q_now, T_first, q, cfg, blocked, clutter, c.width)
+        if isinstance(route, PlanFailure):
+            return hit or route
+        above, q_way, q_first, q = route
+        phases += above + [Phase(first, PhaseKind.LINEAR, T_world_tcp=T_first, role=role)]
     if staged:
         path, failure = kin.plan_linear(T_pre, q_start=q)
         if failure is not None:
@@ -352,7 +450,7 @@ def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: Plan
     if hit is not None:
         return hit
     phases.append(Phase("approach", PhaseKind.LINEAR, T_world_tcp=c.T_world_tcp, role=PhaseRole.APPROACH))
-    return Reach(tuple(phases), q_first, path[-1])
+    return Reach(tuple(phases), q_first, path[-1], q_way)
 
 
 def check_lift(kin: Kinematics, c: Candidate, q_at: np.ndarray, config: PlannerConfig,

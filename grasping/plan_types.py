@@ -1,10 +1,11 @@
 """The grasp planner's settings and results, shared by the rules, the feasibility checks and the episode."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from grasping.free_motion import FreeMotionConfig
 from grasping.robot import MAX_WIDTH
 from grasping.types import Plan, Reason
 
@@ -60,6 +61,10 @@ class PlannerConfig:
     # a free motion that would dip lower goes through a pose `via_height` above its goal.
     arm_clearance: float = 0.07
     via_height: float = 0.15
+    # Where neither way is clear, a joint-space search (grasping.free_motion) finds one round the
+    # observed points, thinned to one per `search_voxel` cube while it searches.
+    free_motion: FreeMotionConfig = field(default_factory=FreeMotionConfig)
+    search_voxel: float = 0.01
     # No link's collision hull (`grasping.arm_hulls`, exact where the centre lines are a
     # thickness guess: the wrist housing reaches centimetres below the wrist's line) comes
     # `link_clearance` close to the table unless the path starts or ends that close, nor ever
@@ -121,6 +126,7 @@ class GraspPlan:
     joint: int | None = None
     target_state: float | None = None
     q_first: np.ndarray | None = None  # (7,) joints of the free motion's goal, as checked
+    q_way: np.ndarray | None = None  # (K, 7) the free motion's waypoints before q_first, as checked
     table_contact: bool = False  # the fingertips may brush the table (flat objects)
     push: bool = False  # the fingers push the part (closed), rather than grasp it
     follow: float = 1.0  # fraction of the hinge's rotation the hand follows (see PlannerConfig)
