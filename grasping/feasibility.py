@@ -74,6 +74,7 @@ class ArmModel:
         self.line = line if line is not None else ControllerConfig()
         self._q_now = q_now
         self.lower, self.upper = ik.lower, ik.upper
+        self._frames_of: tuple[object, dict[str, np.ndarray]] = (None, {})
 
     @classmethod
     def of_controller(cls, controller) -> ArmModel:
@@ -113,11 +114,18 @@ class ArmModel:
         return lowest_hull_z(frames, [hulls[n] for n in ARM_LINKS])
 
     def _link_frames(self, q: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
-        """(K, 7) joints -> one (K, 4, 4) base-frame link pose array per name."""
-        qt = torch.as_tensor(np.asarray(q, dtype=np.float64).reshape(-1, 7), dtype=self.ik.dtype)
-        with torch.no_grad():
-            frames = self.ik.chain.forward_kinematics(qt, end_only=False)
-        return [frames[n].get_matrix().numpy() for n in names]
+        """(K, 7) joints -> one (K, 4, 4) base-frame link pose array per name.
+
+        One forward pass gives every link; the last one is kept, since the checks of a path ask
+        for several links' frames of the same configurations in turn."""
+        q = np.ascontiguousarray(q, dtype=np.float64).reshape(-1, 7)
+        key = (q.shape, q.tobytes())
+        if self._frames_of[0] != key:
+            qt = torch.as_tensor(q, dtype=self.ik.dtype)
+            with torch.no_grad():
+                frames = self.ik.chain.forward_kinematics(qt, end_only=False)
+            self._frames_of = (key, {n: T.get_matrix().numpy() for n, T in frames.items()})
+        return [self._frames_of[1][n] for n in names]
 
 
 # Clearance and posture -------------------------------------------------------------------------
