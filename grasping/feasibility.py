@@ -27,6 +27,7 @@ from grasping.plan_types import Candidate, PlanFailure, PlannerConfig
 from grasping.robot import HOME_Q, MAX_WIDTH
 from grasping.types import Phase, PhaseKind, PhaseRole, Reason
 from sim.geometry import invert_transform
+from sim.seeding import make_rng
 
 UPPER_ARM = ("panda_link3", "panda_link4", "panda_link5")  # shoulder to wrist: the forearm's centre line
 WRIST = ("panda_link5", "panda_link7", "panda_link8")  # wrist to the hand's flange
@@ -38,7 +39,6 @@ class Kinematics(Protocol):
 
     T_world_base: np.ndarray
     home_q: np.ndarray  # (7,) the relaxed posture solutions are ranked against
-    rng: np.random.Generator  # IK restarts and joint-space search samples
     lower: np.ndarray  # (7,) joint limits
     upper: np.ndarray
 
@@ -388,7 +388,7 @@ def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, conf
     `path_clear` holds a path between those two ends) and of the observed points: thinned to
     one per `search_voxel` cube, of which no more may be in the way than at either end, and
     never more than `obstacle_tolerance` (the caller checks the path found against all of them).
-    Returns (K, 7) waypoints, the ends included, or None. The IK's RNG draws the samples."""
+    Returns (K, 7) waypoints, the ends included, or None."""
     points = Clutter(thin_points(clutter.others, config.search_voxel),
                      thin_points(clutter.target, config.search_voxel))
     ends = np.stack([q_start, q_goal])
@@ -400,7 +400,10 @@ def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, conf
         ok[ok] = clutter_counts(kin, qs[ok], width, points, config, True) <= allowed
         return ok
 
-    return connect(q_start, q_goal, valid, kin.lower, kin.upper, kin.rng, config.free_motion)
+    # Samples from the ends alone: the search replays from its inputs, and leaves the IK's
+    # random stream (and so every later plan) as it would be without it.
+    rng = make_rng("free_motion", q_start.tobytes(), q_goal.tobytes())
+    return connect(q_start, q_goal, valid, kin.lower, kin.upper, rng, config.free_motion)
 
 
 def check_reach(kin: Kinematics, c: Candidate, q_grasp: np.ndarray, config: PlannerConfig,

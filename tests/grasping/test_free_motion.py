@@ -109,6 +109,9 @@ def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
     dense = np.concatenate([edge_points(a, b, 0.01) for a, b in zip(waypoints[:-1], waypoints[1:])])
     assert clutter_hits(arm, dense, c.width, clutter, config, True) <= config.obstacle_tolerance
     assert path_clear(arm, dense, config)
+    # The search draws from its ends alone: the same call plans the same waypoints.
+    _, again = reach(config)
+    np.testing.assert_array_equal(again.q_way, found.q_way)
 
 
 @pytest.mark.parametrize("bad", [-1, 0])
