@@ -385,12 +385,15 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
 def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, config: PlannerConfig,
                   clutter: Clutter, width: float) -> np.ndarray | None:
     """RRT-Connect from q_start to q_goal (7,) over the configurations clear of the table (as
-    `path_clear` holds a path between those two ends) and of the observed points: thinned to
-    one per `search_voxel` cube, of which no more may be in the way than at either end, and
-    never more than `obstacle_tolerance` (the caller checks the path found against all of them).
+    `path_clear` holds a path between those two ends) and of all the observed points, the
+    target's held to the others' rule: thinned to one per `search_voxel` cube, of which no more
+    may be in the way than at either end, and never more than `obstacle_tolerance` (the caller
+    checks the path found against all of them).
     Returns (K, 7) waypoints, the ends included, or None."""
-    points = Clutter(thin_points(clutter.others, config.search_voxel),
-                     thin_points(clutter.target, config.search_voxel))
+    # The target's points count as the others' do (the hand grown, its closing region included):
+    # a search wanders where no straight line goes, and a hand that starts with a door's edge
+    # between its open fingers drags the door with it.
+    points = Clutter(thin_points(np.concatenate([clutter.others, clutter.target]), config.search_voxel))
     ends = np.stack([q_start, q_goal])
     heights = _heights(kin, ends)
     allowed = min(int(clutter_counts(kin, ends, width, points, config, True).max()), config.obstacle_tolerance)
