@@ -81,16 +81,26 @@ def _boxes(centres, half: float, n: int, rng: np.random.Generator) -> np.ndarray
     return np.concatenate([np.asarray(c) + rng.uniform(-half, half, (n, 3)) for c in centres])
 
 
-def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
+HAND_AT = np.array([0.45, 0.0, 0.2])  # the start: the hand level, fingers along +x
+
+
+def _walled_off(ik):
     """The hand level at 20 cm, a roof of points just above its fingers (so it cannot rise) and a
-    blob where the joint-space line to the pose above the goal passes: only the search gets there."""
+    blob where the joint-space line to the pose above the goal passes. Returns the start joints,
+    a top grasp beside the blob, and the points."""
     home = ArmModel(ik, rng=np.random.default_rng(0))
-    q_start = home.solve_ik(tcp_pose(np.array([0.45, 0.0, 0.2]), X, Z), num_restarts=4).q[0]
+    q_start = home.solve_ik(tcp_pose(HAND_AT, X, Z), num_restarts=4).q[0]
     c = Candidate(tcp_pose(np.array([0.45, -0.3, 0.05]), DOWN, X), 0.05, 1.0, "top")
     rng = np.random.default_rng(0)
     roof = _boxes([[0.5 + dx, dy, 0.30] for dx in (0.0, 0.03, 0.06) for dy in (-0.06, -0.03, 0.0, 0.03, 0.06)], 0.01, 40, rng)
     blob = _boxes([[0.455, -0.10, 0.22]], 0.02, 100, rng)
-    clutter = Clutter(others=np.concatenate([roof, blob]))
+    return q_start, c, np.concatenate([roof, blob])
+
+
+def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
+    """Only the search gets there."""
+    q_start, c, points = _walled_off(ik)
+    clutter = Clutter(others=points)
 
     def reach(config: PlannerConfig):
         arm = ArmModel(ik, rng=np.random.default_rng(0), q_now=q_start)
@@ -112,6 +122,19 @@ def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
     # The search draws from its ends alone: the same call plans the same waypoints.
     _, again = reach(config)
     np.testing.assert_array_equal(again.q_way, found.q_way)
+
+
+def test_no_search_starts_with_the_targets_points_between_the_open_fingers(ik):
+    """A hand that has just let go of a door's edge would drag it along a searched path: the
+    target's points between the pads block the search as the others' do, though a straight free
+    motion does not count them there (its goal, the pre-grasp, is clear of them by design)."""
+    q_start, c, points = _walled_off(ik)
+    edge = HAND_AT + np.array([0.01, 0.0, 0.0]) + np.random.default_rng(1).uniform(-0.004, 0.004, (20, 3))
+    arm = ArmModel(ik, rng=np.random.default_rng(0), q_now=q_start)
+    (_, _, _, q_grasp), *_ = reachable_grasps(arm, [c], PlannerConfig())
+    assert clutter_hits(arm, q_start[None], c.width, Clutter(target=edge), PlannerConfig(), True) == 0
+    failure = check_reach(arm, c, q_grasp, PlannerConfig(), False, Clutter(others=points, target=edge))
+    assert isinstance(failure, PlanFailure) and "would hit an observed object" in failure.detail
 
 
 @pytest.mark.parametrize("bad", [-1, 0])
