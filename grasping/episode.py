@@ -28,6 +28,7 @@ from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
 from grasping.feasibility import TABLE_TOUCH, ArmModel, Clutter, clutter_hits, links_clear
+from grasping.free_motion import edge_points
 from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
@@ -48,6 +49,7 @@ from sim.seeding import make_rng
 # Estimates round differently with the thread count, and a grasp on the edge of a limit (a close
 # phase's timeout) can flip with them, so a trial replays exactly only with the same count.
 EPISODE_THREADS = 1
+SEARCHED_PATH_STEP = 0.02  # rad: the steps a searched free motion is run in
 
 
 @dataclass(frozen=True)
@@ -479,8 +481,12 @@ class _Episode:
         if plan.q_first is None:
             return self._phase(phase)
         if plan.q_way is not None and len(plan.q_way):  # the path the planner searched and checked
-            q_now = self.scene.robot.joint_positions()
-            result = self.ctl.follow_path(np.concatenate([[q_now], plan.q_way, [plan.q_first]]))
+            ends = np.concatenate([[self.scene.robot.joint_positions()], plan.q_way, [plan.q_first]])
+            # A path is timed with equal time per segment: in equal steps, its longest segment does
+            # not set the pace of the rest (a 4-segment search path took 15 s that way).
+            path = np.concatenate([edge_points(a, b, SEARCHED_PATH_STEP)[:-1] for a, b in zip(ends[:-1], ends[1:])]
+                                  + [ends[-1:]])
+            result = self.ctl.follow_path(path)
         else:
             result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
         if not result.ok:
