@@ -28,7 +28,7 @@ from grasping.actuation import hand_motion
 from grasping.control import Controller, ControllerConfig, MotionResult
 from grasping.estimators import Estimator, EstimatorError, HiddenObjectError, ObjectEstimate, make_estimator, to_world
 from grasping.feasibility import TABLE_TOUCH, ArmModel, Clutter, clutter_hits, links_clear
-from grasping.free_motion import edge_points
+from grasping.free_motion import densify
 from grasping.gripper import raised, retreat, withdrawn
 from grasping.ik import PandaIK
 from grasping.observation import Observation, observe
@@ -484,9 +484,7 @@ class _Episode:
             ends = np.concatenate([[self.scene.robot.joint_positions()], plan.q_way, [plan.q_first]])
             # A path is timed with equal time per segment: in equal steps, its longest segment does
             # not set the pace of the rest (a 4-segment search path took 15 s that way).
-            path = np.concatenate([edge_points(a, b, SEARCHED_PATH_STEP)[:-1] for a, b in zip(ends[:-1], ends[1:])]
-                                  + [ends[-1:]])
-            result = self.ctl.follow_path(path)
+            result = self.ctl.follow_path(densify(ends, SEARCHED_PATH_STEP))
         else:
             result = self.ctl.move_to_q(plan.q_first)  # the configuration the planner checked
         if not result.ok:

@@ -19,7 +19,7 @@ from grasping.actuation import actuation_waypoints
 from grasping.arm_hulls import ARM_LINKS, link_hulls, lowest_hull_z
 from grasping.control import ControllerConfig, MotionResult, plan_line
 from grasping.estimators import ObjectEstimate
-from grasping.free_motion import connect, edge_points
+from grasping.free_motion import connect, densify
 from grasping.gripper import flipped, hand_hits, lowest_hand_z, raised, retreat
 from grasping.ik import IKResult, PandaIK
 from grasping.obstacles import thin_points
@@ -374,8 +374,7 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
         first = first or failure
     waypoints = _search_round(kin, q_now, q_via, cfg, clutter, width)
     if waypoints is not None:
-        dense = np.concatenate([edge_points(a, b, cfg.free_motion.resolution)[:-1]
-                                for a, b in zip(waypoints[:-1], waypoints[1:])] + [waypoints[-1:]])
+        dense = densify(waypoints, cfg.free_motion.resolution)
         if path_clear(kin, dense, cfg) and blocked(dense, True, "the searched motion above it") is None:
             return [via], waypoints[1:-1], q_via, descent[-1]
     assert first is not None

@@ -42,6 +42,13 @@ def edge_points(a: np.ndarray, b: np.ndarray, resolution: float) -> np.ndarray:
     return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
 
 
+def densify(path: np.ndarray, resolution: float) -> np.ndarray:
+    """The piecewise-linear path (K, D) through its waypoints, as configurations (M, D) no two
+    more than `resolution` apart in any coordinate; every waypoint kept."""
+    path = np.asarray(path, dtype=np.float64)
+    return np.concatenate([edge_points(a, b, resolution)[:-1] for a, b in zip(path[:-1], path[1:])] + [path[-1:]])
+
+
 def edge_valid(a: np.ndarray, b: np.ndarray, valid: Validity, resolution: float) -> bool:
     """Whether every configuration along a -> b passes `valid` (the end b included, a not)."""
     return bool(valid(edge_points(a, b, resolution)[1:]).all())
@@ -128,4 +135,4 @@ def connect(q_start: np.ndarray, q_goal: np.ndarray, valid: Validity, lower: np.
     return None
 
 
-__all__ = ["FreeMotionConfig", "connect", "edge_points", "edge_valid", "shortcut"]
+__all__ = ["FreeMotionConfig", "connect", "densify", "edge_points", "edge_valid", "shortcut"]

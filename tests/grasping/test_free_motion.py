@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from grasping.feasibility import ArmModel, Clutter, check_reach, clutter_hits, path_clear, reachable_grasps
-from grasping.free_motion import FreeMotionConfig, connect, edge_points, edge_valid, shortcut
+from grasping.free_motion import FreeMotionConfig, connect, densify, edge_points, edge_valid, shortcut
 from grasping.gripper import tcp_pose
 from grasping.plan_types import Candidate, PlanFailure, PlannerConfig
 
@@ -33,6 +33,9 @@ def test_edge_points_are_no_further_apart_than_the_resolution_and_keep_the_ends(
     np.testing.assert_array_equal(pts[-1], b)
     assert np.abs(np.diff(pts, axis=0)).max() <= 0.1 + 1e-12
     assert len(edge_points(a, a, 0.1)) == 2  # a zero-length edge still tests its end
+    corner = densify(np.stack([a, b, np.array([1.0, 0.5])]), 0.1)
+    assert np.abs(np.diff(corner, axis=0)).max() <= 0.1 + 1e-12
+    assert any(np.array_equal(q, b) for q in corner)  # the waypoint itself, not cut across
 
 
 def test_connect_goes_through_the_gap_with_every_edge_valid():
@@ -44,7 +47,7 @@ def test_connect_goes_through_the_gap_with_every_edge_valid():
         np.testing.assert_array_equal(path[0], start)
         np.testing.assert_array_equal(path[-1], goal)
         assert all(edge_valid(a, b, wall_with_gap, 0.04) for a, b in zip(path[:-1], path[1:]))
-        dense = np.concatenate([edge_points(a, b, 0.04) for a, b in zip(path[:-1], path[1:])])
+        dense = densify(path, 0.04)
         assert dense[:, 1].max() >= 0.8  # over the wall's end: the only way across
 
 
@@ -116,7 +119,7 @@ def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
     assert len(found.q_way) >= 1
     # The motion the episode runs (waypoints, then the move's goal) misses the points and the table.
     waypoints = np.concatenate([[q_start], found.q_way, [found.q_first]])
-    dense = np.concatenate([edge_points(a, b, 0.01) for a, b in zip(waypoints[:-1], waypoints[1:])])
+    dense = densify(waypoints, 0.01)
     assert clutter_hits(arm, dense, c.width, clutter, config, True) <= config.obstacle_tolerance
     assert path_clear(arm, dense, config)
     # The search draws from its ends alone: the same call plans the same waypoints.
