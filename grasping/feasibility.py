@@ -351,7 +351,6 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
     if descent_hit is not None:
         return descent_hit
     via = Phase("via", PhaseKind.MOVE, T_world_tcp=T_via)
-    none = np.zeros((0, 7))
     T_now = kin.T_world_tcp_of(q_now)
     rise = max(cfg.via_height, float(T_via[2, 3] - T_now[2, 3]))
     first: PlanFailure | None = None
@@ -370,7 +369,7 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
                    PlanFailure(Reason.COLLISION, "the free motion to it would hit the table"))
         failure = failure or blocked(move, True, "the free motion above it")
         if failure is None:
-            return phases + [via], none, q_via, descent[-1]
+            return phases + [via], np.zeros((0, 7)), q_via, descent[-1]
         first = first or failure
     waypoints = _search_round(kin, q_now, q_via, cfg, clutter, width)
     if waypoints is not None:

@@ -199,8 +199,8 @@ class GraspPlanner:
                 return T_lift
             phases += [Phase("lift", PhaseKind.LINEAR, T_world_tcp=T_lift, role=PhaseRole.LIFT),
                        Phase("hold", PhaseKind.HOLD, duration=self.success.hold_time)]
-            return GraspPlan(Plan(tuple(phases), grasp), c, reach.q_at, T_part_tcp, q_first=reach.q_first, q_way=reach.q_way,
-                             table_contact=c.label.startswith(FLAT_LABELS))
+            return GraspPlan(Plan(tuple(phases), grasp), c, reach.q_at, T_part_tcp, q_first=reach.q_first,
+                             q_way=reach.q_way, table_contact=c.label.startswith(FLAT_LABELS))
         revolute = estimate.joint_type[joint] == "revolute"
         follows = cfg.hand_follow if revolute and self.category in SLIDING_GRASP else (1.0,)
         enough = self.sufficient_state(estimate, joint, start_state)
@@ -211,8 +211,8 @@ class GraspPlanner:
             return target
         step = cfg.arc_step if revolute else cfg.line_step
         path = [T for T, _ in actuation_waypoints(c.T_world_tcp, estimate, joint, target, step, follow)]
-        return GraspPlan(Plan(tuple(phases), grasp), c, reach.q_at, T_part_tcp, joint, target, q_first=reach.q_first, q_way=reach.q_way,
-                         push=push, follow=follow, partial=partial, sufficient_state=enough,
+        return GraspPlan(Plan(tuple(phases), grasp), c, reach.q_at, T_part_tcp, joint, target, q_first=reach.q_first,
+                         q_way=reach.q_way, push=push, follow=follow, partial=partial, sufficient_state=enough,
                          actuation_path=np.stack(path) if path else np.zeros((0, 4, 4)))
 
 
