@@ -10,7 +10,7 @@ tests build one from the URDF alone.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import torch
@@ -333,9 +333,7 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
     2. straight up from where the hand is to the via's height first;
     3. a joint-space search round what the line would hit (`grasping.free_motion`): a hand in
        front of a door it has just let go, the door's top edge between it and a goal beyond, the
-       wrist near a limit so that no straight Cartesian line leaves the place;
-    each from where the arm is, then once more with the hand first backed out along its approach
-    axis (`_starts`).
+       wrist near a limit so that no straight Cartesian line leaves the place.
 
     Returns the phases up to the descent (which the caller names), the waypoints (K, 7) between
     the arm's joints and the move's goal (K = 0 but for the search), the move's goal joints (7,)
@@ -353,57 +351,15 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
     if descent_hit is not None:
         return descent_hit
     via = Phase("via", PhaseKind.MOVE, T_world_tcp=T_via)
-    first: PlanFailure | None = None
-    for lead, q_start in _starts(kin, q_now, cfg, clutter, width):
-        way = _way_to(kin, q_start, q_via, T_via, cfg, blocked, clutter, width)
-        if isinstance(way, PlanFailure):
-            first = first or way
-            continue
-        phases, waypoints = way
-        return lead + phases + [via], waypoints, q_via, descent[-1]
-    assert first is not None
-    return first
-
-
-def _starts(kin: Kinematics, q_now: np.ndarray, config: PlannerConfig, clutter: Clutter, width: float
-            ) -> Iterator[tuple[list[Phase], np.ndarray]]:
-    """Where a way above may start, the first one that leads somewhere winning: from where the
-    arm is (no phases, its joints (7,)); then with the hand backed out `search_back_out` along
-    its approach axis (a LINEAR "back" phase, the joints at its end). The back-out frees a hand
-    let go beside a door, whose edge in the hand's boxes keeps every search from starting. It
-    clears the table as any line does, and the points when it never holds more of them than at
-    its start and ends within `obstacle_tolerance`."""
-    yield [], q_now
-    if config.search_back_out <= 0.0:
-        return
-    T_back = retreat(kin.T_world_tcp_of(q_now), config.search_back_out)
-    line, failure = kin.plan_linear(T_back, q_start=q_now)
-    if failure is not None:
-        return
-    path = np.concatenate([[q_now], line])
-    counts = clutter_counts(kin, path, width, clutter, config, True)
-    tolerance = config.obstacle_tolerance
-    if path_clear(kin, path, config) and counts.max() <= max(int(counts[0]), tolerance) and counts[-1] <= tolerance:
-        yield [Phase("back", PhaseKind.LINEAR, T_world_tcp=T_back)], line[-1]
-
-
-def _way_to(kin: Kinematics, q_start: np.ndarray, q_via: np.ndarray, T_via: np.ndarray, config: PlannerConfig,
-            blocked: Callable[[np.ndarray, bool, str], PlanFailure | None], clutter: Clutter, width: float
-            ) -> tuple[list[Phase], np.ndarray] | PlanFailure:
-    """The free motion from joints `q_start` to `q_via` (7,) at the pose `T_via` (4, 4) above a
-    goal, the first that is clear of: a joint-space line; straight up to the via's height, then
-    the line; a search round what is in the way. Returns its phases before the via (a "rise") and
-    the searched waypoints between the ends (K, 7), or why none is clear."""
-    cfg = config
-    T_now = kin.T_world_tcp_of(q_start)
+    T_now = kin.T_world_tcp_of(q_now)
     rise = max(cfg.via_height, float(T_via[2, 3] - T_now[2, 3]))
     first: PlanFailure | None = None
     for up in dict.fromkeys((0.0, rise, cfg.via_height)):  # the move from where the hand is, then after a rise
-        phases, q_move = [], q_start
+        phases, q_move = [], q_now
         if up > 0.0:
             T_up = raised(T_now, up)
-            line, failure = kin.plan_linear(T_up, q_start=q_start)
-            if failure is not None or not path_clear(kin, np.concatenate([[q_start], line]), cfg):
+            line, failure = kin.plan_linear(T_up, q_start=q_now)
+            if failure is not None or not path_clear(kin, np.concatenate([[q_now], line]), cfg):
                 continue
             if blocked(line, True, "the rise above it") is not None:
                 continue
@@ -413,13 +369,13 @@ def _way_to(kin: Kinematics, q_start: np.ndarray, q_via: np.ndarray, T_via: np.n
                    PlanFailure(Reason.COLLISION, "the free motion to it would hit the table"))
         failure = failure or blocked(move, True, "the free motion above it")
         if failure is None:
-            return phases, np.zeros((0, 7))
+            return phases + [via], np.zeros((0, 7)), q_via, descent[-1]
         first = first or failure
-    waypoints = _search_round(kin, q_start, q_via, cfg, clutter, width)
+    waypoints = _search_round(kin, q_now, q_via, cfg, clutter, width)
     if waypoints is not None:
         dense = densify(waypoints, cfg.free_motion.resolution)
         if path_clear(kin, dense, cfg) and blocked(dense, True, "the searched motion above it") is None:
-            return [], waypoints[1:-1]
+            return [via], waypoints[1:-1], q_via, descent[-1]
     assert first is not None
     return first
 

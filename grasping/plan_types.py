@@ -65,9 +65,6 @@ class PlannerConfig:
     # observed points, thinned to one per `search_voxel` cube while it searches.
     free_motion: FreeMotionConfig = field(default_factory=FreeMotionConfig)
     search_voxel: float = 0.01
-    # Where no way leaves the hand where it is, the ways are tried again with the hand first
-    # backed out this far (m) along its approach axis (0: not at all).
-    search_back_out: float = 0.04
     # No link's collision hull (`grasping.arm_hulls`, exact where the centre lines are a
     # thickness guess: the wrist housing reaches centimetres below the wrist's line) comes
     # `link_clearance` close to the table unless the path starts or ends that close, nor ever

@@ -100,26 +100,19 @@ def _walled_off(ik):
     return q_start, c, np.concatenate([roof, blob])
 
 
-def _reach(ik, q_start: np.ndarray, c: Candidate, clutter: Clutter, config: PlannerConfig):
-    arm = ArmModel(ik, rng=np.random.default_rng(0), q_now=q_start)
-    (_, _, _, q_grasp), *_ = reachable_grasps(arm, [c], config)
-    return arm, check_reach(arm, c, q_grasp, config, False, clutter)
-
-
-NO_BACK_OUT = PlannerConfig(search_back_out=0.0)
-
-
 def test_a_free_motion_walled_off_both_ways_is_searched_round(ik):
-    """Only the search gets there (from where the hand is: backing out first would clear the roof)."""
+    """Only the search gets there."""
     q_start, c, points = _walled_off(ik)
     clutter = Clutter(others=points)
 
     def reach(config: PlannerConfig):
-        return _reach(ik, q_start, c, clutter, config)
+        arm = ArmModel(ik, rng=np.random.default_rng(0), q_now=q_start)
+        (_, _, _, q_grasp), *_ = reachable_grasps(arm, [c], config)
+        return arm, check_reach(arm, c, q_grasp, config, False, clutter)
 
-    _, without = reach(dataclasses.replace(NO_BACK_OUT, free_motion=FreeMotionConfig(max_samples=0)))
+    _, without = reach(dataclasses.replace(PlannerConfig(), free_motion=FreeMotionConfig(max_samples=0)))
     assert isinstance(without, PlanFailure) and "would hit an observed object" in without.detail
-    config = NO_BACK_OUT
+    config = PlannerConfig()
     arm, found = reach(config)
     assert not isinstance(found, PlanFailure), found.detail
     assert [p.name for p in found.phases] == ["open", "via", "pregrasp", "approach"]
@@ -139,35 +132,12 @@ def test_no_search_starts_with_the_targets_points_between_the_open_fingers(ik):
     target's points between the pads block the search as the others' do, though a straight free
     motion does not count them there (its goal, the pre-grasp, is clear of them by design)."""
     q_start, c, points = _walled_off(ik)
-    edge = _edge_between_the_fingers()
-    arm, failure = _reach(ik, q_start, c, Clutter(others=points, target=edge), NO_BACK_OUT)
-    assert clutter_hits(arm, q_start[None], c.width, Clutter(target=edge), NO_BACK_OUT, True) == 0
+    edge = HAND_AT + np.array([0.01, 0.0, 0.0]) + np.random.default_rng(1).uniform(-0.004, 0.004, (20, 3))
+    arm = ArmModel(ik, rng=np.random.default_rng(0), q_now=q_start)
+    (_, _, _, q_grasp), *_ = reachable_grasps(arm, [c], PlannerConfig())
+    assert clutter_hits(arm, q_start[None], c.width, Clutter(target=edge), PlannerConfig(), True) == 0
+    failure = check_reach(arm, c, q_grasp, PlannerConfig(), False, Clutter(others=points, target=edge))
     assert isinstance(failure, PlanFailure) and "would hit an observed object" in failure.detail
-
-
-def _edge_between_the_fingers() -> np.ndarray:
-    return HAND_AT + np.array([0.01, 0.0, 0.0]) + np.random.default_rng(1).uniform(-0.004, 0.004, (20, 3))
-
-
-def test_a_hand_with_the_targets_points_between_its_fingers_backs_out_first(ik):
-    """Backed out along its approach axis, the hand has the edge no longer between its fingers,
-    and the roof and the blob no longer over and before it: a plain line leaves from there."""
-    q_start, c, points = _walled_off(ik)
-    edge = _edge_between_the_fingers()
-    clutter = Clutter(others=points, target=edge)
-    config = PlannerConfig()
-    arm, found = _reach(ik, q_start, c, clutter, config)
-    assert not isinstance(found, PlanFailure), found.detail
-    assert [p.name for p in found.phases][:3] == ["open", "back", "via"]
-    back = found.phases[1].T_world_tcp
-    np.testing.assert_allclose(back[:3, 3], HAND_AT - config.search_back_out * X, atol=1e-3)
-    # The motion the episode runs from the backed-out hand misses the points and the table.
-    line, failure = arm.plan_linear(back, q_start=q_start)
-    assert failure is None
-    q_back = line[-1]
-    dense = densify(np.concatenate([[q_back], found.q_way, [found.q_first]]), 0.01)
-    assert clutter_hits(arm, np.concatenate([line, dense]), c.width, clutter, config, True) <= config.obstacle_tolerance
-    assert path_clear(arm, dense, config)
 
 
 @pytest.mark.parametrize("bad", [-1, 0])
