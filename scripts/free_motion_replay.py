@@ -4,7 +4,8 @@
 
 Prints every plan the episode runs (its candidate, phases and searched waypoints), every search
 (found or not, its time; for one refused at once, the thinned points in the hand's grown boxes at
-each end), and every contact of the robot with the target during a planned free motion. The
+each end), and the first contact of the robot with the target during each planned free motion
+(which robot link, which of the target's links, where). The
 episode runs as a benchmark worker runs it (`EPISODE_THREADS`), so a benchmark's seed replays.
 """
 from __future__ import annotations
@@ -52,8 +53,11 @@ def _traced_move(move):
 
         def checked_step():
             step()
-            if not touched and client.getContactPoints(bodyA=robot, bodyB=body):
-                touched.append(self.ctl.time)
+            contacts = [] if touched else client.getContactPoints(bodyA=robot, bodyB=body)
+            if contacts:
+                link = contacts[0][3]
+                name = client.getJointInfo(robot, link)[12].decode() if link >= 0 else "base"
+                touched.append((self.ctl.time, name, contacts[0][4], np.round(contacts[0][5], 3)))
 
         self.ctl.step = checked_step
         try:
@@ -61,7 +65,9 @@ def _traced_move(move):
         finally:
             self.ctl.step = step
         if touched:
-            print(f"  the robot touched the target at t = {touched[0]:.2f} s in the free motion {phase.name!r}")
+            t, name, part, where = touched[0]
+            print(f"  the robot touched the target at t = {t:.2f} s in the free motion {phase.name!r}: "
+                  f"{name} on the target's link {part} at {where} (world)")
         return result
     return traced
 
