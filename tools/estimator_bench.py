@@ -2,6 +2,7 @@
 
     python -m tools.estimator_bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
     python -m tools.estimator_bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
+    python -m tools.estimator_bench --latency --products [--hypotheses H] [--threads T]
 
 Without `--latency` / `--throughput`: grouping ms per cloud, ms to prepare a training batch (what
 `perception.stream` does for every batch), encoder ms at batch 1, Flow6D and regression s/step
@@ -14,7 +15,10 @@ ms at batch 1, on synthetic clouds.
 (median of repeats; wall time, plus the process CPU time of the whole call, which a loaded
 machine inflates less). `--throughput`: objects/s at B = 1, 8 and 32 (wall and per CPU second),
 the model's FLOPs per object (`torch.utils.flop_counter`), the machine's measured float32 matmul
-GFLOP/s at the same thread count, and the ratio of the achieved FLOP rate to it. Clouds come
+GFLOP/s at the same thread count, and the ratio of the achieved FLOP rate to it. `--products`
+(with `--latency`): the matrix products of one batch-1 estimate replayed back to back on fresh
+inputs of the same shapes and strides, nothing between them: what the products alone cost with
+the kernels torch ships here, a floor for the method at that pooling. Clouds come
 from `--data ROOT/<category>-test` when that folder exists, else from `perception.synthetic`
 scaled to the category's size (the arithmetic does not depend on the content).
 """
@@ -27,6 +31,7 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from perception.config import EncoderConfig, Flow6DConfig, RegressionConfig, TrainConfig
 from perception.encoder import PointNet2Encoder
@@ -183,6 +188,76 @@ def flops_per_object(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.nd
     return float(counter.get_total_flops())
 
 
+# Under a Python dispatch mode `linear` and `matmul` arrive whole (their decompositions run
+# inside the recorded call, unseen), beside the products called directly.
+_PRODUCTS = (torch.ops.aten.linear.default, torch.ops.aten.matmul.default, torch.ops.aten.mm.default,
+             torch.ops.aten.addmm.default, torch.ops.aten.bmm.default, torch.ops.aten.baddbmm.default,
+             torch.ops.aten.einsum.default)
+
+
+class _ProductRecorder(TorchDispatchMode):
+    """Records every matrix product (op, each tensor argument's shape and strides, the rest) that
+    runs under it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[Any, list[Any], dict[str, Any]]] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func in _PRODUCTS:
+            self.calls.append((func, [_layout(a) for a in args], kwargs))
+        return func(*args, **kwargs)
+
+
+def _layout(arg: Any) -> Any:
+    """A tensor argument (or a list of them, einsum's) as its (shape, strides, dtype)."""
+    if isinstance(arg, torch.Tensor):
+        return arg.shape, arg.stride(), arg.dtype
+    if isinstance(arg, (list, tuple)) and arg and all(isinstance(a, torch.Tensor) for a in arg):
+        return [_layout(a) for a in arg]
+    return arg
+
+
+def _rebuilt(arg: Any) -> Any:
+    if isinstance(arg, list):
+        return [_rebuilt(a) for a in arg]
+    if isinstance(arg, tuple) and len(arg) == 3 and isinstance(arg[2], torch.dtype):
+        return _fresh(*arg)
+    return arg
+
+
+def _fresh(shape: torch.Size, stride: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """Random values laid out with the given shape and strides (transposed and broadcast views too)."""
+    size = 1 + sum((n - 1) * st for n, st in zip(shape, stride)) if all(shape) else 0
+    return torch.randn(size, dtype=dtype).as_strided(shape, stride)
+
+
+def record_products(fn: Callable[[], object]) -> list[tuple[Any, list[Any], dict[str, Any]]]:
+    """The matrix products `fn()` runs, each as (op, its arguments with every tensor replaced by
+    fresh random values of the same shape, strides and dtype, its keyword arguments)."""
+    recorder = _ProductRecorder()
+    with torch.inference_mode(), recorder:
+        fn()
+    return [(func, [_rebuilt(a) for a in args], kwargs) for func, args, kwargs in recorder.calls]
+
+
+def product_ms(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.ndarray, hypotheses: int | None,
+               repeats: int) -> tuple[float, int]:
+    """The matrix products one batch-1 estimate runs, replayed back to back with nothing between
+    them: median ms over `repeats`, and their count. What the products alone cost with the kernels
+    torch ships on this machine."""
+    calls = record_products(lambda: est.estimate(cloud, T_world_cam=T_world_cam, hypotheses=hypotheses))
+
+    def replay() -> None:
+        for func, args, kwargs in calls:
+            func(*args, **kwargs)
+
+    with torch.inference_mode():
+        wall, _ = _timed(replay, repeats)
+    return wall * 1e3, len(calls)
+
+
 def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     """Median wall and median process CPU seconds of `fn` over `repeats` calls, after one warm-up."""
     fn()
@@ -225,14 +300,19 @@ def speed_bench(args: argparse.Namespace) -> None:
           f"matmul {gflops:.1f} GFLOP/s (float32, 512 x 512, best of 20)")
     if args.latency:
         print("\nbatch 1, median ms (wall per stage; cpu = process CPU ms of the whole call)")
-        print(f"{'checkpoint':<22}" + "".join(f"{k:>11}" for k in STAGE_COLUMNS) + f"{'cpu':>11}  clouds")
+        print(f"{'checkpoint':<22}" + "".join(f"{k:>11}" for k in STAGE_COLUMNS) + f"{'cpu':>11}"
+              + (f"{'products':>11}{'count':>7}" if args.products else "") + "  clouds")
     rows = []
     for name in names:
         est = Flow6DEstimator.from_checkpoint(Path(CHECKPOINT_DIR) / f"{name}.pt")
         clouds, Tw, source = bench_clouds(est.category, max(BATCHES), args.data)
         if args.latency:
             r = latency_row(est, clouds, Tw, H, args.repeats)
-            print(f"{name:<22}" + "".join(f"{r[k]:>11.2f}" for k in STAGE_COLUMNS) + f"{r['cpu_total']:>11.2f}  {source}")
+            extra = ""
+            if args.products:
+                ms, count = product_ms(est, clouds[0], Tw[0], H, args.repeats)
+                extra = f"{ms:>11.2f}{count:>7}"
+            print(f"{name:<22}" + "".join(f"{r[k]:>11.2f}" for k in STAGE_COLUMNS) + f"{r['cpu_total']:>11.2f}{extra}  {source}")
         if args.throughput:
             rows.append((name, est, clouds, Tw))
     if not args.throughput:
@@ -259,6 +339,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--latency", action="store_true", help="batch-1 ms per stage for every shipped checkpoint")
+    ap.add_argument("--products", action="store_true",
+                    help="with --latency: the batch-1 estimate's matrix products alone, replayed back to back (ms, count)")
     ap.add_argument("--throughput", action="store_true", help="objects/s at B = 1, 8, 32 and FLOPs against the matmul rate")
     ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
     ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")

@@ -5,7 +5,7 @@ import re
 
 import torch
 
-from tools.estimator_bench import main
+from tools.estimator_bench import _fresh, main, record_products
 
 
 def test_training_bench_reports_step_time_and_matmul_work(capsys):
@@ -26,3 +26,27 @@ def test_training_bench_reports_step_time_and_matmul_work(capsys):
         assert re.search(rf"^{model} estimate, batch 1 \(median ms\): preprocess", out, re.M)
     # Flow6D encodes the observed and the canonicalized cloud in a step, the baseline one of them.
     assert work["flow6d"] > work["regression"]
+
+
+def test_products_are_recorded_with_their_layout_and_nothing_else():
+    x, W = torch.randn(3, 5), torch.randn(4, 5)
+
+    def work():
+        y = torch.nn.functional.linear(x, W)  # a product
+        z = (y.relu() + 1.0) @ W  # an elementwise pass (not recorded), then a product
+        return torch.einsum("ij,kj->ik", z, z)
+
+    calls = record_products(work)
+    assert [str(func) for func, _, _ in calls] == ["aten.linear.default", "aten.matmul.default", "aten.einsum.default"]
+    (_, (x_new, W_new), _), (_, (_, W_view), _), (_, (equation, (z1, z2)), _) = calls
+    assert x_new.shape == x.shape and W_new.shape == W.shape and not torch.equal(x_new, x)
+    assert W_view.stride() == W.stride() and equation == "ij,kj->ik" and z1.shape == (3, 5)
+    for func, args, kwargs in calls:  # the fresh inputs replay
+        func(*args, **kwargs)
+
+
+def test_fresh_keeps_transposed_and_broadcast_layouts():
+    t = _fresh(torch.Size([5, 3]), (1, 5), torch.float32)
+    assert t.stride() == (1, 5)
+    b = _fresh(torch.Size([4, 3]), (0, 1), torch.float64)
+    assert b.stride() == (0, 1) and b.dtype == torch.float64 and torch.equal(b[0], b[3])
