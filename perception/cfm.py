@@ -18,7 +18,7 @@ from torch import Tensor, nn
 
 from perception.bins import PoseBins
 from perception.dfm import weight_cached
-from perception.encoder import TimeEmbedding, mlp
+from perception.encoder import TimeEmbedding, mlp, plain_forward
 from perception.geometry import euler_to_matrix, matrix_to_euler
 
 
@@ -118,7 +118,7 @@ class ConditionedVelocity:
         self.base = torch.addmm(first.bias, feat, W[:, :F_dim].t())
         self.W_z = W[:, F_dim:F_dim + D].t()
         self.time_proj = weight_cached(head, (first.weight,), times, lambda: head.time(times) @ W[:, F_dim + D:].t())
-        self.rest = head.net[1:]
+        self.rest = plain_forward(head.net[1:])
         self.predict = predict
         self.a = 1 - path.sigma_min
         self.denom = 1 - self.a * times  # (S + 1,): the same elementwise products as one per step

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from perception.encoder import TimeEmbedding, mlp
+from perception.encoder import TimeEmbedding, mlp, plain_forward
 
 
 @dataclass
@@ -257,7 +257,7 @@ class ConditionedDFM:
             return table, head.time(times) @ W_t.t()  # (d K, hidden), (S, hidden)
 
         self.table, self.time_proj = weight_cached(head, (head.embed.weight, first.weight), times, tables)
-        self.rest = head.net[1:]
+        self.rest = plain_forward(head.net[1:])
 
     def step(self, x_t: Tensor, i: int) -> Tensor:
         """x_t (B, d) long at grid step i -> logits (B, d, K)."""

@@ -8,8 +8,10 @@ canonicalized cloud (stage 2), since a rigid motion preserves both FPS order and
 from __future__ import annotations
 
 import threading
+from typing import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.config import EncoderConfig
@@ -309,6 +311,29 @@ def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequentia
         d = hidden
     layers.append(nn.Linear(d, out_dim))
     return nn.Sequential(*layers)
+
+
+def plain_forward(layers: nn.Sequential) -> Callable[[Tensor], Tensor]:
+    """`layers`' forward (Linear, LayerNorm and SiLU modules, as `mlp` builds them) as direct
+    functional calls: the same kernels on the same weights (read at call time, so a loaded state
+    dict counts), without `nn.Module.__call__`'s per-module dispatch, a fifth of a sampler step's
+    time at batch 1 (tests/perception/test_speed.py holds it equal to the module's forward)."""
+    ops: list[Callable[[Tensor], Tensor]] = []
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            ops.append(lambda h, m=layer: F.linear(h, m.weight, m.bias))
+        elif isinstance(layer, nn.LayerNorm):
+            ops.append(lambda h, m=layer: F.layer_norm(h, m.normalized_shape, m.weight, m.bias, m.eps))
+        elif isinstance(layer, nn.SiLU):
+            ops.append(F.silu)
+        else:
+            raise TypeError(f"plain_forward: no functional form for {type(layer).__name__}")
+
+    def forward(h: Tensor) -> Tensor:
+        for op in ops:
+            h = op(h)
+        return h
+    return forward
 
 
 class TimeEmbedding(nn.Module):

@@ -132,6 +132,21 @@ def test_conditioned_heads_equal_the_heads():
         torch.testing.assert_close(za, zb, rtol=1e-5, atol=1e-5)
 
 
+def test_plain_forward_is_the_modules_forward_on_the_live_weights():
+    from perception.encoder import mlp, plain_forward
+
+    torch.manual_seed(0)
+    net = mlp(20, 16, 7, 3).eval()
+    forward = plain_forward(net)
+    h = torch.randn(4, 20)
+    with torch.no_grad():
+        assert torch.equal(forward(h), net(h))  # the same kernels in the same order: bitwise
+        net[0].weight = torch.nn.Parameter(net[0].weight + 0.5)  # a new tensor, not an update in place
+        assert torch.equal(forward(h), net(h))  # the weights are read at call time
+    with pytest.raises(TypeError, match="ReLU"):
+        plain_forward(torch.nn.Sequential(torch.nn.Linear(2, 2), torch.nn.ReLU()))
+
+
 def test_step_cache_follows_the_weights():
     from perception.dfm import ConditionedDFM, DFMHead
 
