@@ -15,10 +15,11 @@ ms at batch 1, on synthetic clouds.
 (median of repeats; wall time, plus the process CPU time of the whole call, which a loaded
 machine inflates less). `--throughput`: objects/s at B = 1, 8 and 32 (wall and per CPU second),
 the model's FLOPs per object (`torch.utils.flop_counter`), the machine's measured float32 matmul
-GFLOP/s at the same thread count, and the ratio of the achieved FLOP rate to it. `--products`
-(with `--latency`): the matrix products of one batch-1 estimate replayed back to back on fresh
-inputs of the same shapes and strides, nothing between them: what the products alone cost with
-the kernels torch ships here, a floor for the method at that pooling. Clouds come
+GFLOP/s at the same thread count, and the ratio of the achieved FLOP rate to it. `--products`:
+the matrix products of one estimate replayed back to back on fresh inputs of the same shapes and
+strides, nothing between them (batch-1 ms with `--latency`, objects/s at B = 32 with
+`--throughput`): what the products alone cost with the kernels torch ships here, a floor for the
+method at that pooling. Clouds come
 from `--data ROOT/<category>-test` when that folder exists, else from `perception.synthetic`
 scaled to the category's size (the arithmetic does not depend on the content).
 """
@@ -242,11 +243,12 @@ def record_products(fn: Callable[[], object]) -> list[tuple[Any, list[Any], dict
     return [(func, [_rebuilt(a) for a in args], kwargs) for func, args, kwargs in recorder.calls]
 
 
-def product_ms(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.ndarray, hypotheses: int | None,
-               repeats: int) -> tuple[float, int]:
-    """The matrix products one batch-1 estimate runs, replayed back to back with nothing between
-    them: median ms over `repeats`, and their count. What the products alone cost with the kernels
-    torch ships on this machine."""
+def product_ms(est: Flow6DEstimator, cloud: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,
+               hypotheses: int | None, repeats: int) -> tuple[float, int]:
+    """The matrix products one estimate runs (of a cloud (N, 3) with its (4, 4) camera pose, or a
+    batch: a list of B clouds, (B, 4, 4) poses), replayed back to back with nothing between them:
+    median ms over `repeats`, and their count. What the products alone cost with the kernels torch
+    ships on this machine."""
     calls = record_products(lambda: est.estimate(cloud, T_world_cam=T_world_cam, hypotheses=hypotheses))
 
     def replay() -> None:
@@ -317,8 +319,10 @@ def speed_bench(args: argparse.Namespace) -> None:
             rows.append((name, est, clouds, Tw))
     if not args.throughput:
         return
-    print("\nobjects/s (wall; in brackets per CPU second), FLOPs per object, achieved FLOP rate / matmul rate")
-    print(f"{'checkpoint':<22}" + "".join(f"{'B=' + str(b):>18}" for b in BATCHES) + f"{'MFLOP/obj':>11}{'limit obj/s':>13}{'B=32 ratio':>12}")
+    print("\nobjects/s (wall; in brackets per CPU second), FLOPs per object, achieved FLOP rate / matmul rate"
+          + ("; the B=32 estimate's products alone, objects/s" if args.products else ""))
+    print(f"{'checkpoint':<22}" + "".join(f"{'B=' + str(b):>18}" for b in BATCHES) + f"{'MFLOP/obj':>11}{'limit obj/s':>13}{'B=32 ratio':>12}"
+          + (f"{'products':>10}" if args.products else ""))
     for name, est, clouds, Tw in rows:
         flops = flops_per_object(est, clouds[0], Tw[0], H)
         cells, rate32 = [], 0.0
@@ -329,7 +333,12 @@ def speed_bench(args: argparse.Namespace) -> None:
             rate32 = b / wall
         limit = gflops * 1e9 / flops if flops else float("inf")
         ratio = rate32 * flops / (gflops * 1e9)
-        print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{limit:>13.0f}{ratio:>11.1%}")
+        extra = ""
+        if args.products:
+            b = BATCHES[-1]
+            ms, _ = product_ms(est, clouds[:b], Tw[:b], H, max(3, args.repeats // b))
+            extra = f"{b / (ms / 1e3):>10.0f}"
+        print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{limit:>13.0f}{ratio:>11.1%}{extra}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -340,7 +349,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--latency", action="store_true", help="batch-1 ms per stage for every shipped checkpoint")
     ap.add_argument("--products", action="store_true",
-                    help="with --latency: the batch-1 estimate's matrix products alone, replayed back to back (ms, count)")
+                    help="the estimates' matrix products alone, replayed back to back: batch-1 ms and count "
+                         "(with --latency), objects/s at B=32 (with --throughput)")
     ap.add_argument("--throughput", action="store_true", help="objects/s at B = 1, 8, 32 and FLOPs against the matmul rate")
     ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
     ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")
