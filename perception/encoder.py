@@ -316,8 +316,8 @@ def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequentia
 def plain_forward(layers: nn.Sequential) -> Callable[[Tensor], Tensor]:
     """`layers`' forward (Linear, LayerNorm and SiLU modules, as `mlp` builds them) as direct
     functional calls: the same kernels on the same weights (read at call time, so a loaded state
-    dict counts), without `nn.Module.__call__`'s per-module dispatch, a fifth of a sampler step's
-    time at batch 1 (tests/perception/test_speed.py holds it equal to the module's forward)."""
+    dict counts), without `nn.Module.__call__`'s per-module dispatch, which the sampler pays 20
+    times an estimate (tests/perception/test_speed.py holds it equal to the module's forward)."""
     ops: list[Callable[[Tensor], Tensor]] = []
     for layer in layers:
         if isinstance(layer, nn.Linear):
