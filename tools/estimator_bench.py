@@ -191,9 +191,11 @@ def flops_per_object(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.nd
 
 # Under a Python dispatch mode `linear` and `matmul` arrive whole (their decompositions run
 # inside the recorded call, unseen), beside the products called directly.
+# The encoder's buffered inference writes its products into kept buffers (the `out` overloads).
 _PRODUCTS = (torch.ops.aten.linear.default, torch.ops.aten.matmul.default, torch.ops.aten.mm.default,
              torch.ops.aten.addmm.default, torch.ops.aten.bmm.default, torch.ops.aten.baddbmm.default,
-             torch.ops.aten.einsum.default)
+             torch.ops.aten.einsum.default, torch.ops.aten.mm.out, torch.ops.aten.addmm.out,
+             torch.ops.aten.bmm.out, torch.ops.aten.baddbmm.out)
 
 
 class _ProductRecorder(TorchDispatchMode):
@@ -207,7 +209,7 @@ class _ProductRecorder(TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         if func in _PRODUCTS:
-            self.calls.append((func, [_layout(a) for a in args], kwargs))
+            self.calls.append((func, [_layout(a) for a in args], {k: _layout(v) for k, v in kwargs.items()}))
         return func(*args, **kwargs)
 
 
@@ -240,7 +242,8 @@ def record_products(fn: Callable[[], object]) -> list[tuple[Any, list[Any], dict
     recorder = _ProductRecorder()
     with torch.inference_mode(), recorder:
         fn()
-    return [(func, [_rebuilt(a) for a in args], kwargs) for func, args, kwargs in recorder.calls]
+    return [(func, [_rebuilt(a) for a in args], {k: _rebuilt(v) for k, v in kwargs.items()})
+            for func, args, kwargs in recorder.calls]
 
 
 def product_ms(est: Flow6DEstimator, cloud: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,

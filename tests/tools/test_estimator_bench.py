@@ -34,11 +34,15 @@ def test_products_are_recorded_with_their_layout_and_nothing_else():
     def work():
         y = torch.nn.functional.linear(x, W)  # a product
         z = (y.relu() + 1.0) @ W  # an elementwise pass (not recorded), then a product
+        torch.mm(z, z.t(), out=out)  # into a kept buffer
         return torch.einsum("ij,kj->ik", z, z)
 
+    out = torch.empty(3, 3)
     calls = record_products(work)
-    assert [str(func) for func, _, _ in calls] == ["aten.linear.default", "aten.matmul.default", "aten.einsum.default"]
-    (_, (x_new, W_new), _), (_, (_, W_view), _), (_, (equation, (z1, z2)), _) = calls
+    assert [str(func) for func, _, _ in calls] == ["aten.linear.default", "aten.matmul.default", "aten.mm.out",
+                                                   "aten.einsum.default"]
+    assert calls[2][2]["out"].shape == (3, 3) and calls[2][2]["out"].data_ptr() != out.data_ptr()
+    (_, (x_new, W_new), _), (_, (_, W_view), _), _, (_, (equation, (z1, z2)), _) = calls
     assert x_new.shape == x.shape and W_new.shape == W.shape and not torch.equal(x_new, x)
     assert W_view.stride() == W.stride() and equation == "ij,kj->ik" and z1.shape == (3, 5)
     for func, args, kwargs in calls:  # the fresh inputs replay
