@@ -380,6 +380,14 @@ def _route_above(kin: Kinematics, q_now: np.ndarray, T_goal: np.ndarray, q_goal:
     return first
 
 
+def search_obstacles(clutter: Clutter, config: PlannerConfig) -> Clutter:
+    """What a free-motion search must keep clear of: every observed point, the target's counted
+    as the others' are (the hand grown, its closing region included), thinned to one per
+    `search_voxel` cube. A search wanders where no straight line goes, and a hand that starts
+    with a door's edge between its open fingers drags the door with it."""
+    return Clutter(thin_points(np.concatenate([clutter.others, clutter.target]), config.search_voxel))
+
+
 def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, config: PlannerConfig,
                   clutter: Clutter, width: float) -> np.ndarray | None:
     """RRT-Connect from q_start to q_goal (7,) over the configurations clear of the table (as
@@ -388,10 +396,7 @@ def _search_round(kin: Kinematics, q_start: np.ndarray, q_goal: np.ndarray, conf
     may be in the way than at either end, and never more than `obstacle_tolerance` (the caller
     checks the path found against all of them).
     Returns (K, 7) waypoints, the ends included, or None."""
-    # The target's points count as the others' do (the hand grown, its closing region included):
-    # a search wanders where no straight line goes, and a hand that starts with a door's edge
-    # between its open fingers drags the door with it.
-    points = Clutter(thin_points(np.concatenate([clutter.others, clutter.target]), config.search_voxel))
+    points = search_obstacles(clutter, config)
     ends = np.stack([q_start, q_goal])
     heights = _heights(kin, ends)
     allowed = min(int(clutter_counts(kin, ends, width, points, config, True).max()), config.obstacle_tolerance)
@@ -550,5 +555,5 @@ def check_arc(kin: Kinematics, c: Candidate, q_at: np.ndarray, estimate: ObjectE
     return first_failure, 1.0, False
 
 
-__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "arm_height", "links_clear", "path_clear", "TABLE_TOUCH", "posture_cost", "reachable_grasps", "Reach",
+__all__ = ["Kinematics", "ArmModel", "Clutter", "segment_distances", "arm_hits", "clutter_hits", "search_obstacles", "arm_height", "links_clear", "path_clear", "TABLE_TOUCH", "posture_cost", "reachable_grasps", "Reach",
            "check_reach", "check_lift", "check_arc"]

@@ -30,8 +30,7 @@ def _traced_search(search):
             print(f"search: {len(path) - 2} waypoints in {took:.2f} s")
             return path
         ends = np.stack([q_start, q_goal])
-        thinned = feasibility.Clutter(feasibility.thin_points(np.concatenate([clutter.others, clutter.target]),
-                                                              config.search_voxel))
+        thinned = feasibility.search_obstacles(clutter, config)
         counts = feasibility.clutter_counts(kin, ends, width, thinned, config, True)
         print(f"search: none in {took:.2f} s (thinned points in the way at the start / goal: {counts[0]} / {counts[1]})")
         return None
