@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from tools.seed_spread import figures, main, spread_table
+from tools.seed_spread import across_table, figures, main, spread_table
 
 
 def _report(acc: float, rot0: float, rot1: float, state: float) -> dict:
@@ -50,3 +50,32 @@ def test_cli_prints_the_table_and_names_a_bad_file(tmp_path, capsys):
     (tmp_path / "other.json").write_text(json.dumps({"category": "mug"}))
     with pytest.raises(SystemExit, match="has no 'metrics' field"):
         main([str(tmp_path / "other.json")])
+
+
+def _rigid(category: str, acc: float, toppled: float | None = None) -> dict:
+    r = {"category": category, "metrics": {"acc_5deg2cm": acc, "acc_10deg5cm": acc + 10.0}, "parts": []}
+    if toppled is not None:
+        r["by_rest_pose"] = {"upright": {"acc_5deg2cm": 100.0, "acc_10deg5cm": 100.0},
+                             "toppled": {"acc_5deg2cm": toppled, "acc_10deg5cm": toppled + 1.0}}
+    return r
+
+
+def test_across_averages_the_categories_seed_by_seed():
+    reports = [("mug.s0.eval.json", _rigid("mug", 70.0, 50.0)), ("can.s0.eval.json", _rigid("can", 90.0, 70.0)),
+               ("mug.s1.eval.json", _rigid("mug", 74.0, 54.0)), ("can.s1.eval.json", _rigid("can", 90.0, 70.0))]
+    lines = across_table(reports)
+    assert lines[0] == "mean over can, mug"
+    assert lines[1] == "| seed | 5deg2cm | 10deg5cm | toppled 5deg2cm | toppled 10deg5cm |"
+    assert lines[3] == "| 0 | 80.0 | 90.0 | 60.0 | 61.0 |"
+    assert lines[4] == "| 1 | 82.0 | 92.0 | 62.0 | 63.0 |"
+    assert lines[5] == "| mean [min, max] of 2 | 81.0 [80.0, 82.0] | 91.0 [90.0, 92.0] | 61.0 [60.0, 62.0] | 62.0 [61.0, 63.0] |"
+
+
+def test_across_drops_the_toppled_columns_where_a_set_has_none_and_needs_every_category_per_seed():
+    lines = across_table([("mug.s0.eval.json", _rigid("mug", 70.0, 50.0)), ("can.s0.eval.json", _rigid("can", 90.0))])
+    assert lines[1] == "| seed | 5deg2cm | 10deg5cm |"
+    with pytest.raises(ValueError, match="seed 1 has reports of mug, seed 0 of can, mug"):
+        across_table([("mug.s0.eval.json", _rigid("mug", 70.0)), ("can.s0.eval.json", _rigid("can", 90.0)),
+                      ("mug.s1.eval.json", _rigid("mug", 70.0))])
+    with pytest.raises(ValueError, match="no .sSEED. in the name"):
+        across_table([("mug.eval.json", _rigid("mug", 70.0))])
