@@ -15,6 +15,9 @@ tracked after). Reported per category: the mean rotation and translation errors 
 all views, the jitter (mean change of the world-frame estimate from one view to the next:
 rotation under the category's symmetry, translation), the median wall ms per view (tracked: the
 views after the first), and the fraction of later views that were tracked (not refused).
+`--batch B [B ...]` adds, per category and B, the wall ms per object of tracking B objects in one call
+(`perception.tracking.track`: each object's second view from its first view's cold start)
+against cold-starting the same B views in one call, median of `--repeats`.
 `moved refused`: after its views, each object is moved by `--moved-m` (a random horizontal
 direction) and viewed once more from the last camera; the fraction of those views where the
 tracker refused its now stale prior and cold-started.
@@ -31,7 +34,7 @@ import torch
 
 from perception.estimator import Flow6DEstimator
 from perception.geometry import rotation_error
-from perception.tracking import ObjectTracker, TrackingConfig
+from perception.tracking import ObjectTracker, TrackingConfig, track
 from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
 from sim.seeding import make_rng
 
@@ -102,12 +105,48 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
                         "moved_refused": round(float(np.mean(moved)), 3)}}
 
 
+def batched_timing(est: Flow6DEstimator, data, batch: int, repeats: int, args: argparse.Namespace) -> dict:
+    """Wall ms per object: B objects' second views tracked in one `track` call, and cold-started in one
+    `estimate` call."""
+    stride = max(1, len(data) // batch)
+    first, second = [], []
+    for n in range(batch):
+        s = data[(n * stride) % len(data)]
+        seq = static_views(s["points"], s["T_world_cam"], 2, make_rng("tracking-bench", est.category, args.seed, n),
+                           args.turn_deg, args.shift_m, args.depth_noise_m)
+        first.append(seq[0])
+        second.append(seq[1])
+    Tw1 = np.stack([Tw for _, Tw in first])
+    pose = est.estimate([q for q, _ in first], T_world_cam=Tw1, seed=0)
+    prior = Tw1 @ pose.T_cam_part[:, 0]
+    clouds, Tw2 = [q for q, _ in second], np.stack([Tw for _, Tw in second])
+    config = TrackingConfig(start_step=args.start_step, prior_weight=args.prior_weight)
+
+    def timed(fn) -> float:
+        fn()
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            walls.append(time.perf_counter() - t0)
+        return float(np.median(walls)) * 1e3 / batch
+
+    result = track(est, clouds, Tw2, prior, config, seed=1)
+    stages = est.refine(clouds, Tw2, invert_transform(Tw2) @ prior, config.start_step, seed=1).timings_ms
+    return {"batch": batch, "tracked_ms_per_object": round(timed(lambda: track(est, clouds, Tw2, prior, config, seed=1)), 3),
+            "cold_ms_per_object": round(timed(lambda: est.estimate(clouds, T_world_cam=Tw2, seed=1)), 3),
+            "tracked_fraction": round(float(result.tracked.mean()), 3),
+            # One refinement's own stage timings, per object: each cloud's preparation, then the model.
+            "refine_preprocess_ms_per_object": round(stages["preprocess"] / batch, 3),
+            "refine_model_ms_per_object": round((stages["cfm"] + stages["joints"]) / batch, 3)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--categories", default="mug,can,box,laptop")
     ap.add_argument("--checkpoints", type=Path, default=Path("assets/checkpoints"))
     ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test (default: data)")
-    ap.add_argument("--objects", type=int, default=20)
+    ap.add_argument("--objects", type=int, default=20, help="objects of the view-sequence comparison (0: skip it)")
     ap.add_argument("--views", type=int, default=8)
     ap.add_argument("--turn-deg", type=float, default=2.0)
     ap.add_argument("--shift-m", type=float, default=0.005)
@@ -117,6 +156,9 @@ def main() -> None:
     ap.add_argument("--prior-weight", type=float, default=TrackingConfig.prior_weight)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch", type=int, nargs="*", default=[], metavar="B",
+                    help="also time B objects tracked in one call, for each B given")
+    ap.add_argument("--repeats", type=int, default=5, help="timed calls of the --batch measurement")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -129,13 +171,21 @@ def main() -> None:
         if not data_dir.is_dir():
             raise SystemExit(f"error: no test set at {data_dir} (scripts/generate_training_data.sh makes it)")
         est = Flow6DEstimator.from_checkpoint(args.checkpoints / f"{category}.pt")
-        row = bench_category(est, load(data_dir), args.objects, args.views, args)
+        row: dict = {}
+        if args.objects > 0:
+            row = bench_category(est, load(data_dir), args.objects, args.views, args)
+            for mode in ("cold", "tracked"):
+                r = row[mode]
+                print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
+                      f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
+                      f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
         report[category] = row
-        for mode in ("cold", "tracked"):
-            r = row[mode]
-            print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
-                  f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
-                  f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
+        for batch in args.batch:
+            b = batched_timing(est, load(data_dir), batch, args.repeats, args)
+            row.setdefault("batched", []).append(b)
+            print(f"{category:<10}B={b['batch']} in one call, ms per object: tracked {b['tracked_ms_per_object']:.2f} "
+                  f"(tracked {b['tracked_fraction']:.2f}; of a refinement: preprocess {b['refine_preprocess_ms_per_object']:.2f}, "
+                  f"model {b['refine_model_ms_per_object']:.2f}), cold {b['cold_ms_per_object']:.2f}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1))
