@@ -9,13 +9,14 @@ shift 3
 seeds=()
 while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
 [ $# -gt 0 ] && shift
+[ ${#seeds[@]} -gt 0 ] || { echo "evaluate_seeds: no seed given (usage: CHECKPOINT DATA OUT_DIR SEED... [-- ARGS])" >&2; exit 2; }
 name=$(basename "$ckpt" .pt)
 mkdir -p "$out"
 for seed in "${seeds[@]}"; do
   json="$out/$name.s$seed.eval.json"
   [ -f "$json" ] && continue
   flow6d evaluate --checkpoint "$ckpt" --data "$data" --seed "$seed" --threads 1 --json "$json.part" "$@" \
-      | tr "\r" "\n" | grep -v "it/s" || true
-  [ -f "$json.part" ] && mv "$json.part" "$json"
+      > "$out/$name.s$seed.log" 2>&1 || { tail -1 "$out/$name.s$seed.log" >&2; exit 1; }
+  mv "$json.part" "$json"
 done
 python -m tools.seed_spread "$out/$name".s*.eval.json
