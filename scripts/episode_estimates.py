@@ -72,6 +72,9 @@ def main() -> None:
     seeds = [int(r["seed"]) for r in rows if r["category"] == args.category][:args.episodes]
     if not seeds:
         raise SystemExit(f"episode_estimates: {args.log} has no {args.category} episodes.")
+    for folder in args.checkpoints:
+        if not (Path(folder) / f"{args.category}.pt").is_file():
+            raise SystemExit(f"episode_estimates: no {args.category}.pt in {folder}.")
     torch.set_num_threads(EPISODE_THREADS)
     outcomes = {}
     for folder in args.checkpoints:

@@ -62,6 +62,8 @@ def main() -> None:
     data_dir = args.data or Path("data") / f"{args.category}-hard-test"
     if not (data_dir / "manifest.json").is_file():
         raise SystemExit(f"hypothesis_selection: no dataset at {data_dir} (scripts/generate_hard_data.sh {args.category} 0 400).")
+    if not ckpt.is_file():
+        raise SystemExit(f"hypothesis_selection: no checkpoint at {ckpt}.")
     est = Flow6DEstimator.from_checkpoint(ckpt)
     samples = VisibleSubset(load(data_dir), args.min_visib)
     M = len(samples)
