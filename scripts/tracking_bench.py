@@ -161,6 +161,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="timed calls of the --batch measurement")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    if any(b < 1 for b in args.batch):
+        raise SystemExit(f"error: --batch sizes must be at least 1. Got {args.batch}.")
     torch.set_num_threads(args.threads)
     from sim.dataset import load
 
@@ -171,9 +173,10 @@ def main() -> None:
         if not data_dir.is_dir():
             raise SystemExit(f"error: no test set at {data_dir} (scripts/generate_training_data.sh makes it)")
         est = Flow6DEstimator.from_checkpoint(args.checkpoints / f"{category}.pt")
+        data = load(data_dir)
         row: dict = {}
         if args.objects > 0:
-            row = bench_category(est, load(data_dir), args.objects, args.views, args)
+            row = bench_category(est, data, args.objects, args.views, args)
             for mode in ("cold", "tracked"):
                 r = row[mode]
                 print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
@@ -181,7 +184,7 @@ def main() -> None:
                       f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
         report[category] = row
         for batch in args.batch:
-            b = batched_timing(est, load(data_dir), batch, args.repeats, args)
+            b = batched_timing(est, data, batch, args.repeats, args)
             row.setdefault("batched", []).append(b)
             print(f"{category:<10}B={b['batch']} in one call, ms per object: tracked {b['tracked_ms_per_object']:.2f} "
                   f"(tracked {b['tracked_fraction']:.2f}; of a refinement: preprocess {b['refine_preprocess_ms_per_object']:.2f}, "
