@@ -57,7 +57,7 @@ def spread_table(reports: list[tuple[str, dict[str, Any]]]) -> list[str]:
 
 def across_figures(report: dict[str, Any]) -> dict[str, float]:
     """One category's report -> the figures its rigid mean is made of."""
-    out = {"5deg2cm": float(report["metrics"]["acc_5deg2cm"]), "10deg5cm": float(report["metrics"]["acc_10deg5cm"])}
+    out = {k: v for k, v in figures(report).items() if k in ("5deg2cm", "10deg5cm")}
     toppled = report.get("by_rest_pose", {}).get("toppled")
     if toppled:
         out["toppled 5deg2cm"] = float(toppled["acc_5deg2cm"])
@@ -80,9 +80,10 @@ def across_table(reports: list[tuple[str, dict[str, Any]]]) -> list[str]:
         raise ValueError("no reports given.")
     by_seed: dict[int, dict[str, dict[str, float]]] = {}
     for label, r in reports:
-        cats = by_seed.setdefault(seed_of(label), {})
+        seed = seed_of(label)
+        cats = by_seed.setdefault(seed, {})
         if r["category"] in cats:
-            raise ValueError(f"{label}: a second {r['category']} report for seed {seed_of(label)}.")
+            raise ValueError(f"{label}: a second {r['category']} report for seed {seed}.")
         cats[r["category"]] = across_figures(r)
     seeds = sorted(by_seed)
     names = sorted(by_seed[seeds[0]])
