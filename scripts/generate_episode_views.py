@@ -13,7 +13,6 @@ object's yaw and of the viewpoint change. Half the samples start near closed, as
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 
@@ -33,11 +32,10 @@ def episode_view_config(category: str, num: int, seed: int, split: str, widen_de
     yaw_jitter = episode.open_yaw_jitter + np.radians(widen_deg)
     az, el = episode.camera_azimuth_deg, episode.camera_elevation_deg
     spread = episode.camera_jitter_deg + widen_deg
-    camera = dataclasses.replace(
-        CameraConfig(), min_azimuth_deg=az - spread, max_azimuth_deg=az + spread,
-        min_elevation_deg=max(el - spread, 0.0), max_elevation_deg=min(el + spread, 89.0),
-        min_distance=distance[0], max_distance=distance[1], fit_scale=0.0)
-    world = dataclasses.replace(WorldConfig(), yaw_range=(np.pi - yaw_jitter, np.pi + yaw_jitter))
+    camera = CameraConfig(min_azimuth_deg=az - spread, max_azimuth_deg=az + spread,
+                          min_elevation_deg=max(el - spread, 0.0), max_elevation_deg=min(el + spread, 89.0),
+                          min_distance=distance[0], max_distance=distance[1], fit_scale=0.0)
+    world = WorldConfig(yaw_range=(np.pi - yaw_jitter, np.pi + yaw_jitter))
     return GenerationConfig(category=category, split=split, num=num, seed=seed, camera=camera, world=world,
                             closed_fraction=0.5)
 
