@@ -181,14 +181,23 @@ def mug(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[
     return _rim(body, radius - 0.0025, top, horizontal(R[:, 0]), ctx.base)
 
 
+# A flat part's pinch: the opening's range (m), and the clearance a side between a pad and the
+# observed points it closes on.
+FLAT_PINCH_WIDTH = (0.016, 0.032)
+FLAT_PINCH_MARGIN = 0.006
+
+
 def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: tuple[float, ...], label: str,
                       ctx: RuleContext) -> list[Candidate]:
     """Top-down pinches across a flat root part's y axis at fractions of its x length (scissors).
 
     In a 1 cm slice across the part the observed points fall into runs along y (one per blade
     where open scissors' blades part); each pinch closes on the run nearest the root's own
-    points, opening to its spread plus a margin (at most 3.2 cm), so that the fingers stay
-    off the other blade. The estimate places the slices; the observed points place the pinch.
+    points, opening to its spread plus `FLAT_PINCH_MARGIN` a side, so that the fingers stay
+    off the other blade. A run wider than the pinch's opening allows (both blades touching in
+    the slice, near the pivot) gives no pinch: one clipped to the opening lands its fingers on
+    the blades' edges, which jams the close. The estimate places the slices; the observed
+    points place the pinch.
     """
     R, c, e = root(estimate)
     if len(points) == 0:
@@ -209,7 +218,9 @@ def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: t
         if len(run) < 3:
             continue
         lo, hi = float(run[0]), float(run[-1])
-        width = float(np.clip(hi - lo + 0.012, 0.016, 0.032))
+        if hi - lo + 2 * FLAT_PINCH_MARGIN > FLAT_PINCH_WIDTH[1]:
+            continue
+        width = max(hi - lo + 2 * FLAT_PINCH_MARGIN, FLAT_PINCH_WIDTH[0])
         pos = transform_points(estimate.T_world_part[0], np.array([[x, (lo + hi) / 2, 0.0]]))[0]
         pos[2] = FINGER_TIP + ctx.config.flat_clearance
         T = tcp_pose(pos, -UP, R[:, 1])

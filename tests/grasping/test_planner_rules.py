@@ -65,6 +65,27 @@ def test_scissors_pinch_the_root_blade_not_the_other_one():
     assert finger_collisions(best.T_world_tcp, 0.032, points, 0.10) > 2
 
 
+def test_scissors_skip_slices_where_the_blades_touch():
+    """Near the pivot the two blades touch in the projection: one 2.4 cm run along y, too wide for
+    the pinch with its margins. No pinch closes on it (a clipped one lands on the blades' edges);
+    the tips, where the blades part, are pinched."""
+    root = grid((-0.08, 0.08), (-0.005, 0.005), (0.003, 0.003), step=0.002)
+    near_pivot = grid((0.0, 0.03), (0.005, 0.019), (0.003, 0.003), step=0.002)  # the other blade, touching
+    apart = grid((0.03, 0.08), (0.036, 0.046), (0.003, 0.003), step=0.002)
+    points = np.concatenate([root, near_pivot, apart])
+    est = estimate([(np.eye(3), np.array([0.0, 0.0, 0.003])), (np.eye(3), np.array([0.04, 0.03, 0.003]))],
+                   [(0.16, 0.012, 0.006), (0.08, 0.03, 0.006)], joints=1)
+    candidates = rule("scissors")(est, points)
+    xs = np.array([c.T_world_tcp[0, 3] for c in candidates])
+    # Slices are 1 cm wide: none whose points include the touching run (x 0 to 3 cm).
+    assert len(candidates) and np.all((xs < -0.005) | (xs > 0.035))
+    for c in candidates:
+        assert abs(c.T_world_tcp[1, 3]) < 1e-3 and c.width < 0.03
+    # Those whose fingers miss every point (the planner's filter) include pinches towards the tips.
+    clear = [c for c in candidates if finger_collisions(c.T_world_tcp, c.width, points, 0.10) == 0]
+    assert any(c.T_world_tcp[0, 3] > 0.035 for c in clear)
+
+
 def test_laptop_fingers_go_under_the_observed_lid():
     """A closed lid whose estimate sits 6 mm too high: the fingers follow the observed outer face."""
     thickness, lid_z = 0.01, 0.05
