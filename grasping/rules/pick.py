@@ -14,7 +14,8 @@
 - mug: the same rim pinch on the body (the box less the handle's reach at +x), away from the handle;
   on its side, across the body as a lying can; upside down, top-down across the body.
 - scissors: top-down across the lower (root) blade, where the observed points of that part lie,
-  fingers clear of every other observed point.
+  fingers clear of every other observed point (both blades together only where they touch);
+  lifted by the scissors' reach from the pinch, which they swing down about.
 - eyeglasses: top-down across the bridge of the front frame (the root part), clear of the temples.
 """
 from __future__ import annotations
@@ -150,11 +151,11 @@ def _rim(center: np.ndarray, radius: float, top: float, forbidden: np.ndarray | 
 HANG_MARGIN = 0.05
 
 
-def hanging_lift(diameter: float, top: float) -> float:
-    """How far to lift an object held at one point of its rim (at height `top`) so that, swung
-    down under the fingers until it hangs from them, its far side (`diameter` away) still clears
-    the pick success height."""
-    return SuccessConfig().pick_height + HANG_MARGIN + diameter - top
+def hanging_lift(reach: float, top: float) -> float:
+    """How far to lift an object held at one point (at height `top`: a bowl's rim, a scissors
+    blade) so that, swung down under the fingers until it hangs from them, its far side (`reach`
+    away from that point) still clears the pick success height."""
+    return SuccessConfig().pick_height + HANG_MARGIN + reach - top
 
 
 @register_rule("bowl")
@@ -192,12 +193,13 @@ def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: t
     """Top-down pinches across a flat root part's y axis at fractions of its x length (scissors).
 
     In a 1 cm slice across the part the observed points fall into runs along y (one per blade
-    where open scissors' blades part); each pinch closes on the run nearest the root's own
-    points, opening to its spread plus `FLAT_PINCH_MARGIN` a side, so that the fingers stay
-    off the other blade. A run wider than the pinch's opening allows (both blades touching in
+    where open scissors' blades part); each pinch closes on the run that holds the root's own
+    points (where the root's estimated box holds points of several runs, the lowest: the root
+    blade lies on the table, the other rests on it at the pivot), opening to its spread plus
+    `FLAT_PINCH_MARGIN` a side, so that the fingers stay off the other blade. A run wider than the pinch's opening allows (both blades touching in
     the slice, near the pivot) gives no pinch: one clipped to the opening lands its fingers on
     the blades' edges, which jams the close. The estimate places the slices; the observed
-    points place the pinch.
+    points place the pinch. Each pinch lifts the part by its reach from the pinch (`hanging_lift`).
     """
     R, c, e = root(estimate)
     if len(points) == 0:
@@ -210,21 +212,34 @@ def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: t
         in_slice = (np.abs(local[:, 0] - x) < 0.005) & (np.abs(local[:, 2]) < 0.02)
         if in_slice.sum() < 3:
             continue
-        own = in_slice & (owner == 0)
-        ref = float(np.median(local[own, 1])) if own.sum() >= 3 else 0.0
-        ys = np.sort(local[in_slice, 1])
-        runs = np.split(ys, np.nonzero(np.diff(ys) > 0.004)[0] + 1)
-        run = min(runs, key=lambda r: max(r[0] - ref, ref - r[-1], 0.0))
+        idx = np.nonzero(in_slice)[0]
+        idx = idx[np.argsort(local[idx, 1])]
+        runs = np.split(idx, np.nonzero(np.diff(local[idx, 1]) > 0.004)[0] + 1)
+        owned = [r for r in runs if np.count_nonzero(owner[r] == 0) >= 3]
+        if len(owned) > 1:
+            # The root's box holds points of both blades: the root is the one lying on the table.
+            run = min(owned, key=lambda r: float(np.median(points[r, 2])))
+        elif owned:
+            run = owned[0]
+        else:
+            run = min(runs, key=lambda r: max(local[r[0], 1], -local[r[-1], 1], 0.0))  # nearest the root's axis
         if len(run) < 3:
             continue
-        lo, hi = float(run[0]), float(run[-1])
-        if hi - lo + 2 * FLAT_PINCH_MARGIN > FLAT_PINCH_WIDTH[1]:
-            continue
+        lo, hi = float(local[run[0], 1]), float(local[run[-1], 1])
         width = max(hi - lo + 2 * FLAT_PINCH_MARGIN, FLAT_PINCH_WIDTH[0])
+        score = 1.0 - abs(f - 0.72)
+        if width > FLAT_PINCH_WIDTH[1]:
+            # Both blades in one run (touching near the pivot): pinched together, after the rest.
+            if width > ctx.config.max_width:
+                continue
+            score -= 1.0
         pos = transform_points(estimate.T_world_part[0], np.array([[x, (lo + hi) / 2, 0.0]]))[0]
         pos[2] = FINGER_TIP + ctx.config.flat_clearance
         T = tcp_pose(pos, -UP, R[:, 1])
-        out.append(Candidate(T, width, 1.0 - abs(f - 0.72), f"{label}{k}"))
+        # Pinched off its centre of mass the part swings down about the fingers' closing line:
+        # lift it so that its far end, hanging below the pinch, still clears the success height.
+        reach = float(np.linalg.norm(points[:, :2] - pos[:2], axis=1).max())
+        out.append(Candidate(T, width, score, f"{label}{k}", lift=hanging_lift(reach, float(pos[2]))))
     return out
 
 

@@ -7,6 +7,7 @@ from grasping.gripper import FINGER_HALF_X, finger_collisions
 from grasping.plan_types import PlannerConfig
 from grasping.rules import GRASP_RULES, RuleContext
 from grasping.scene import ObjectEstimate
+from grasping.success import SuccessConfig
 from sim.geometry import make_transform
 
 
@@ -65,10 +66,10 @@ def test_scissors_pinch_the_root_blade_not_the_other_one():
     assert finger_collisions(best.T_world_tcp, 0.032, points, 0.10) > 2
 
 
-def test_scissors_skip_slices_where_the_blades_touch():
-    """Near the pivot the two blades touch in the projection: one 2.4 cm run along y, too wide for
-    the pinch with its margins. No pinch closes on it (a clipped one lands on the blades' edges);
-    the tips, where the blades part, are pinched."""
+def test_scissors_pinch_both_blades_where_they_touch_only_after_the_rest():
+    """Near the pivot the two blades touch in the projection: one 2.4 cm run along y. A pinch
+    there spans the whole run with its margins (clipped to a single blade's 3.2 cm opening it
+    would land on the blades' edges) and ranks after every pinch of the root blade alone."""
     root = grid((-0.08, 0.08), (-0.005, 0.005), (0.003, 0.003), step=0.002)
     near_pivot = grid((0.0, 0.03), (0.005, 0.019), (0.003, 0.003), step=0.002)  # the other blade, touching
     apart = grid((0.03, 0.08), (0.036, 0.046), (0.003, 0.003), step=0.002)
@@ -76,14 +77,38 @@ def test_scissors_skip_slices_where_the_blades_touch():
     est = estimate([(np.eye(3), np.array([0.0, 0.0, 0.003])), (np.eye(3), np.array([0.04, 0.03, 0.003]))],
                    [(0.16, 0.012, 0.006), (0.08, 0.03, 0.006)], joints=1)
     candidates = rule("scissors")(est, points)
-    xs = np.array([c.T_world_tcp[0, 3] for c in candidates])
-    # Slices are 1 cm wide: none whose points include the touching run (x 0 to 3 cm).
-    assert len(candidates) and np.all((xs < -0.005) | (xs > 0.035))
-    for c in candidates:
+    x = np.array([c.T_world_tcp[0, 3] for c in candidates])
+    touching = (x > -0.005) & (x < 0.035)  # 1 cm slices holding points of the touching run (x 0 to 3 cm)
+    assert touching.any() and (~touching).any()
+    both = [c for c, t in zip(candidates, touching) if t]
+    alone = [c for c, t in zip(candidates, touching) if not t]
+    for c in both:
+        assert c.width >= 0.024 + 0.012 - 1e-9 and abs(c.T_world_tcp[1, 3] - 0.007) < 1e-3
+        assert c.score < min(a.score for a in alone)
+    for c in alone:
         assert abs(c.T_world_tcp[1, 3]) < 1e-3 and c.width < 0.03
     # Those whose fingers miss every point (the planner's filter) include pinches towards the tips.
-    clear = [c for c in candidates if finger_collisions(c.T_world_tcp, c.width, points, 0.10) == 0]
+    clear = [c for c in alone if finger_collisions(c.T_world_tcp, c.width, points, 0.10) == 0]
     assert any(c.T_world_tcp[0, 3] > 0.035 for c in clear)
+
+
+def test_scissors_lift_clears_the_success_height_hanging_from_the_pinch():
+    """A pinch off the centre lets the scissors swing down about the fingers: each lift leaves the
+    far end, hanging straight below the pinch, above the success height, and a pinch near the tip
+    lifts higher than one near the middle."""
+    points = grid((-0.09, 0.09), (-0.005, 0.005), (0.003, 0.003), step=0.002)
+    est = estimate([(np.eye(3), np.array([0.0, 0.0, 0.003])), (np.eye(3), np.array([-0.05, 0.03, 0.003]))],
+                   [(0.18, 0.012, 0.006), (0.08, 0.012, 0.006)], joints=1)
+    candidates = rule("scissors")(est, points)
+    assert len(candidates) >= 2
+    for c in candidates:
+        pinch = c.T_world_tcp[:3, 3]
+        reach = np.linalg.norm(points[:, :2] - pinch[:2], axis=1).max()
+        lowest_hanging = pinch[2] + max(c.lift, PlannerConfig().lift_height) - reach
+        assert lowest_hanging >= SuccessConfig().pick_height
+    middle = min(candidates, key=lambda c: abs(c.T_world_tcp[0, 3]))
+    tip = max(candidates, key=lambda c: c.T_world_tcp[0, 3])
+    assert tip.T_world_tcp[0, 3] > 0.06 and tip.lift > middle.lift + 0.05
 
 
 def test_laptop_fingers_go_under_the_observed_lid():
