@@ -33,9 +33,9 @@ def main() -> None:
                    help="translation noise std levels (m), paired with --rot (one value: used for every level)")
     p.add_argument("--json", type=Path, help="write every episode's outcome here")
     args = p.parse_args()
-    trans = args.trans if len(args.trans) == len(args.rot) else args.trans[:1] * len(args.rot)
-    if len(trans) != len(args.rot):
-        p.error("--trans takes one value or one per --rot level")
+    if len(args.trans) not in (1, len(args.rot)):
+        p.error(f"--trans takes one value or one per --rot level ({len(args.rot)}). Got {len(args.trans)}.")
+    trans = args.trans if len(args.trans) == len(args.rot) else args.trans * len(args.rot)
     torch.set_num_threads(EPISODE_THREADS)
     rows = []
     for rot, tr in zip(args.rot, trans):

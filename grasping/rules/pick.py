@@ -182,8 +182,8 @@ def mug(estimate: ObjectEstimate, points: np.ndarray, ctx: RuleContext) -> list[
     return _rim(body, radius - 0.0025, top, horizontal(R[:, 0]), ctx.base)
 
 
-# A flat part's pinch: the opening's range (m), and the clearance a side between a pad and the
-# observed points it closes on.
+# A flat part's pinch of one blade: the opening's range (m), and the clearance a side between a
+# pad and the observed points it closes on.
 FLAT_PINCH_WIDTH = (0.016, 0.032)
 FLAT_PINCH_MARGIN = 0.006
 
@@ -196,10 +196,12 @@ def _flat_part_grasps(estimate: ObjectEstimate, points: np.ndarray, fractions: t
     where open scissors' blades part); each pinch closes on the run that holds the root's own
     points (where the root's estimated box holds points of several runs, the lowest: the root
     blade lies on the table, the other rests on it at the pivot), opening to its spread plus
-    `FLAT_PINCH_MARGIN` a side, so that the fingers stay off the other blade. A run wider than the pinch's opening allows (both blades touching in
-    the slice, near the pivot) gives no pinch: one clipped to the opening lands its fingers on
-    the blades' edges, which jams the close. The estimate places the slices; the observed
-    points place the pinch. Each pinch lifts the part by its reach from the pinch (`hanging_lift`).
+    `FLAT_PINCH_MARGIN` a side, so that the fingers stay off the other blade. A run too wide for
+    `FLAT_PINCH_WIDTH` with those margins (both blades touching in the slice, near the pivot) is
+    pinched whole, ranked after every single-blade pinch: clipped to the opening, the fingers
+    would land on the blades' edges and jam the close. The estimate places the slices; the
+    observed points place the pinch. Each pinch lifts the part by its reach from the pinch
+    (`hanging_lift`).
     """
     R, c, e = root(estimate)
     if len(points) == 0:
