@@ -42,8 +42,7 @@ def main() -> None:
         outcomes = []
         for i in range(args.episodes):
             seed = episode_seed(args.seed, args.category, i)
-            rng = make_rng("grasp_tolerance", f"{rot:g}", f"{tr:g}", seed)
-            est = OracleEstimator(rot, tr, rng) if rot > 0 or tr > 0 else OracleEstimator()
+            est = OracleEstimator(rot, tr, make_rng("grasp_tolerance", f"{rot:g}", f"{tr:g}", seed))
             result = run_episode(args.category, seed, est)
             outcomes.append({"index": i, "rot": rot, "trans": tr, **result.to_dict()})
         fails = [o for o in outcomes if not o["success"]]
