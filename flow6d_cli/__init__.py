@@ -25,6 +25,19 @@ def clutter_range(text: str) -> tuple[int, int]:
     return lo, hi
 
 
+def parse_sampler_steps(text: str) -> tuple[int, int]:
+    """`--sampler-steps`: "3,2" -> (3, 2) DFM and CFM sampler steps, each >= 1; argparse reports a bad value in one line."""
+    import argparse
+
+    try:
+        dfm, cfm = (int(v) for v in text.split(","))
+    except ValueError:
+        dfm = cfm = 0
+    if dfm < 1 or cfm < 1:
+        raise argparse.ArgumentTypeError(f"needs DFM,CFM, two integers >= 1, e.g. 3,2. Got {text!r}.")
+    return dfm, cfm
+
+
 def _frame(text: str) -> tuple[float, ...]:
     import argparse
 

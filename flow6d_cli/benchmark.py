@@ -2,7 +2,7 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps
 
 import argparse
 import json
@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
+    p.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
+                   help="Flow6D checkpoints: DFM and CFM sampler steps (default: the checkpoint's, 10,10)")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial, appended as trials finish; rerunning the same command "
@@ -77,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     from grasping.scene import SceneConfig
 
     config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, categories)),
-                           hypotheses=args.hypotheses)
+                           hypotheses=args.hypotheses,
+                           sampler_steps=args.sampler_steps)
     log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(categories) * args.episodes, unit="episode", desc=f"benchmark {args.estimator}") as bar:
@@ -132,7 +135,7 @@ def run_declutter(args: argparse.Namespace) -> int:
         raise ValueError(f"--workers must be at least 1. Got {args.workers}.")
     categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
     config = DeclutterConfig(objects=args.objects, categories=categories, fit_gripper=not args.all_boxes,
-                             episode=EpisodeConfig(hypotheses=args.hypotheses))
+                             episode=EpisodeConfig(hypotheses=args.hypotheses, sampler_steps=args.sampler_steps))
     if args.toppled_fraction is not None:
         config = dataclasses.replace(config, clutter=dataclasses.replace(config.clutter,
                                                                          toppled_fraction=args.toppled_fraction))

@@ -1,7 +1,7 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps
 
 import argparse
 import json
@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="folder of <category>.pt checkpoints (default: the shipped assets/checkpoints)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
+    p.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
+                   help="Flow6D checkpoints: DFM and CFM sampler steps (default: the checkpoint's, 10,10)")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
     add_object_arguments(p, "the episode's object")
     p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
@@ -60,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(EPISODE_THREADS)  # as in the benchmark's workers: a trial's seed replays it exactly
     # Refuses a bad count before any recording opens.
     config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, [args.category])),
-                           hypotheses=args.hypotheses)
+                           hypotheses=args.hypotheses,
+                           sampler_steps=args.sampler_steps)
 
     recorder = None
     if args.record is not None or args.spawn:

@@ -1,7 +1,7 @@
 """`flow6d evaluate`: score a checkpoint on a held-out dataset."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS
+from flow6d_cli import SUBCOMMANDS, parse_sampler_steps
 
 import argparse
 from collections.abc import Mapping, Sequence
@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--top-n", type=int, default=None, help="top-N bins for the residual prior (default: checkpoint's)")
     p.add_argument("--hypotheses", type=int, default=None, metavar="H",
                    help="resampled runs pooled per cloud (default: the checkpoint's, 3; 1 = one run, as in the paper)")
+    p.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
+                   help="run the DFM and CFM samplers with this many steps instead of the checkpoint's "
+                        "(the paper: 10,10), e.g. 3,2; Flow6D checkpoints")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N samples only (0: all)")
     p.add_argument("--perturb", choices=("occluding-edge", "stray-points"), default=None,
                    help="perturb every cloud first: a straight edge hides 20-40%% of it, or 2%% of its points "
@@ -87,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     estimator = Flow6DEstimator.from_checkpoint(args.checkpoint)
     if args.preprocess:
         estimator.set_preprocessing(**parse_preprocessing(args.preprocess))
+    if args.sampler_steps is not None:
+        estimator.set_sampler_steps(*args.sampler_steps)
     data = load(args.data)
     if data.category != estimator.category:
         raise ValueError(f"{args.checkpoint} is a {estimator.category!r} model but {args.data} holds {data.category!r}")
@@ -112,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         result = evaluate(estimator, data, kind=kind, top_n=args.top_n, max_samples=args.max_samples,
                           seed=args.seed, progress=True, hypotheses=args.hypotheses)
         enc = estimator.config.encoder
-        result.report.update(perturbation=args.perturb, min_visib=args.min_visib,
+        result.report.update(perturbation=args.perturb, min_visib=args.min_visib, sampler_steps=estimator.sampler_steps,
                              preprocessing={name: getattr(enc, name) for name in PREPROCESSING_FIELDS})
         print(format_table(result.report))
         if args.json:

@@ -64,6 +64,8 @@ class EpisodeConfig:
     time_budget: float = 60.0  # simulated seconds for the whole episode
     # Checkpoint estimators: resampled runs pooled per estimate (None: the checkpoint's, 3).
     hypotheses: int | None = None
+    # Flow6D checkpoints: (DFM, CFM) sampler steps (None: the checkpoint's, the paper's 10 and 10).
+    sampler_steps: tuple[int, int] | None = None
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.
     # Re-plan at the pre-grasp only past these: with the hand in view the re-estimate moves by
@@ -102,6 +104,8 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         if self.hypotheses is not None and self.hypotheses < 1:
             raise ValueError(f"hypotheses must be >= 1. Got {self.hypotheses}.")
+        if self.sampler_steps is not None and (len(self.sampler_steps) != 2 or min(self.sampler_steps) < 1):
+            raise ValueError(f"sampler_steps must be (DFM, CFM) steps, each >= 1. Got {self.sampler_steps}.")
         if self.actuation_axis not in ("plan", "latest"):
             raise ValueError(f"actuation_axis must be 'plan' or 'latest'. Got {self.actuation_axis!r}.")
         if not 0.0 < self.back_off_min <= self.back_off_distance or self.back_off_descent < 0.0:
@@ -243,7 +247,8 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
         get_category(category)
         # A recording observer asks for the estimator's internals (`wants_trace`).
         trace = bool(getattr(observer, "wants_trace", False))
-        est = (make_estimator(estimator, category, checkpoint_dir, trace=trace, hypotheses=cfg.hypotheses)
+        est = (make_estimator(estimator, category, checkpoint_dir, trace=trace, hypotheses=cfg.hypotheses,
+                              sampler_steps=cfg.sampler_steps)
                if isinstance(estimator, str) else estimator)
     except (ValueError, FileNotFoundError) as exc:
         return bad(str(exc).splitlines()[0])

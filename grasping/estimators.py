@@ -140,8 +140,10 @@ def checkpoint_path(category: str, estimator: str, checkpoint_dir: str | Path | 
 
 
 def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None = None,
-                   device: str = "cpu", seed: int = 0, trace: bool = False, hypotheses: int | None = None) -> Estimator:
-    """The estimator called `name` for `category`.
+                   device: str = "cpu", seed: int = 0, trace: bool = False, hypotheses: int | None = None,
+                   sampler_steps: tuple[int, int] | None = None) -> Estimator:
+    """The estimator called `name` for `category`; `sampler_steps` (DFM, CFM) applies to Flow6D
+    checkpoints only (`Flow6DEstimator.set_sampler_steps`).
 
     Raises:
         ValueError: unknown estimator or category, or a missing checkpoint
@@ -158,6 +160,8 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
     from perception.estimator import Flow6DEstimator
 
     model = Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed)
+    if sampler_steps is not None and model.sampler_steps is not None:
+        model.set_sampler_steps(*sampler_steps)
     return CheckpointEstimator(model, name, trace=trace, hypotheses=hypotheses)
 
 

@@ -178,7 +178,17 @@ class DiscreteEulerSampler:
         p = first = None
         total = 0.0
         n = len(grid) - 1
+        # A step with no chance of a jump (the Euler update's kappa' is 0 at t = 0) whose posterior
+        # nobody keeps changes nothing: skip its network call but make its draws (the uniform jump
+        # test, then one Exp(1) per bin, which is what torch.multinomial draws for one sample), so
+        # every later draw is the same. Needs the bin count: `posterior.num_bins`.
+        num_bins = getattr(posterior, "num_bins", None)
+        skippable = num_bins is not None and not return_trace and "first" not in keep and "mean" not in keep
         for i in range(n):
+            if skippable and i < n - 1 and bool(lams[i] == 0):
+                torch.rand(x.shape, generator=generator, device=x.device)
+                torch.empty((x.numel(), num_bins), device=x.device).exponential_(1, generator=generator)
+                continue
             logits = step(x, i) if step is not None else posterior(x, grid[i].expand(B))
             p = logits.float().softmax(-1)
             if first is None and "first" in keep:
@@ -258,6 +268,10 @@ class ConditionedDFM:
 
         self.table, self.time_proj = weight_cached(head, (head.embed.weight, first.weight), times, tables)
         self.rest = plain_forward(head.net[1:])
+
+    @property
+    def num_bins(self) -> int:
+        return self.head.num_bins
 
     def step(self, x_t: Tensor, i: int) -> Tensor:
         """x_t (B, d) long at grid step i -> logits (B, d, K)."""

@@ -157,6 +157,21 @@ class Flow6DEstimator:
         encoder = dataclasses.replace(self.config.encoder, **fields)
         self.config = dataclasses.replace(self.config, encoder=encoder)  # type: ignore[type-var]
 
+    def set_sampler_steps(self, dfm: int | None = None, cfm: int | None = None) -> None:
+        """Run Flow6D's samplers with fewer (or more) steps than the checkpoint's, without
+        retraining (`Flow6D.set_sampler_steps`; the paper runs 10 and 10). Tracking enters the CFM
+        grid at `TrackingConfig.start_step`, which must stay below the CFM count."""
+        if self.bins is None:
+            raise ValueError("sampler steps need a Flow6D checkpoint; this one is a regression baseline.")
+        self.model.set_sampler_steps(dfm, cfm)  # type: ignore[operator]
+        steps = self.model.config  # type: ignore[attr-defined]
+        self.config = dataclasses.replace(self.config, dfm=steps.dfm, cfm=steps.cfm)  # type: ignore[type-var]
+
+    @property
+    def sampler_steps(self) -> tuple[int, int] | None:
+        """(DFM, CFM) steps of a Flow6D checkpoint; None for a regression baseline."""
+        return None if self.bins is None else self.model.sampler_steps  # type: ignore[return-value]
+
     @property
     def category(self) -> str:
         return self.config.category

@@ -6,6 +6,7 @@ with input checks, frame conversion and timings.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -119,6 +120,28 @@ class Flow6D(nn.Module):
         self.size_head = mlp(F_dim, 256, 3 * c.num_parts, 2)
         # Articulated: reads the canonical-cloud encoder (cfm_encoder) on the root-canonicalized cloud.
         self.joint_head = None if self.tree is None else JointHead(F_dim, self.tree, c.joints, c.encoder.point_scale)
+
+    def set_sampler_steps(self, dfm: int | None = None, cfm: int | None = None) -> None:
+        """Run the samplers with `dfm` DFM and `cfm` CFM steps (the paper: 10 and 10) from now on,
+        without retraining; None keeps a stage's count. The config follows, so a checkpoint saved
+        afterwards records the counts it was run with. Training draws its anchors with
+        `cfm.anchor_steps`, which this leaves alone."""
+        for name, n in (("dfm", dfm), ("cfm", cfm)):
+            if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+                raise ValueError(f"{name} sampler steps must be an integer >= 1. Got {n!r}.")
+        c = self.config
+        if dfm is not None:
+            c = dataclasses.replace(c, dfm=dataclasses.replace(c.dfm, step_size=1.0 / dfm))
+            self.sampler = DiscreteEulerSampler(self.schedule, c.dfm.step_size)
+        if cfm is not None:
+            c = dataclasses.replace(c, cfm=dataclasses.replace(c.cfm, step_size=1.0 / cfm))
+            self.ode = EulerODESolver(c.cfm.step_size)
+        self.config = c
+
+    @property
+    def sampler_steps(self) -> tuple[int, int]:
+        """(DFM steps, CFM steps) the samplers run."""
+        return len(self.sampler.time_grid()) - 1, len(self.ode.grid()) - 1
 
     # -- pieces ---------------------------------------------------------------------------------
     def _groups(self, batch: dict[str, Tensor]) -> list[Tensor]:

@@ -1,7 +1,7 @@
 """Speed of the pieces on this machine.
 
     python -m tools.estimator_bench [--threads 2] [--encoder default|sa1-norm|textbook|small]
-    python -m tools.estimator_bench --latency --throughput [--hypotheses H] [--threads T] [--checkpoints mug,laptop]
+    python -m tools.estimator_bench --latency --throughput [--hypotheses H] [--sampler-steps DFM,CFM] [--threads T] [--checkpoints mug,laptop]
     python -m tools.estimator_bench --latency --products [--hypotheses H] [--threads T]
 
 Without `--latency` / `--throughput`: grouping ms per cloud, ms to prepare a training batch (what
@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from flow6d_cli import parse_sampler_steps
 from perception.config import EncoderConfig, Flow6DConfig, RegressionConfig, TrainConfig
 from perception.encoder import PointNet2Encoder
 from perception.estimator import Flow6DEstimator
@@ -301,7 +302,8 @@ def speed_bench(args: argparse.Namespace) -> None:
         names = [n for n in names if n in wanted or n.removesuffix("-regression") in wanted]
     gflops = matmul_gflops(args.threads)
     H = args.hypotheses
-    print(f"threads={args.threads} hypotheses={'checkpoint default' if H is None else H} "
+    steps = "checkpoint default" if args.sampler_steps is None else "%d,%d" % args.sampler_steps
+    print(f"threads={args.threads} hypotheses={'checkpoint default' if H is None else H} sampler steps={steps} "
           f"matmul {gflops:.1f} GFLOP/s (float32, 512 x 512, best of 20)")
     if args.latency:
         print("\nbatch 1, median ms (wall per stage; cpu = process CPU ms of the whole call)")
@@ -310,6 +312,8 @@ def speed_bench(args: argparse.Namespace) -> None:
     rows = []
     for name in names:
         est = Flow6DEstimator.from_checkpoint(Path(CHECKPOINT_DIR) / f"{name}.pt")
+        if args.sampler_steps is not None and est.sampler_steps is not None:
+            est.set_sampler_steps(*args.sampler_steps)
         clouds, Tw, source = bench_clouds(est.category, max(BATCHES), args.data)
         if args.latency:
             r = latency_row(est, clouds, Tw, H, args.repeats)
@@ -356,6 +360,8 @@ def main(argv: list[str] | None = None) -> None:
                          "(with --latency), objects/s at B=32 (with --throughput)")
     ap.add_argument("--throughput", action="store_true", help="objects/s at B = 1, 8, 32 and FLOPs against the matmul rate")
     ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
+    ap.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
+                    help="Flow6D's DFM and CFM sampler steps (default: each checkpoint's, 10,10)")
     ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")
     ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test sets (default: data)")
     ap.add_argument("--default-heap", action="store_true",

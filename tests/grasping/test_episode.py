@@ -164,6 +164,16 @@ def test_make_estimator_names_the_missing_checkpoint(tmp_path):
         make_estimator("regression", "laptop", tmp_path)
 
 
+def test_episode_sampler_steps_reach_flow6d_checkpoints_only():
+    from grasping.episode import EpisodeConfig
+
+    assert make_estimator("flow6d", "mug", sampler_steps=(3, 2)).model.sampler_steps == (3, 2)
+    assert make_estimator("flow6d", "mug").model.sampler_steps == (10, 10)
+    assert make_estimator("regression", "mug", sampler_steps=(3, 2)).model.sampler_steps is None
+    with pytest.raises(ValueError, match="sampler_steps must be"):
+        EpisodeConfig(sampler_steps=(0, 2))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("category", ["bottle", "bowl", "mug", "scissors", "eyeglasses", "dishwasher"])
 def test_oracle_succeeds_on_more_categories(category):

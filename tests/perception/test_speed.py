@@ -113,6 +113,28 @@ def test_conditioned_heads_equal_the_heads():
         assert torch.equal(a.x, b.x)
         torch.testing.assert_close(a.probs, b.probs, rtol=1e-5, atol=1e-6)
 
+        # Keeping only the final posterior, the first step (no jump can happen at t = 0) skips
+        # its network call and still draws what it would have drawn: the same bins and posterior.
+        calls = []
+
+        class Counted:
+            num_bins = cond.num_bins
+
+            def step(self, x, i):
+                calls.append(i)
+                return cond.step(x, i)
+
+        for seed in range(4):
+            calls.clear()
+            full = sampler.sample(lambda x, t: head(feat, x, t), x0, torch.Generator().manual_seed(seed), keep=("final",))
+            fast = sampler.sample(Counted(), x0, torch.Generator().manual_seed(seed), keep=("final",))
+            assert calls == list(range(1, 10))
+            assert torch.equal(full.x, fast.x)
+            torch.testing.assert_close(full.probs, fast.probs, rtol=1e-5, atol=1e-6)
+        calls.clear()
+        sampler.sample(Counted(), x0, torch.Generator().manual_seed(0), keep=("first",))
+        assert calls == list(range(10))
+
     vel = VelocityHead(64, 32, 3, 8).eval()
     path, ode = OTPath(1e-4), EulerODESolver(0.1)
     times = ode.grid()
@@ -168,3 +190,37 @@ def test_model_built_under_inference_mode_estimates():
     clouds, Tw = g.golden_clouds("mug")
     pose = est.estimate(clouds[1], T_world_cam=Tw[1], seed=5, hypotheses=1)
     np.testing.assert_allclose(pose.R, np.load(GOLDEN)["mug/single_h1/R"], atol=TOL, rtol=0)
+
+
+# -- fewer sampler steps ---------------------------------------------------------------------------
+
+def test_sampler_steps_are_set_without_retraining():
+    g = _golden_module()
+    est = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / "mug.pt")
+    clouds, Tw = g.golden_clouds("mug")
+    assert est.sampler_steps == (10, 10)
+    before = est.estimate(clouds[0], T_world_cam=Tw[0], seed=3)
+    est.set_preprocessing(outlier_factor=4.0)
+    est.set_sampler_steps(10, 10)  # the counts it already runs: nothing changes
+    same = est.estimate(clouds[0], T_world_cam=Tw[0], seed=3)
+    np.testing.assert_array_equal(before.R, same.R)
+    est.set_sampler_steps(dfm=3)
+    assert est.sampler_steps == (3, 10) and est.config.encoder.outlier_factor == 4.0
+    est.set_sampler_steps(cfm=2)
+    assert est.sampler_steps == (3, 2)
+    assert est.config.dfm.step_size == pytest.approx(1 / 3) and est.config.cfm.step_size == 0.5
+    # One step each: the DFM posterior at t = 0 and the endpoint head's first estimate.
+    est.set_sampler_steps(1, 1)
+    pose = est.estimate(clouds[:2], T_world_cam=Tw[:2], seed=3, return_trace=True)
+    trace = pose.diagnostics.trace
+    assert trace is not None
+    R = pose.R[:, 0]
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-6)
+    assert trace.dfm_states.shape[1] == 2 and trace.cfm_states.shape[1] == 2  # the start and one step
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="sampler steps must be an integer >= 1"):
+            est.set_sampler_steps(dfm=bad)
+    regression = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / "mug-regression.pt")
+    assert regression.sampler_steps is None
+    with pytest.raises(ValueError, match="regression baseline"):
+        regression.set_sampler_steps(3, 2)
