@@ -34,7 +34,6 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from flow6d_cli import parse_sampler_steps
 from perception.config import EncoderConfig, Flow6DConfig, RegressionConfig, TrainConfig
 from perception.encoder import PointNet2Encoder
 from perception.estimator import Flow6DEstimator
@@ -348,6 +347,13 @@ def speed_bench(args: argparse.Namespace) -> None:
         print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{limit:>13.0f}{ratio:>11.1%}{extra}")
 
 
+def _sampler_steps(text: str) -> tuple[int, int]:
+    # Imported here: scripts/estimator_ab.sh runs this file in older checkouts, which lack it.
+    from flow6d_cli import parse_sampler_steps
+
+    return parse_sampler_steps(text)
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=2)
@@ -360,7 +366,7 @@ def main(argv: list[str] | None = None) -> None:
                          "(with --latency), objects/s at B=32 (with --throughput)")
     ap.add_argument("--throughput", action="store_true", help="objects/s at B = 1, 8, 32 and FLOPs against the matmul rate")
     ap.add_argument("--hypotheses", type=int, default=None, metavar="H", help="pooled runs per cloud (default: each checkpoint's)")
-    ap.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
+    ap.add_argument("--sampler-steps", type=_sampler_steps, default=None, metavar="DFM,CFM",
                     help="Flow6D's DFM and CFM sampler steps (default: each checkpoint's, 10,10)")
     ap.add_argument("--checkpoints", default="", help="comma-separated checkpoint stems or categories (default: all shipped)")
     ap.add_argument("--data", type=Path, default=Path("data"), help="folder holding <category>-test sets (default: data)")
