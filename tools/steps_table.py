@@ -6,7 +6,8 @@ OUT_DIR holds one folder per step pair (`DFM_CFM`), each with `single/` and `har
 (NAME.sSEED.eval.json). Prints, per test set and category, every step pair's mean over the
 seeds of each figure `tools.seed_spread` reads (5deg2cm, 10deg5cm, every part's mean rotation
 error, every joint's state error), and beside it the change from the baseline pair's mean.
-Only categories whose every pair has reports for the same seeds are shown.
+A pair is shown for a category where it has reports for the baseline's seeds, a category where
+some pair beside the baseline is.
 """
 from __future__ import annotations
 
@@ -43,14 +44,15 @@ def table(root: Path, baseline: str) -> list[str]:
     lines = []
     for split in ("single", "hard"):
         means = {p: seed_means(root / p / split) for p in pairs}
-        cats = sorted(c for c in means[baseline]
-                      if all(c in means[p] and means[p][c][0] == means[baseline][c][0] for p in pairs))
-        for cat in cats:
+        for cat in sorted(means[baseline]):
             seeds, base = means[baseline][cat]
+            others = [p for p in pairs if p != baseline and cat in means[p] and means[p][cat][0] == seeds]
+            if not others:
+                continue
             keys = list(base)
             lines += ["", f"{split}, {cat}, seeds {', '.join(map(str, seeds))}: mean (change from {baseline})",
                       "| DFM, CFM steps | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-            for p in pairs:
+            for p in [baseline, *others]:
                 f = means[p][cat][1]
                 digits = {k: 3 if "state" in k else (1 if "deg" in k and "cm" in k else 2) for k in keys}
                 cells = [f"{f[k]:.{digits[k]}f}" + ("" if p == baseline else f" ({f[k] - base[k]:+.{digits[k]}f})")

@@ -20,12 +20,16 @@ def test_means_over_seeds_and_changes_from_the_baseline(tmp_path):
     for seed, (acc, rot) in enumerate(((80.0, 2.0), (82.0, 4.0))):
         _write(tmp_path, "10_10", "hard", "mug", seed, acc, rot)
         _write(tmp_path, "3_2", "hard", "mug", seed, acc - 1.0, rot + 0.5)
-    _write(tmp_path, "10_10", "hard", "can", 0, 90.0, 1.0)  # no 3_2 report: left out
+    _write(tmp_path, "10_10", "hard", "can", 0, 90.0, 1.0)  # no other pair: left out
+    _write(tmp_path, "10_10", "hard", "box", 0, 70.0, 9.0)
+    _write(tmp_path, "5_5", "hard", "box", 0, 71.0, 9.0)  # only 5_5 beside the baseline
     lines = table(tmp_path, "10_10")
     assert "hard, mug, seeds 0, 1: mean (change from 10_10)" in lines
     assert not any("can" in line for line in lines)
     assert "| 10, 10 | 81.0 | 86.0 | 3.00 |" in lines
     assert "| 3, 2 | 80.0 (-1.0) | 85.0 (-1.0) | 3.50 (+0.50) |" in lines
+    box = lines.index("hard, box, seeds 0: mean (change from 10_10)")
+    assert lines[box + 3:box + 5] == ["| 10, 10 | 70.0 | 75.0 | 9.00 |", "| 5, 5 | 71.0 (+1.0) | 76.0 (+1.0) | 9.00 (+0.00) |"]
     # Pairs sort by DFM then CFM steps, most first: the baseline row leads.
     assert lines.index("| 10, 10 | 81.0 | 86.0 | 3.00 |") < lines.index("| 3, 2 | 80.0 (-1.0) | 85.0 (-1.0) | 3.50 (+0.50) |")
 
