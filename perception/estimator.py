@@ -159,8 +159,8 @@ class Flow6DEstimator:
 
     def set_sampler_steps(self, dfm: int | None = None, cfm: int | None = None) -> None:
         """Run Flow6D's samplers with fewer (or more) steps than the checkpoint's, without
-        retraining (`Flow6D.set_sampler_steps`; the paper runs 10 and 10). Tracking enters the CFM
-        grid at `TrackingConfig.start_step`, which must stay below the CFM count."""
+        retraining (`Flow6D.set_sampler_steps`; the paper runs 10 and 10). Tracking refines on a
+        grid of its own (`TrackingConfig.flow_steps`), which this leaves alone."""
         if self.bins is None:
             raise ValueError("sampler steps need a Flow6D checkpoint; this one is a regression baseline.")
         self.model.set_sampler_steps(dfm, cfm)  # type: ignore[operator]
@@ -229,7 +229,8 @@ class Flow6DEstimator:
             return self._to_estimate(pred, batch_np, B, H, t0, t_pre, return_trace)
 
     def refine(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None,
-               T_cam_prior: np.ndarray, start_step: int, seed: int | None = None) -> PoseEstimate:
+               T_cam_prior: np.ndarray, start_step: int, seed: int | None = None,
+               steps: int | None = None) -> PoseEstimate:
         """The continuous stage alone, from a prior root pose per cloud (`Flow6D.refine`): what
         `perception.tracking` runs for consecutive views of one object.
 
@@ -237,6 +238,7 @@ class Flow6DEstimator:
             points, T_world_cam: as for `estimate` (one resampling per cloud: no pooling).
             T_cam_prior: (4, 4) or (B, 4, 4) root-part poses in this view's camera frame.
             start_step: the ODE grid step the prior enters at (0 runs the whole flow).
+            steps: that grid's steps (None: the CFM sampler's, `sampler_steps[1]`).
             seed: seed of the resampling (the flow itself is deterministic).
         Returns a PoseEstimate with `hypotheses` 1 and no bins (`diagnostics.top_bins` etc. None).
         """
@@ -255,7 +257,7 @@ class Flow6DEstimator:
         t_pre = (time.perf_counter() - t0) * 1e3
         with torch.inference_mode():
             pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
-                                     start_step=start_step)
+                                     start_step=start_step, steps=steps)
             return self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
 
     def _prepare(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None, H: int,

@@ -329,14 +329,15 @@ class Flow6D(nn.Module):
 
     @torch.no_grad()
     def refine(self, batch: dict[str, Tensor], R_prior: Tensor, T_prior: Tensor, start_step: int,
-               return_trace: bool = False) -> Prediction:
+               return_trace: bool = False, steps: int | None = None) -> Prediction:
         """Tracking: the continuous stage alone, started from a prior pose instead of the DFM's anchor.
 
         The cloud is canonicalized by the prior (R_prior (B, 3, 3), T_prior (B, 3): working frame,
         relative to the centroid, as `predict` returns poses) and the residual ODE runs from
         z = 0 at grid step `start_step` to t = 1: the prior is taken as the point the flow has
-        reached by then. No randomness: the same cloud and prior give the same pose. Child parts
-        and joints follow from the refined root as in `predict`; `bins` and `top_*` are None.
+        reached by then, on a grid of `steps` steps (None: the sampler's, `cfm.step_size`). No
+        randomness: the same cloud and prior give the same pose. Child parts and joints follow from
+        the refined root as in `predict`; `bins` and `top_*` are None.
         """
         c = self.config
         points, groups = batch["points"], self._groups(batch)
@@ -347,9 +348,10 @@ class Flow6D(nn.Module):
         T_prior = T_prior.to(device=points.device, dtype=torch.float64)
         g = self.cfm_encoder(canonicalize(points, R_prior, T_prior), *groups)
         z0 = torch.zeros(points.shape[0], 6, dtype=points.dtype, device=points.device)
-        velocity_field = ConditionedVelocity(self.velocity, g, self.ode.grid(points.device, z0.dtype), self.ot_path,
+        ode = self.ode if steps is None else EulerODESolver(1.0 / steps)
+        velocity_field = ConditionedVelocity(self.velocity, g, ode.grid(points.device, z0.dtype), self.ot_path,
                                              c.cfm.predict)
-        z, traj = self.ode.integrate(velocity_field, z0, return_trace, start_step=start_step)
+        z, traj = ode.integrate(velocity_field, z0, return_trace, start_step=start_step)
         R, T = residual_to_pose(R_prior, T_prior, z, self.scale)
         timings["cfm"] = timer.lap()
         return self._with_parts(points, groups, R, T, timer, timings, extents=self._size(g),

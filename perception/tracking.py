@@ -39,8 +39,9 @@ class TrackingConfig:
     """How far a tracked re-estimate trusts its prior.
 
     Attributes:
-        start_step: CFM grid step the prior enters the flow at (of 1 / cfm.step_size; 9 of 10
-            leaves one step: the endpoint head's estimate from the prior).
+        start_step, flow_steps: the prior enters the continuous flow at grid step `start_step` of
+            `flow_steps` (9 of 10 leaves one step: the endpoint head's estimate from the prior);
+            a grid of its own, whatever steps the estimator's cold starts run.
         prior_weight: the prior's weight in the kept root pose (rotations by normalized
             quaternion interpolation); 0 keeps the refined pose as it is.
         min_inside, box_margin_m: a refined pose whose parts' boxes, grown by the margin, hold
@@ -52,6 +53,7 @@ class TrackingConfig:
     """
 
     start_step: int = 9
+    flow_steps: int = 10
     prior_weight: float = 0.7
     min_inside: float = 0.8
     box_margin_m: float = 0.01
@@ -60,8 +62,8 @@ class TrackingConfig:
     max_centre_shift_m: float = 0.02
 
     def __post_init__(self) -> None:
-        if self.start_step < 0:
-            raise ValueError(f"start_step must be >= 0. Got {self.start_step}.")
+        if not 0 <= self.start_step < self.flow_steps:
+            raise ValueError(f"start_step must be in 0..flow_steps - 1. Got {self.start_step} of {self.flow_steps}.")
         if not self.max_centre_shift_m > 0:
             raise ValueError(f"max_centre_shift_m must be positive. Got {self.max_centre_shift_m}.")
         if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0:
@@ -121,7 +123,8 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
     idx = np.flatnonzero(has_prior)
     if len(idx):
         T_cam_prior = invert_transform(Tw[idx]) @ prior[idx]
-        refined = estimator.refine([clouds[i] for i in idx], Tw[idx], T_cam_prior, config.start_step, seed=seed)
+        refined = estimator.refine([clouds[i] for i in idx], Tw[idx], T_cam_prior, config.start_step, seed=seed,
+                                   steps=config.flow_steps)
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)

@@ -132,7 +132,8 @@ def batched_timing(est: Flow6DEstimator, data, batch: int, repeats: int, args: a
         return float(np.median(walls)) * 1e3 / batch
 
     result = track(est, clouds, Tw2, prior, config, seed=1)
-    stages = est.refine(clouds, Tw2, invert_transform(Tw2) @ prior, config.start_step, seed=1).timings_ms
+    stages = est.refine(clouds, Tw2, invert_transform(Tw2) @ prior, config.start_step, seed=1,
+                        steps=config.flow_steps).timings_ms
     return {"batch": batch, "tracked_ms_per_object": round(timed(lambda: track(est, clouds, Tw2, prior, config, seed=1)), 3),
             "cold_ms_per_object": round(timed(lambda: est.estimate(clouds, T_world_cam=Tw2, seed=1)), 3),
             "tracked_fraction": round(float(result.tracked.mean()), 3),

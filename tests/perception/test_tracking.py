@@ -26,6 +26,12 @@ def test_refine_is_deterministic_and_keeps_the_estimate_contract(trained_ckpt, s
         est.refine(s["points"], s["T_world_cam"], prior, start_step=10)
     with pytest.raises(ValueError, match="T_cam_prior must be finite"):
         est.refine(s["points"], s["T_world_cam"], np.full((4, 4), np.nan), start_step=9)
+    # Fewer cold-start sampler steps leave a refinement on its own grid as it was.
+    est.set_sampler_steps(3, 2)
+    c = est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=3, steps=10)
+    np.testing.assert_array_equal(a.R, c.R)
+    with pytest.raises(ValueError, match="start_step must be in 0..1"):
+        est.refine(s["points"], s["T_world_cam"], prior, start_step=9)
 
 
 def test_refine_refuses_a_regression_checkpoint(samples, tmp_path):
@@ -60,7 +66,7 @@ class ScriptedEstimator:
                             diagnostics=EstimateDiagnostics(frame="gravity", centroid=np.zeros((B, 3)),
                                                             R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy()))
 
-    def refine(self, points, T_world_cam, T_cam_prior, start_step, seed=None):
+    def refine(self, points, T_world_cam, T_cam_prior, start_step, seed=None, steps=None):
         self.calls.append(("refine", len(points)))
         offsets = np.array([self.refine_offsets.pop(0) for _ in points])
         t = T_cam_prior[:, :3, 3] + offsets[:, None] * np.array([1.0, 0.0, 0.0])
@@ -159,6 +165,8 @@ def test_the_kept_pose_is_the_weighted_mean_of_prior_and_refinement_with_parts_m
 def test_tracking_config_is_checked():
     with pytest.raises(ValueError, match="start_step"):
         TrackingConfig(start_step=-1)
+    with pytest.raises(ValueError, match="start_step must be in 0..flow_steps - 1. Got 3 of 3"):
+        TrackingConfig(start_step=3, flow_steps=3)
     with pytest.raises(ValueError, match="min_inside"):
         TrackingConfig(min_inside=1.5)
     with pytest.raises(ValueError, match="prior_weight"):
