@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from perception.bins import PoseBins
-from perception.dfm import weight_cached
+from perception.dfm import categorical, weight_cached
 from perception.encoder import TimeEmbedding, mlp, plain_forward
 from perception.geometry import euler_to_matrix, matrix_to_euler
 
@@ -156,7 +156,7 @@ def sample_mixture(bins: PoseBins, top_idx: Tensor, top_p: Tensor, sigma_bins: f
     """
     B, d, n = top_idx.shape
     w = top_p.double() / top_p.double().sum(-1, keepdim=True).clamp_min(1e-12)
-    m = torch.multinomial(w.reshape(-1, n), 1, generator=generator).view(B, d, 1)
+    m = categorical(w, generator).unsqueeze(-1)
     chosen = top_idx.gather(-1, m).squeeze(-1)
     centres = bins.centers(chosen)
     width = torch.tensor(bins.width, dtype=torch.float64, device=top_idx.device)

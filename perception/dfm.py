@@ -180,8 +180,8 @@ class DiscreteEulerSampler:
         n = len(grid) - 1
         # A step with no chance of a jump (the Euler update's kappa' is 0 at t = 0) whose posterior
         # nobody keeps changes nothing: skip its network call but make its draws (the uniform jump
-        # test, then one Exp(1) per bin, which is what torch.multinomial draws for one sample), so
-        # every later draw is the same. Needs the bin count: `posterior.num_bins`.
+        # test, then `categorical`'s Exp(1) per bin), so every later draw is the same. Needs the
+        # bin count: `posterior.num_bins`.
         num_bins = getattr(posterior, "num_bins", None)
         skippable = num_bins is not None and not return_trace and "first" not in keep and "mean" not in keep
         for i in range(n):
@@ -198,10 +198,10 @@ class DiscreteEulerSampler:
             if return_trace:
                 probs_all.append(p)
             if i == n - 1:
-                x = p.argmax(-1) if final == "argmax" else _categorical(p, generator)
+                x = p.argmax(-1) if final == "argmax" else categorical(p, generator)
             else:
                 jump = torch.rand(x.shape, generator=generator, device=x.device) < lams[i]
-                x = torch.where(jump, _categorical(p, generator), x)
+                x = torch.where(jump, categorical(p, generator), x)
             if return_trace:
                 states.append(x.clone())
         assert p is not None
@@ -210,10 +210,14 @@ class DiscreteEulerSampler:
         return DiscreteSample(x=x, probs=p, trace=trace, first_probs=first, mean_probs=mean)
 
 
-def _categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
-    """(..., K) probabilities -> (...) long draws."""
+def categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
+    """(..., K) probabilities -> (...) long draws: argmax_k p_k / q_k with q_k ~ Exp(1), the
+    exponential form of the Gumbel-max trick. It is what `torch.multinomial(p, 1)` computes, draw
+    for draw (tests/perception/test_dfm.py), without its input checks, which cost as much as the
+    draw itself on the sampler's (B * 6, K) rows."""
     flat = p.reshape(-1, p.shape[-1])
-    return torch.multinomial(flat, 1, generator=generator).view(p.shape[:-1])
+    q = torch.empty_like(flat).exponential_(1, generator=generator)
+    return (flat / q).argmax(-1).view(p.shape[:-1])
 
 
 class DFMHead(nn.Module):

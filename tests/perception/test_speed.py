@@ -154,6 +154,21 @@ def test_conditioned_heads_equal_the_heads():
         torch.testing.assert_close(za, zb, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_categorical_draws_what_multinomial_draws(dtype):
+    from perception.dfm import categorical
+
+    for seed in range(40):
+        g = torch.Generator().manual_seed(seed)
+        p = (torch.randn(1 + seed % 9, 6, 60, generator=g) * (1 + seed % 5)).softmax(-1).to(dtype)
+        if seed % 4 == 0:
+            p[..., :7] = 0  # bins with no mass are never drawn
+        a = torch.multinomial(p.reshape(-1, 60), 1, generator=torch.Generator().manual_seed(seed)).view(p.shape[:-1])
+        b = categorical(p, torch.Generator().manual_seed(seed))
+        assert torch.equal(a, b)
+        assert (b >= 7).all() or seed % 4
+
+
 def test_plain_forward_is_the_modules_forward_on_the_live_weights():
     from perception.encoder import mlp, plain_forward
 
