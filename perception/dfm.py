@@ -213,8 +213,8 @@ class DiscreteEulerSampler:
 def categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
     """(..., K) probabilities -> (...) long draws: argmax_k p_k / q_k with q_k ~ Exp(1), the
     exponential form of the Gumbel-max trick. It is what `torch.multinomial(p, 1)` computes, draw
-    for draw (tests/perception/test_dfm.py), without its input checks, which cost as much as the
-    draw itself on the sampler's (B * 6, K) rows."""
+    for draw (tests/perception/test_speed.py), without its input checks. It takes the same numbers
+    from the generator as multinomial does, so a seeded run draws what it drew before."""
     flat = p.reshape(-1, p.shape[-1])
     q = torch.empty_like(flat).exponential_(1, generator=generator)
     return (flat / q).argmax(-1).view(p.shape[:-1])

@@ -2,8 +2,8 @@
 
     python scripts/estimator_ab_table.py runs/estimator-ab
 
-Columns per side: batch-1 preprocessing and total wall ms, and objects/s at B = 32 (wall, and in
-brackets per CPU second), for H = 3 and H = 1.
+Columns per side: batch-1 preprocessing, DFM and total wall ms, and objects/s at B = 32 (wall, and
+in brackets per CPU second), for H = 3 and H = 1.
 """
 from __future__ import annotations
 
@@ -38,18 +38,19 @@ def main(folder: Path) -> None:
         runs = {side: [parse(p) for p in sorted(folder.glob(f"{side}-H{H}-r*.txt"))] for side in ("old", "new")}
         if not runs["old"] or not runs["new"]:
             continue
-        print(f"\nH = {H}: batch 1 preprocess / total ms, objects/s at B = 32 (per CPU s); mean of {len(runs['new'])} rounds")
-        print(f"{'checkpoint':20s} {'old':>28s} {'new':>28s}")
+        print(f"\nH = {H}: batch 1 preprocess / dfm / total ms, objects/s at B = 32 (per CPU s); mean of {len(runs['new'])} rounds")
+        print(f"{'checkpoint':20s} {'old':>36s} {'new':>36s}")
         for ckpt in runs["old"][0][0]:
             cells = []
             for side in ("old", "new"):
                 rows = runs[side]
                 pre = statistics.mean(r[0][ckpt]["preprocess"] for r in rows)
+                dfm = statistics.mean(r[0][ckpt]["dfm"] for r in rows)
                 total = statistics.mean(r[0][ckpt]["total"] for r in rows)
                 b32 = statistics.mean(r[1][ckpt][4] for r in rows)
                 b32_cpu = statistics.mean(r[1][ckpt][5] for r in rows)
-                cells.append(f"{pre:5.1f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f})")
-            print(f"{ckpt:20s} {cells[0]:>28s} {cells[1]:>28s}")
+                cells.append(f"{pre:5.1f} / {dfm:5.2f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f})")
+            print(f"{ckpt:20s} {cells[0]:>36s} {cells[1]:>36s}")
 
 
 if __name__ == "__main__":
