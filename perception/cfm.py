@@ -17,9 +17,10 @@ import torch
 from torch import Tensor, nn
 
 from perception.bins import PoseBins
-from perception.dfm import categorical, weight_cached
+from perception.dfm import categorical
 from perception.encoder import TimeEmbedding, mlp, plain_forward
 from perception.geometry import euler_to_matrix, matrix_to_euler
+from perception.weight_cache import weight_cached
 
 
 @dataclass
@@ -117,7 +118,8 @@ class ConditionedVelocity:
         D = W.shape[1] - F_dim - head.time.dim
         self.base = torch.addmm(first.bias, feat, W[:, :F_dim].t())
         self.W_z = W[:, F_dim:F_dim + D].t()
-        self.time_proj = weight_cached(head, (first.weight,), times, lambda: head.time(times) @ W[:, F_dim + D:].t())
+        self.time_proj = weight_cached(head, "_step_cache", (first.weight,), lambda: head.time(times) @ W[:, F_dim + D:].t(),
+                                       (times.device, tuple(times.tolist())))
         self.rest = plain_forward(head.net[1:])
         self.predict = predict
         self.a = 1 - path.sigma_min

@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.encoder import TimeEmbedding, mlp, plain_forward
+from perception.weight_cache import weight_cached
 
 
 @dataclass
@@ -270,7 +271,8 @@ class ConditionedDFM:
             table = torch.bmm(emb, W_e.view(W.shape[0], d, E).permute(1, 2, 0)).reshape(d * K, W.shape[0])
             return table, head.time(times) @ W_t.t()  # (d K, hidden), (S, hidden)
 
-        self.table, self.time_proj = weight_cached(head, (head.embed.weight, first.weight), times, tables)
+        self.table, self.time_proj = weight_cached(head, "_step_cache", (head.embed.weight, first.weight), tables,
+                                                   (times.device, tuple(times.tolist())))
         self.rest = plain_forward(head.net[1:])
 
     @property
@@ -284,16 +286,3 @@ class ConditionedDFM:
         h += self.time_proj[i]
         return self.rest(h).view(-1, self.head.num_dims, self.head.num_bins)
 
-
-def weight_cached(module: nn.Module, weights: tuple[Tensor, ...], times: Tensor, compute):
-    """`compute()`, cached on `module` until one of `weights` changes (an optimizer step or a
-    loaded state dict bumps a tensor's version) or another time grid is asked for."""
-    # Inference tensors (a model built under inference_mode) keep no version counter; nothing
-    # trains them, so their address alone identifies them.
-    key = tuple((w.data_ptr(), -1 if w.is_inference() else w._version) for w in weights) + (times.device, tuple(times.tolist()))
-    cached = module.__dict__.get("_step_cache")
-    if cached is None or cached[0] != key:
-        with torch.no_grad():
-            cached = (key, compute())
-        module.__dict__["_step_cache"] = cached
-    return cached[1]

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.config import EncoderConfig
+from perception.weight_cache import weight_cached
 
 
 def gather(x: Tensor, idx: Tensor) -> Tensor:
@@ -95,7 +96,13 @@ class PointMLP(nn.Module):
         return torch.relu(x)
 
     def folded(self) -> list[tuple[Tensor, Tensor | None]]:
-        """(weight, bias) per layer with eval-mode BatchNorm folded in (running statistics)."""
+        """(weight, bias) per layer with eval-mode BatchNorm folded in (running statistics); kept
+        until a weight or a running statistic changes."""
+        # Each layer's own parameters and buffers (read directly: `parameters()` costs more than the key).
+        tensors = [t for layer in self.layers for t in (*layer._parameters.values(), *layer._buffers.values()) if t is not None]
+        return weight_cached(self, "_folded_cache", tensors, self._fold)
+
+    def _fold(self) -> list[tuple[Tensor, Tensor | None]]:
         out: list[tuple[Tensor, Tensor | None]] = []
         layers = list(self.layers)
         i = 0

@@ -198,6 +198,38 @@ def test_step_cache_follows_the_weights():
     assert not torch.allclose(before, after)
 
 
+
+def test_folded_batchnorm_is_kept_until_a_weight_or_statistic_changes():
+    from perception.encoder import PointMLP
+
+    mlp = PointMLP(3, (8, 4), norm=True)
+    mlp.train()
+    mlp(torch.randn(64, 3))  # running statistics away from their initial values
+    mlp.eval()
+    x = torch.randn(10, 3)
+
+    def layer_by_layer():
+        y = x
+        for layer in mlp.layers:
+            y = layer(y)
+        return y
+
+    with torch.no_grad():
+        first = mlp.folded()
+        assert mlp.folded() is first
+        torch.testing.assert_close(mlp(x), layer_by_layer(), rtol=1e-5, atol=1e-6)
+        mlp.layers[1].running_mean.add_(0.5)  # a statistic moved in place (a training step)
+        assert mlp.folded() is not first
+        torch.testing.assert_close(mlp(x), layer_by_layer(), rtol=1e-5, atol=1e-6)
+        mlp.layers[0].weight.mul_(2.0)
+        torch.testing.assert_close(mlp(x), layer_by_layer(), rtol=1e-5, atol=1e-6)
+    with torch.inference_mode():
+        made_there = mlp.folded()
+        assert made_there[0][0].is_inference()
+        torch.testing.assert_close(mlp(x), layer_by_layer(), rtol=1e-5, atol=1e-6)
+    with torch.no_grad():  # inference tensors are not handed out of inference mode
+        assert not mlp.folded()[0][0].is_inference()
+
 def test_model_built_under_inference_mode_estimates():
     with torch.inference_mode():
         est = Flow6DEstimator.from_checkpoint(ROOT / "assets" / "checkpoints" / "mug.pt")
