@@ -181,14 +181,14 @@ class DiscreteEulerSampler:
         n = len(grid) - 1
         # A step with no chance of a jump (the Euler update's kappa' is 0 at t = 0) whose posterior
         # nobody keeps changes nothing: skip its network call but make its draws (the uniform jump
-        # test, then `categorical`'s Exp(1) per bin), so every later draw is the same. Needs the
-        # bin count: `posterior.num_bins`.
+        # test, then `categorical`'s Exp(1) per bin of the float32 posterior), so every later draw
+        # is the same. Needs the bin count: `posterior.num_bins`.
         num_bins = getattr(posterior, "num_bins", None)
         skippable = num_bins is not None and not return_trace and "first" not in keep and "mean" not in keep
         for i in range(n):
             if skippable and i < n - 1 and bool(lams[i] == 0):
                 torch.rand(x.shape, generator=generator, device=x.device)
-                torch.empty((x.numel(), num_bins), device=x.device).exponential_(1, generator=generator)
+                torch.empty((x.numel(), num_bins), dtype=torch.float32, device=x.device).exponential_(1, generator=generator)
                 continue
             logits = step(x, i) if step is not None else posterior(x, grid[i].expand(B))
             p = logits.float().softmax(-1)
