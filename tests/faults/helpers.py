@@ -24,7 +24,11 @@ def fake_episode(category: str, seed: int, estimator, disturb: bool = False, con
     """An episode in milliseconds: the outcome is a fixed function of (category, seed)."""
     folder = Path(os.environ.get(FAULT_DIR, "/nonexistent"))
     if folder.is_dir():
-        (folder / f"pid-{seed}").write_text(str(os.getpid()))
+        # Written whole, then renamed: a reader that sees the file sees the pid (a plain write
+        # let `kill_blocked_trial` read an empty file on a slow machine).
+        part = folder / f"pid-{seed}.{os.getpid()}.part"
+        part.write_text(str(os.getpid()))
+        os.replace(part, folder / f"pid-{seed}")
         if (folder / f"kill-always-{seed}").exists():
             os.kill(os.getpid(), signal.SIGKILL)
         while (folder / f"block-{seed}").exists():
