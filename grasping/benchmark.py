@@ -123,8 +123,7 @@ def _estimator_for(category: str) -> Estimator | str:
             else:
                 config = _job["config"]
                 cache[category] = make_estimator(_job["estimator"], category, _job["checkpoint_dir"],
-                                                 hypotheses=None if config is None else config.hypotheses,
-                                                 sampler_steps=None if config is None else config.sampler_steps)
+                                                 **({} if config is None else config.estimator_options()))
         except (ValueError, FileNotFoundError):
             cache[category] = _job["estimator"] or "oracle"  # run_episode turns it into BAD_INPUT
     return cache[category]
@@ -360,7 +359,8 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
     summary = summarize(lines, categories, estimator)
     summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories),
                          "hypotheses": None if config is None else config.hypotheses,
-                         "sampler_steps": None if config is None else config.sampler_steps}
+                         "sampler_steps": None if config is None else config.sampler_steps,
+                         "tracking": False if config is None else config.tracking}
     return summary
 
 

@@ -458,8 +458,7 @@ def _init_rounds(seed: int, estimator: str, factory: EstimatorFactory | None, ch
     def estimator_for(category: str) -> Estimator:
         if category not in cache:
             cache[category] = factory(category) if factory is not None else make_estimator(
-                estimator, category, checkpoint_dir, hypotheses=config.episode.hypotheses,
-                sampler_steps=config.episode.sampler_steps)
+                estimator, category, checkpoint_dir, **config.episode.estimator_options())
         return cache[category]
 
     _rounds.update(seed=seed, estimator=estimator, estimator_for=estimator_for, config=config, planner=planner,
@@ -538,7 +537,7 @@ def declutter(rounds: int, seed: int, estimator: str = "oracle", factory: Estima
     summary["config"] = {"rounds": rounds, "seed": seed, "objects": config.objects, "fit_gripper": config.fit_gripper,
                          "toppled_fraction": config.clutter.toppled_fraction,
                          "mask_errors": config.mask_errors.enabled, "hypotheses": config.episode.hypotheses,
-                         "sampler_steps": config.episode.sampler_steps}
+                         "sampler_steps": config.episode.sampler_steps, "tracking": config.episode.tracking}
     return summary
 
 

@@ -66,6 +66,9 @@ class EpisodeConfig:
     hypotheses: int | None = None
     # Flow6D checkpoints: (DFM, CFM) sampler steps (None: the checkpoint's, the paper's 10 and 10).
     sampler_steps: tuple[int, int] | None = None
+    # Flow6D checkpoints: re-estimate each view from the one before (`perception.tracking`)
+    # instead of from scratch, cold-starting where the cloud disagrees with the prior.
+    tracking: bool = False
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.
     # Re-plan at the pre-grasp only past these: with the hand in view the re-estimate moves by
@@ -115,6 +118,10 @@ class EpisodeConfig:
             raise ValueError(f"consensus_views must be >= 1. Got {self.consensus_views}.")
         if self.time_budget <= 0 or self.max_plans < 1:
             raise ValueError(f"time_budget must be > 0 and max_plans >= 1. Got {self.time_budget}, {self.max_plans}.")
+
+    def estimator_options(self) -> dict[str, Any]:
+        """What `make_estimator` takes from this config, for every caller that builds one."""
+        return {"hypotheses": self.hypotheses, "sampler_steps": self.sampler_steps, "tracking": self.tracking}
 
 
 def back_off_distance(T_world_tcp: np.ndarray, lift_after: bool, config: EpisodeConfig) -> float:
@@ -247,8 +254,7 @@ def run_episode(category: str, seed: int, estimator: str | Estimator = "oracle",
         get_category(category)
         # A recording observer asks for the estimator's internals (`wants_trace`).
         trace = bool(getattr(observer, "wants_trace", False))
-        est = (make_estimator(estimator, category, checkpoint_dir, trace=trace, hypotheses=cfg.hypotheses,
-                              sampler_steps=cfg.sampler_steps)
+        est = (make_estimator(estimator, category, checkpoint_dir, trace=trace, **cfg.estimator_options())
                if isinstance(estimator, str) else estimator)
     except (ValueError, FileNotFoundError) as exc:
         return bad(str(exc).splitlines()[0])
@@ -372,6 +378,9 @@ class _Episode:
     def run(self) -> EpisodeResult:
         t_run = time.perf_counter()
         _call(self.observer, "on_start", self.scene)
+        reset = getattr(self.estimator, "reset", None)
+        if callable(reset):
+            reset()  # an estimator that keeps state across views (tracking) starts from scratch
         self.ctl.set_timeout(self.cfg.time_budget)
         world = self.scene.world
         self.initial_states = world.joint_states()
@@ -385,6 +394,9 @@ class _Episode:
             reason, detail = self._open_success(self.scene.target_joint, (reason, detail))
         self.timings["run"] = time.perf_counter() - t_run
         self.info.update(sim_time=self.ctl.time, observations=float(self.observations))
+        tracked = getattr(self.estimator, "tracked_views", None)
+        if tracked is not None:
+            self.info["tracked_views"] = float(tracked)
         if self.scene.task == "open" and self.scene.target_joint is not None:
             j = self.scene.target_joint
             self.info.update(joint_initial=float(self.initial_states[j]), joint_final=float(world.joint_states()[j]))

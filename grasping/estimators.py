@@ -2,7 +2,8 @@
 
 An `Estimator` is anything with `estimate(observation) -> PoseEstimate` (camera frame, batch of
 one). `OracleEstimator` reads the simulator's ground truth carried by the observation;
-`CheckpointEstimator` adapts a trained Flow6D or regression model. The planner works from
+`CheckpointEstimator` adapts a trained Flow6D or regression model, and `TrackingEstimator` a Flow6D
+one that re-estimates each view of one object from the view before. The planner works from
 `ObjectEstimate`, the same estimate moved to the world frame (`to_world`).
 """
 from __future__ import annotations
@@ -17,6 +18,7 @@ from assets import CHECKPOINT_DIR
 from grasping.observation import Observation
 from grasping.scene import ObjectEstimate
 from perception.estimator import PoseEstimate
+from perception.tracking import ObjectTracker, TrackingConfig
 from sim.categories import get_category
 from sim.geometry import axis_angle_to_matrix, invert_transform, transform_points
 
@@ -124,13 +126,53 @@ class CheckpointEstimator:
         self.hypotheses = hypotheses
 
     def estimate(self, observation: Observation) -> PoseEstimate:
-        if observation.num_points < self.min_points:
-            raise HiddenObjectError(f"only {observation.num_points} object points visible (need {self.min_points})")
+        self._check_visible(observation)
         try:
             return self.model.estimate(observation.points, T_world_cam=observation.T_world_cam,
                                        return_trace=self.trace, hypotheses=self.hypotheses)
         except ValueError as exc:
             raise EstimatorError(f"{self.name}: {exc}") from None
+
+    def _check_visible(self, observation: Observation) -> None:
+        if observation.num_points < self.min_points:
+            raise HiddenObjectError(f"only {observation.num_points} object points visible (need {self.min_points})")
+
+
+class TrackingEstimator(CheckpointEstimator):
+    """A Flow6D checkpoint that tracks one object over consecutive views
+    (`perception.tracking.ObjectTracker`): each view is refined from the estimate before it, and
+    cold-started where there is none or the cloud disagrees with it (the object was moved or lifted).
+
+    `reset()` forgets the object; an episode calls it before its first view. `tracked_views`
+    counts the views since then that were tracked rather than cold-started. Tracked views carry
+    no sampler trace (they skip the discrete stage).
+
+    Args:
+        model: a `perception.estimator.Flow6DEstimator` with the two-stage sampler.
+        config: how far a re-estimate trusts its prior.
+        min_points, hypotheses: as `CheckpointEstimator` (`hypotheses` for the cold starts).
+    """
+
+    def __init__(self, model, name: str = "flow6d", config: TrackingConfig = TrackingConfig(), min_points: int = 64,
+                 hypotheses: int | None = None):
+        if getattr(model, "sampler_steps", None) is None:
+            raise ValueError(f"{name}: tracking needs a Flow6D checkpoint (its continuous stage); this one has none")
+        super().__init__(model, name, min_points=min_points, hypotheses=hypotheses)
+        self.tracker = ObjectTracker(model, config, hypotheses=hypotheses)
+        self.tracked_views = 0
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        self.tracked_views = 0
+
+    def estimate(self, observation: Observation) -> PoseEstimate:
+        self._check_visible(observation)
+        try:
+            result = self.tracker.update(observation.points, observation.T_world_cam)
+        except ValueError as exc:
+            raise EstimatorError(f"{self.name}: {exc}") from None
+        self.tracked_views += int(result.tracked[0])
+        return result.estimate
 
 
 def checkpoint_path(category: str, estimator: str, checkpoint_dir: str | Path | None = None) -> Path:
@@ -141,17 +183,21 @@ def checkpoint_path(category: str, estimator: str, checkpoint_dir: str | Path | 
 
 def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None = None,
                    device: str = "cpu", seed: int = 0, trace: bool = False, hypotheses: int | None = None,
-                   sampler_steps: tuple[int, int] | None = None) -> Estimator:
+                   sampler_steps: tuple[int, int] | None = None, tracking: bool = False) -> Estimator:
     """The estimator called `name` for `category`; `sampler_steps` (DFM, CFM) applies to Flow6D
-    checkpoints only (`Flow6DEstimator.set_sampler_steps`).
+    checkpoints only (`Flow6DEstimator.set_sampler_steps`), and so does `tracking` (a
+    `TrackingEstimator`, with no sampler trace on its tracked views).
 
     Raises:
         ValueError: unknown estimator or category, or a missing checkpoint
-            ("no checkpoint at assets/checkpoints/<category>.pt").
+            ("no checkpoint at assets/checkpoints/<category>.pt"), or tracking asked of another
+            estimator than flow6d.
     """
     get_category(category)
     if name not in ESTIMATORS:
         raise ValueError(f"unknown estimator {name!r}; choose from: {', '.join(ESTIMATORS)}")
+    if tracking and name != "flow6d":
+        raise ValueError(f"tracking needs the flow6d estimator, not {name!r}")
     if name == "oracle":
         return OracleEstimator()
     path = checkpoint_path(category, name, checkpoint_dir)
@@ -162,6 +208,8 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
     model = Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed)
     if sampler_steps is not None and model.sampler_steps is not None:
         model.set_sampler_steps(*sampler_steps)
+    if tracking:
+        return TrackingEstimator(model, name, hypotheses=hypotheses)
     return CheckpointEstimator(model, name, trace=trace, hypotheses=hypotheses)
 
 
@@ -194,6 +242,7 @@ def to_world(estimate: PoseEstimate, T_world_cam: np.ndarray, index: int = 0) ->
 
 
 __all__ = [
-    "ESTIMATORS", "Estimator", "EstimatorError", "HiddenObjectError", "OracleEstimator", "CheckpointEstimator", "ObjectEstimate",
+    "ESTIMATORS", "Estimator", "EstimatorError", "HiddenObjectError", "OracleEstimator", "CheckpointEstimator", "TrackingEstimator",
+    "ObjectEstimate",
     "make_estimator", "checkpoint_path", "to_world",
 ]

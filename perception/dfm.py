@@ -172,6 +172,7 @@ class DiscreteEulerSampler:
         """
         grid = self.time_grid(x_init.device)
         lams = self.jump_probabilities(grid)
+        cannot_jump = [bool(lam == 0) for lam in lams]
         step = getattr(posterior, "step", None)
         x = x_init.clone()
         B = x.shape[0]
@@ -186,9 +187,9 @@ class DiscreteEulerSampler:
         num_bins = getattr(posterior, "num_bins", None)
         skippable = num_bins is not None and not return_trace and "first" not in keep and "mean" not in keep
         for i in range(n):
-            if skippable and i < n - 1 and bool(lams[i] == 0):
+            if skippable and i < n - 1 and cannot_jump[i]:
                 torch.rand(x.shape, generator=generator, device=x.device)
-                torch.empty((x.numel(), num_bins), dtype=torch.float32, device=x.device).exponential_(1, generator=generator)
+                exponential_draws(x.numel(), num_bins, torch.float32, x.device, generator)
                 continue
             logits = step(x, i) if step is not None else posterior(x, grid[i].expand(B))
             p = logits.float().softmax(-1)
@@ -217,8 +218,15 @@ def categorical(p: Tensor, generator: torch.Generator | None) -> Tensor:
     for draw (tests/perception/test_speed.py), without its input checks. It takes the same numbers
     from the generator as multinomial does, so a seeded run draws what it drew before."""
     flat = p.reshape(-1, p.shape[-1])
-    q = torch.empty_like(flat).exponential_(1, generator=generator)
+    q = exponential_draws(flat.shape[0], flat.shape[1], flat.dtype, flat.device, generator)
     return (flat / q).argmax(-1).view(p.shape[:-1])
+
+
+def exponential_draws(rows: int, num_bins: int, dtype: torch.dtype, device: torch.device,
+                      generator: torch.Generator | None) -> Tensor:
+    """The (rows, K) Exp(1) variates `categorical` draws for `rows` distributions over K bins; a
+    caller that skips a draw calls this to keep the generator where the draw would leave it."""
+    return torch.empty((rows, num_bins), dtype=dtype, device=device).exponential_(1, generator=generator)
 
 
 class DFMHead(nn.Module):

@@ -98,7 +98,7 @@ class TrackedEstimate:
 
 def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,
           T_world_prior: np.ndarray | None, config: TrackingConfig = TrackingConfig(),
-          seed: int | None = None) -> TrackedEstimate:
+          seed: int | None = None, hypotheses: int | None = None) -> TrackedEstimate:
     """Re-estimate B objects from their previous root poses.
 
     Args:
@@ -107,6 +107,7 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         T_world_prior: (B, 4, 4) each object's previous root-part pose in the world, NaN rows (or
             None for all) where there is none.
         seed: the resampling seed (default: the estimator's).
+        hypotheses: the cold starts' pooled resamplings (default: the checkpoint's).
     """
     clouds = [np.asarray(p) for p in points]
     B = len(clouds)
@@ -137,7 +138,7 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         rows.update({int(i): (refined, j) for j, i in enumerate(idx) if ok[j]})
     cold = np.flatnonzero(~tracked)
     if len(cold):
-        fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed)
+        fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed, hypotheses=hypotheses)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
     return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans, inside)
 
@@ -206,8 +207,9 @@ class ObjectTracker:
             result = tracker.update(points, T_world_cam)   # result.tracked[0]: was it tracked?
     """
 
-    def __init__(self, estimator: Flow6DEstimator, config: TrackingConfig = TrackingConfig()):
-        self.estimator, self.config = estimator, config
+    def __init__(self, estimator: Flow6DEstimator, config: TrackingConfig = TrackingConfig(),
+                 hypotheses: int | None = None):
+        self.estimator, self.config, self.hypotheses = estimator, config, hypotheses
         self.T_world_obj: np.ndarray | None = None
         self.centre_offset: np.ndarray | None = None  # cloud median minus object origin, world frame
 
@@ -224,7 +226,7 @@ class ObjectTracker:
             expected = self.T_world_obj[:3, 3] + self.centre_offset
             if np.linalg.norm(centre - expected) <= self.config.max_centre_shift_m:
                 prior = self.T_world_obj[None]
-        result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed)
+        result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed, hypotheses=self.hypotheses)
         self.T_world_obj = T_world_cam @ result.estimate.T_cam_part[0, 0]
         self.centre_offset = centre - self.T_world_obj[:3, 3]
         return result

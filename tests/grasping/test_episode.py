@@ -174,6 +174,46 @@ def test_episode_sampler_steps_reach_flow6d_checkpoints_only():
         EpisodeConfig(sampler_steps=(0, 2))
 
 
+def test_tracking_estimator_tracks_a_still_object_and_forgets_it_on_reset():
+    est = make_estimator("flow6d", "mug", tracking=True)
+    with build_scene("mug", 0) as scene:
+        rng = np.random.default_rng(0)
+        first = est.estimate(observe(scene, rng))
+        assert est.tracked_views == 0 and first.diagnostics.top_bins is not None  # a cold start
+        views = [observe(scene, rng) for _ in range(2)]  # fresh depth noise, nothing moved
+        tracked = [est.estimate(v) for v in views]
+        assert est.tracked_views == 2 and all(t.diagnostics.top_bins is None for t in tracked)
+        a, b = (to_world(t, v.T_world_cam) for t, v in zip(tracked, views))
+        assert np.linalg.norm(a.T_world_part[0, :3, 3] - b.T_world_part[0, :3, 3]) < 0.01
+        est.reset()
+        est.estimate(views[0])
+        assert est.tracked_views == 0  # no prior after a reset: a cold start
+
+
+def test_tracking_is_for_flow6d_and_part_of_a_benchmarks_identity():
+    from grasping.benchmark import run_identity
+    from grasping.episode import EpisodeConfig
+
+    with pytest.raises(ValueError, match="tracking needs the flow6d estimator, not 'regression'"):
+        make_estimator("regression", "mug", tracking=True)
+    assert EpisodeConfig(tracking=True).estimator_options()["tracking"] is True
+    ids = [run_identity(["mug"], 5, 0, "flow6d", False, EpisodeConfig(tracking=t), None) for t in (False, True)]
+    assert ids[0]["episode_config"] != ids[1]["episode_config"]  # a resumed log never mixes the two
+
+
+@pytest.mark.slow
+def test_a_tracking_estimator_reused_across_episodes_starts_each_from_scratch():
+    """The benchmark keeps one estimator per category: each episode must reset its tracker, or the
+    second run of a seed would start from the first run's last estimate."""
+    from grasping.episode import EpisodeConfig
+
+    est = make_estimator("flow6d", "mug", tracking=True)
+    runs = [run_episode("mug", 0, est, config=EpisodeConfig(tracking=True)) for _ in range(2)]
+    assert runs[0].success, runs[0].detail
+    assert 0 < runs[0].info["tracked_views"] < runs[0].info["observations"]
+    assert _comparable(runs[0]) == _comparable(runs[1])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("category", ["bottle", "bowl", "mug", "scissors", "eyeglasses", "dishwasher"])
 def test_oracle_succeeds_on_more_categories(category):

@@ -72,8 +72,9 @@ class ScriptedEstimator:
         t = T_cam_prior[:, :3, 3] + offsets[:, None] * np.array([1.0, 0.0, 0.0])
         return self._estimate(T_cam_prior[:, :3, :3].copy(), t)
 
-    def estimate(self, points, T_world_cam=None, seed=None):
+    def estimate(self, points, T_world_cam=None, seed=None, hypotheses=None):
         self.calls.append(("estimate", len(points)))
+        self.hypotheses = hypotheses
         return self._estimate(np.broadcast_to(np.eye(3), (len(points), 3, 3)).copy(),
                               np.tile([0.0, 0.0, 0.7], (len(points), 1)))
 
@@ -88,9 +89,10 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
     priors = np.stack([make_transform(axis_angle_to_matrix([0, 0, 1.0], 0.3), [0.1, 0.0, 0.6]),
                        make_transform(np.eye(3), [-0.1, 0.0, 0.6]),
                        np.full((4, 4), np.nan)])  # no prior: cold
-    out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02, prior_weight=0.0))  # type: ignore[arg-type]
+    out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02, prior_weight=0.0),  # type: ignore[arg-type]
+                hypotheses=2)
     assert out.tracked.tolist() == [True, False, False]
-    assert est.calls == [("refine", 2), ("estimate", 2)]
+    assert est.calls == [("refine", 2), ("estimate", 2)] and est.hypotheses == 2  # the cold starts' pooling
     np.testing.assert_allclose(out.correction_m[:2], [0.005, 0.08])
     assert np.isnan(out.correction_m[2])
     np.testing.assert_allclose(out.estimate.t[0, 0], [0.105, 0.0, 0.6])  # refined prior kept

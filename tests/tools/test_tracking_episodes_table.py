@@ -1,0 +1,44 @@
+import json
+
+import pytest
+
+from tools import tracking_episodes_table as tet
+
+
+def _write(path, lines):
+    path.write_text("".join(json.dumps(line) + "\n" for line in lines))
+
+
+def _line(category, index, success, reason="success", estimate_s=0.1, observations=5, tracked=None):
+    info = {"observations": observations}
+    if tracked is not None:
+        info["tracked_views"] = tracked
+    return {"category": category, "index": index, "success": success, "reason": reason,
+            "timings": {"estimate": estimate_s}, "info": info}
+
+
+def test_compares_the_trials_both_logs_hold(tmp_path, capsys):
+    _write(tmp_path / "cold.jsonl", [_line("mug", 0, True), _line("mug", 1, False, "no_grasp"),
+                                     _line("mug", 2, True), _line("box", 0, True, estimate_s=0.2, observations=4)])
+    # Trial 2 is missing from the tracked log (still running); trial 1's last line wins (resumed).
+    _write(tmp_path / "tracked.jsonl", [_line("mug", 0, False, "timeout", 0.05, 5, 4), _line("mug", 1, False, "x"),
+                                        _line("mug", 1, True, "success", 0.05, 5, 3),
+                                        _line("box", 0, True, "success", 0.1, 4, 2)])
+    rows = tet.compare(tet.read_trials(tmp_path / "cold.jsonl"), tet.read_trials(tmp_path / "tracked.jsonl"))
+    mug, box = rows
+    assert mug["category"] == "mug" and mug["cold"]["trials"] == mug["tracked"]["trials"] == 2
+    assert mug["cold"]["successes"] == 1 and mug["tracked"]["successes"] == 1
+    assert mug["differ"] == [(0, "success", "timeout"), (1, "no_grasp", "success")]
+    assert mug["cold"]["ms_per_observation"] == pytest.approx(1e3 * 0.2 / 10)
+    assert mug["tracked"]["tracked_fraction"] == pytest.approx(7 / 10)
+    assert box["differ"] == [] and box["cold"]["ms_per_observation"] == pytest.approx(50.0)
+    assert tet.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| mug | 1 / 1 (2) | 0 success -> timeout, 1 no_grasp -> success | 20.0 / 10.0 | 0.70 |" in out
+    assert "--disturb" not in out  # no disturbed pair of logs
+
+
+def test_refuses_a_folder_without_both_logs(tmp_path):
+    _write(tmp_path / "cold.jsonl", [_line("mug", 0, True)])
+    with pytest.raises(SystemExit):
+        tet.main([str(tmp_path)])

@@ -1,0 +1,78 @@
+"""Episodes from scratch against episodes with tracking: the table of a `scripts/tracking_episodes.sh` run.
+
+    python -m tools.tracking_episodes_table runs/tracking-episodes
+
+OUT_DIR holds the benchmark logs `cold.jsonl` and `tracked.jsonl` (and `cold-disturb.jsonl`,
+`tracked-disturb.jsonl`, the same with `--disturb`). Prints, per category, the successes of
+each mode on the same trials, the trials whose outcome differs (index and each mode's reason),
+the estimator's mean wall ms per observation and, for the tracked mode, the fraction of
+observations that were tracked rather than cold-started.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def read_trials(path: Path) -> dict[tuple[str, int], dict]:
+    """A benchmark log -> {(category, index): line}; the last line of a trial wins (a resumed log)."""
+    trials = {}
+    for text in path.read_text().splitlines():
+        if text.strip():
+            line = json.loads(text)
+            trials[(line["category"], int(line["index"]))] = line
+    return trials
+
+
+def mode_figures(lines: list[dict]) -> dict[str, float]:
+    """Successes, trials, ms per observation and the tracked fraction of a category's trials."""
+    observations = sum(line["info"].get("observations", 0.0) for line in lines)
+    estimate_s = sum(line["timings"].get("estimate", 0.0) for line in lines)
+    tracked = sum(line["info"].get("tracked_views", 0.0) for line in lines)
+    return {"successes": sum(bool(line["success"]) for line in lines), "trials": len(lines),
+            "ms_per_observation": 1e3 * estimate_s / observations if observations else float("nan"),
+            "tracked_fraction": tracked / observations if observations else float("nan")}
+
+
+def compare(cold: dict[tuple[str, int], dict], tracked: dict[tuple[str, int], dict]) -> list[dict]:
+    """Per category (in log order), both modes' figures on the trials both logs hold."""
+    shared = [key for key in cold if key in tracked]
+    rows = []
+    for category in dict.fromkeys(c for c, _ in shared):
+        keys = [k for k in shared if k[0] == category]
+        differ = [(i, cold[(c, i)]["reason"], tracked[(c, i)]["reason"]) for c, i in keys
+                  if cold[(c, i)]["success"] != tracked[(c, i)]["success"]]
+        rows.append({"category": category, "cold": mode_figures([cold[k] for k in keys]),
+                     "tracked": mode_figures([tracked[k] for k in keys]), "differ": differ})
+    return rows
+
+
+def table(rows: list[dict], title: str) -> list[str]:
+    lines = ["", title, "| category | successes: cold / tracked (of) | outcomes that differ: index cold -> tracked "
+             "| ms per observation: cold / tracked | views tracked |", "|---|---|---|---|---|"]
+    for r in rows:
+        c, t = r["cold"], r["tracked"]
+        differ = ", ".join(f"{i} {a} -> {b}" for i, a, b in r["differ"]) or "none"
+        lines.append(f"| {r['category']} | {c['successes']} / {t['successes']} ({c['trials']}) | {differ} "
+                     f"| {c['ms_per_observation']:.1f} / {t['ms_per_observation']:.1f} | {t['tracked_fraction']:.2f} |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("out_dir", type=Path, help="the folder scripts/tracking_episodes.sh wrote")
+    args = p.parse_args(argv)
+    lines: list[str] = []
+    for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)")):
+        cold, tracked = args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl"
+        if cold.is_file() and tracked.is_file():
+            lines += table(compare(read_trials(cold), read_trials(tracked)), title)
+    if not lines:
+        p.error(f"no cold.jsonl and tracked.jsonl pair in {args.out_dir}")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
