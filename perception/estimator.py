@@ -11,7 +11,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -22,7 +22,8 @@ from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import work_rotation
 from perception.hypotheses import pool_hypotheses
-from perception.processor import check_extent, check_points, group_rows, prepare_points, symmetry_order, to_torch
+from perception.processor import (check_extent, check_points, group_rows, prepare_points, supported_points, symmetry_order,
+                                  to_torch)
 from sim.categories import get_category
 
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
@@ -281,9 +282,16 @@ class Flow6DEstimator:
         R_wc_all = work_rotation(self.frame, Tw)  # (B, 3, 3), or (3, 3) for the camera frame without extrinsics
         # The grouping draws nothing from rng: it runs on the threads torch may use, each row's
         # while the next row is prepared.
-        rows = group_rows((prepare_points(c, None if Tw is None else Tw[i], self.frame, self.config.encoder, rng,
-                                          checked=True, R_work_cam=R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i])
-                           for i, c in enumerate(clouds) for _ in range(H)), self.config.encoder, torch.get_num_threads())
+        cfg = self.config.encoder
+
+        def rows_of(i: int, cloud: np.ndarray) -> Iterator[dict[str, np.ndarray]]:
+            T = None if Tw is None else Tw[i]
+            base = supported_points(cloud, T, cfg, checked=True)  # once per cloud, not per hypothesis
+            R_wc = R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i]
+            for _ in range(H):
+                yield prepare_points(base, T, self.frame, cfg, rng, R_work_cam=R_wc, supported=True)
+
+        rows = group_rows((row for i, c in enumerate(clouds) for row in rows_of(i, c)), cfg, torch.get_num_threads())
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         return B, batch_np, to_torch(batch_np, self.device)
 

@@ -189,16 +189,27 @@ def drop_isolated(points: np.ndarray, factor: float, rng: np.random.Generator) -
     return points[np.concatenate([keep, fill])]
 
 
-def prepare_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
-                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """`prepare_cloud` without the grouping: the part that draws from `rng`.
-
-    Returns points (n, 3) float32, centroid (3,) float64 and R_work_cam (3, 3) float64, as
-    `prepare_cloud` does.
-    """
+def supported_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, cfg: EncoderConfig,
+                     checked: bool = False) -> np.ndarray:
+    """The start of `prepare_points`, which draws nothing: the checked cloud as float64, without
+    the points on the support plane (`cfg.support_margin`). A caller preparing several
+    resamplings of one cloud runs it once (an episode's view of a cabinet holds about 100,000 points)."""
     p = (points_cam if checked else check_points(points_cam)).astype(np.float64)
     if cfg.support_margin > 0 and T_world_cam is not None:
         p = above_support(p, np.asarray(T_world_cam, dtype=np.float64), cfg.support_margin)
+    return p
+
+
+def prepare_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
+                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None,
+                   supported: bool = False) -> dict[str, np.ndarray]:
+    """`prepare_cloud` without the grouping: the part that draws from `rng`.
+
+    `supported`: `points_cam` is already `supported_points`' output (then `checked` is implied).
+    Returns points (n, 3) float32, centroid (3,) float64 and R_work_cam (3, 3) float64, as
+    `prepare_cloud` does.
+    """
+    p = points_cam if supported else supported_points(points_cam, T_world_cam, cfg, checked)
     p = resample(p, cfg.num_points, rng)
     if cfg.outlier_factor > 0:
         p = drop_isolated(p, cfg.outlier_factor, rng)

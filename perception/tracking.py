@@ -50,6 +50,9 @@ class TrackingConfig:
             prior (rotation under the category's symmetry).
         max_centre_shift_m: `ObjectTracker` cold-starts a view whose cloud median (world frame)
             lies further than this from the previous view's, carried with the object's pose.
+        test_points: the tests above look at this many of the cloud's points at most (every
+            n-th, in the cloud's order): an episode's view of a cabinet holds about 100,000, and
+            the box test and the median over all of them cost more than the refinement itself.
     """
 
     start_step: int = 9
@@ -60,6 +63,7 @@ class TrackingConfig:
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
     max_centre_shift_m: float = 0.02
+    test_points: int = 4096
 
     def __post_init__(self) -> None:
         if not 0 <= self.start_step < self.flow_steps:
@@ -69,6 +73,8 @@ class TrackingConfig:
         if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0:
             raise ValueError(f"min_inside must be in [0, 1] and box_margin_m >= 0. Got {self.min_inside}, "
                              f"{self.box_margin_m}.")
+        if self.test_points < 1:
+            raise ValueError(f"test_points must be >= 1. Got {self.test_points}.")
         if not 0.0 <= self.prior_weight < 1.0:
             raise ValueError(f"prior_weight must be in [0, 1). Got {self.prior_weight}.")
         if not self.max_rotation_deg > 0 or not self.max_translation_m > 0:
@@ -129,7 +135,8 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
-        inside[idx] = [inside_fraction(clouds[i], refined, j, config.box_margin_m) for j, i in enumerate(idx)]
+        inside[idx] = [inside_fraction(every_nth(clouds[i], config.test_points), refined, j, config.box_margin_m)
+                       for j, i in enumerate(idx)]
         ok = ((inside[idx] >= config.min_inside) & (rot[idx] <= config.max_rotation_deg)
               & (trans[idx] <= config.max_translation_m))
         tracked[idx] = ok
@@ -141,6 +148,11 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed, hypotheses=hypotheses)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
     return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans, inside)
+
+
+def every_nth(points: np.ndarray, limit: int) -> np.ndarray:
+    """At most about `limit` rows of (N, 3) `points`, every n-th in their order (all when N <= limit)."""
+    return points[:: max(1, len(points) // limit)]
 
 
 def inside_fraction(points: np.ndarray, estimate: PoseEstimate, row: int, margin: float) -> float:
@@ -220,7 +232,8 @@ class ObjectTracker:
 
     def update(self, points: np.ndarray, T_world_cam: np.ndarray, seed: int | None = None) -> TrackedEstimate:
         T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
-        centre = T_world_cam[:3, :3] @ np.median(np.asarray(points, dtype=np.float64), axis=0) + T_world_cam[:3, 3]
+        sample = every_nth(np.asarray(points), self.config.test_points)
+        centre = T_world_cam[:3, :3] @ np.median(sample.astype(np.float64), axis=0) + T_world_cam[:3, 3]
         prior = None
         if self.T_world_obj is not None and self.centre_offset is not None:
             expected = self.T_world_obj[:3, 3] + self.centre_offset
@@ -232,4 +245,4 @@ class ObjectTracker:
         return result
 
 
-__all__ = ["TrackingConfig", "TrackedEstimate", "track", "inside_fraction", "ObjectTracker"]
+__all__ = ["TrackingConfig", "TrackedEstimate", "track", "inside_fraction", "every_nth", "ObjectTracker"]

@@ -175,3 +175,17 @@ def test_tracking_config_is_checked():
         TrackingConfig(prior_weight=1.0)
     with pytest.raises(ValueError, match="refusal bounds"):
         TrackingConfig(max_rotation_deg=0.0)
+
+
+def test_the_agreement_tests_look_at_a_strided_sample_of_a_large_cloud():
+    from perception.tracking import every_nth
+
+    p = np.arange(30.0).reshape(10, 3)
+    assert len(every_nth(p, 10)) == 10 and len(every_nth(p, 50)) == 10
+    np.testing.assert_array_equal(every_nth(p, 4), p[::2])  # every 2nd row: 5 rows, about the limit
+    big = np.random.default_rng(0).normal(size=(100_000, 3))
+    sample = every_nth(big, 4096)
+    assert 4096 <= len(sample) <= 2 * 4096
+    np.testing.assert_allclose(np.median(sample, axis=0), np.median(big, axis=0), atol=0.05)
+    with pytest.raises(ValueError, match="test_points must be >= 1"):
+        TrackingConfig(test_points=0)
