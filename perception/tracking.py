@@ -49,7 +49,11 @@ class TrackingConfig:
         max_rotation_deg, max_translation_m: so is a refined pose further than this from its
             prior (rotation under the category's symmetry).
         max_centre_shift_m: `ObjectTracker` cold-starts a view whose cloud median (world frame)
-            lies further than this from the previous view's, carried with the object's pose.
+            lies further than this from the previous view's, carried with the object's pose. A
+            push the hand half hides moves the visible median by less than it moves the object
+            (1.9 cm for a 3.3 cm push in a `--disturb` episode), and a tracked view of a moved
+            object barely moves its estimate; the median of a still object's views moves by
+            about a millimetre.
         test_points: the tests above look at this many of the cloud's points at most (every
             n-th, in the cloud's order): an episode's view of a cabinet holds about 100,000, and
             the box test and the median over all of them cost more than the refinement itself.
@@ -62,7 +66,7 @@ class TrackingConfig:
     box_margin_m: float = 0.01
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
-    max_centre_shift_m: float = 0.02
+    max_centre_shift_m: float = 0.01
     test_points: int = 4096
 
     def __post_init__(self) -> None:
