@@ -52,11 +52,12 @@ class TrackingConfig:
             lies further than this from the previous view's, carried with the object's pose. A
             push the hand half hides moves the visible median by less than it moves the object
             (1.9 cm for a 3.3 cm push in a `--disturb` episode), and a tracked view of a moved
-            object barely moves its estimate; the median of a still object's views moves by
-            about a millimetre.
+            object barely moves its estimate. A still object's median stays put, so a tighter
+            bound costs cold starts only where the hand or a moving part changes what is seen.
         test_points: the tests above look at this many of the cloud's points at most (every
             n-th, in the cloud's order): an episode's view of a cabinet holds about 100,000, and
-            the box test and the median over all of them cost more than the refinement itself.
+            over all of them the box test and the median made a tracked view as slow as a cold
+            start (docs/speed.md, "Tracking in episodes").
     """
 
     start_step: int = 9
