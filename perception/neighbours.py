@@ -31,6 +31,12 @@ import numpy as np
 from numba import njit
 
 
+# Lanes of the running maxima in `_fps` and of the k smallest distances in `_kth_smallest`:
+# independent accumulators the compiler can keep in vector registers, where one running maximum is
+# a chain of dependent comparisons, one element at a time.
+LANES = 16
+
+
 @njit(cache=True, nogil=True)
 def _fps(points: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - compiled
     N = points.shape[0]
@@ -39,6 +45,8 @@ def _fps(points: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - compil
     z = np.ascontiguousarray(points[:, 2])
     nearest = np.full(N, np.inf, np.float32)  # squared distance to the nearest chosen point
     out = np.empty(n, np.int64)
+    lanes = np.empty(LANES, np.float32)
+    full = N - N % LANES
     cur = 0
     for s in range(n):
         out[s] = cur
@@ -50,12 +58,54 @@ def _fps(points: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - compil
             dy = y[j] - cy
             dz = z[j] - cz
             nearest[j] = min(nearest[j], dx * dx + dy * dy + dz * dz)
-        best = np.float32(-1.0)
-        for j in range(N):
-            if nearest[j] >= best:
-                best = nearest[j]
+        # The farthest point: the largest distance, then the last index that has it.
+        for m in range(LANES):
+            lanes[m] = -1.0
+        for j in range(0, full, LANES):
+            for m in range(LANES):
+                lanes[m] = max(lanes[m], nearest[j + m])
+        best = lanes[0]
+        for m in range(1, LANES):
+            best = max(best, lanes[m])
+        for j in range(full, N):
+            best = max(best, nearest[j])
+        for j in range(N - 1, -1, -1):
+            if nearest[j] == best:
                 cur = j
+                break
     return out
+
+
+@njit(cache=True, nogil=True)
+def _kth_smallest(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:  # pragma: no cover - compiled
+    """(S,) the k-th smallest squared distance from each query to `ref`, counted with
+    multiplicity (the value `_smallest` puts in its last column), every query a lane: for each
+    reference point its distance passes down each query's sorted k smallest, a min and a max a level."""
+    S, M = query.shape[0], ref.shape[0]
+    qx = np.ascontiguousarray(query[:, 0])
+    qy = np.ascontiguousarray(query[:, 1])
+    qz = np.ascontiguousarray(query[:, 2])
+    best = np.full((k, S), np.inf, np.float32)  # best[m, i]: query i's (m + 1)-th smallest so far
+    carry = np.empty(S, np.float32)
+    first = best[0]
+    for j in range(M):
+        rx, ry, rz = ref[j, 0], ref[j, 1], ref[j, 2]
+        for i in range(S):
+            dx = rx - qx[i]
+            dy = ry - qy[i]
+            dz = rz - qz[i]
+            d = dx * dx + dy * dy + dz * dz
+            a = first[i]
+            first[i] = min(a, d)
+            carry[i] = max(a, d)
+        for m in range(1, k):
+            level = best[m]
+            for i in range(S):
+                a = level[i]
+                c = carry[i]
+                level[i] = min(a, c)
+                carry[i] = max(a, c)
+    return best[k - 1].copy()
 
 
 @njit(cache=True, nogil=True)
@@ -94,9 +144,10 @@ def _smallest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, n
 
 
 # Reference sets at least this large are searched through a grid (`_grid_smallest`); smaller
-# ones, where the grid's bookkeeping costs more than it saves, by brute force (`_smallest`).
-# On test clouds the grid speeds up SA1's kNN (128 centroids among 1024 or 2048 points) and not
-# the isolation distances (every point among 256 references), which stay brute force.
+# ones, where the grid's bookkeeping costs more than it saves, by brute force (`_smallest`, and
+# `_kth_smallest` where only the k-th distance is asked for). On test clouds the grid speeds up
+# SA1's kNN (128 centroids among 1024 or 2048 points) and not the isolation distances (every
+# point among 256 references), which stay brute force.
 GRID_MIN_REFERENCES = 512
 # The grid has about M / GRID_POINTS_PER_CELL cells for M reference points (fewer along a flat
 # axis); the points of a surface fill few of them, so an occupied cell holds more.
@@ -229,4 +280,6 @@ def kth_nearest_distance(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarr
     q, r = _f32(query, "query"), _f32(ref, "ref")
     if not 1 <= k <= r.shape[0]:
         raise ValueError(f"cannot take {k} nearest of {r.shape[0]} points.")
-    return np.sqrt(_nearest(q, r, int(k))[1][:, k - 1])
+    if r.shape[0] >= GRID_MIN_REFERENCES:
+        return np.sqrt(_grid_smallest(q, r, int(k))[1][:, k - 1])
+    return np.sqrt(_kth_smallest(q, r, int(k)))

@@ -54,8 +54,9 @@ class TrackingConfig:
             (1.9 cm for a 3.3 cm push in a `--disturb` episode), and a tracked view of a moved
             object barely moves its estimate. A still object's median stays put, so a tighter
             bound costs cold starts only where the hand or a moving part changes what is seen.
-        test_points: the tests above look at this many of the cloud's points at most (every
-            n-th, in the cloud's order): an episode's view of a cabinet holds about 100,000, and
+        test_points: the tests above look at every n-th of the cloud's points, in its order, with
+            n = N // test_points: between test_points and twice as many points (all of them when
+            N <= test_points). An episode's view of a cabinet holds about 100,000, and
             over all of them the box test and the median made a tracked view as slow as a cold
             start (docs/speed.md, "Tracking in episodes").
     """
@@ -156,7 +157,8 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
 
 
 def every_nth(points: np.ndarray, limit: int) -> np.ndarray:
-    """At most about `limit` rows of (N, 3) `points`, every n-th in their order (all when N <= limit)."""
+    """Every n-th row of (N, 3) `points` in their order, n = N // limit: from `limit` to fewer than
+    2 * `limit` rows (all N when N <= limit)."""
     return points[:: max(1, len(points) // limit)]
 
 

@@ -26,6 +26,16 @@ def test_fps_equals_fpsample_including_ties():
             assert np.array_equal(farthest_point_sample(p, n), expected)
 
 
+def test_fps_on_clouds_shorter_than_and_equal_to_the_lanes():
+    from perception.neighbours import LANES
+
+    rng = np.random.default_rng(8)
+    for N in (3, LANES - 1, LANES, LANES + 1, 2 * LANES):
+        p = rng.normal(size=(N, 3)).astype(np.float32)
+        p[N // 2] = p[0]  # a repeated point: a tie at distance 0
+        assert np.array_equal(farthest_point_sample(p, N), fpsample.fps_sampling(p, N, start_idx=0).astype(np.int64))
+
+
 def test_fps_picks_the_farthest_point_each_time():
     p = next(_clouds(1)).astype(np.float64)
     idx = farthest_point_sample(p, 20)
@@ -69,6 +79,19 @@ def test_kth_nearest_distance():
     for k in (1, 2, 5):
         np.testing.assert_allclose(kth_nearest_distance(p, ref, k), np.sort(d, axis=1)[:, k - 1], rtol=1e-5, atol=1e-6)
     assert np.all(kth_nearest_distance(ref, ref, 1) == 0)  # a reference point is its own nearest
+
+
+def test_kth_distance_lanes_equal_the_sorted_insertion_bit_for_bit():
+    """`_kth_smallest` (every query a lane) against `_smallest`'s k-th column, on clouds with
+    repeated points and distance ties, queries inside and outside the references."""
+    from perception.neighbours import _kth_smallest, _smallest
+
+    for p in _clouds(7, 8):
+        p = np.ascontiguousarray(p)
+        ref = np.ascontiguousarray(p[:256])
+        for query in (p, np.ascontiguousarray(p[:13] * 2 + 0.1)):
+            for k in (1, 2, 3, 5):
+                assert np.array_equal(_kth_smallest(query, ref, k), _smallest(query, ref, k)[1][:, k - 1])
 
 
 @pytest.mark.parametrize("call, message", [
