@@ -181,9 +181,12 @@ def bench_clouds(category: str, n: int, data_root: Path | None) -> tuple[list[np
 
 
 def flops_per_object(est: Flow6DEstimator, cloud: np.ndarray, T_world_cam: np.ndarray, hypotheses: int | None) -> float:
-    """FLOPs that `torch.utils.flop_counter` counts for one object at batch 1 (matmuls and convolutions)."""
+    """FLOPs that `torch.utils.flop_counter` counts for one object at batch 1 (matmuls and convolutions),
+    after one uncounted call: what the heads compute once per weight version (their bin table and
+    time projections, `perception.weight_cache`) is not part of an estimate's cost."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    est.estimate(cloud, T_world_cam=T_world_cam, hypotheses=hypotheses)
     with FlopCounterMode(display=False) as counter:
         est.estimate(cloud, T_world_cam=T_world_cam, hypotheses=hypotheses)
     return float(counter.get_total_flops())
@@ -263,6 +266,25 @@ def product_ms(est: Flow6DEstimator, cloud: np.ndarray | list[np.ndarray], T_wor
     return wall * 1e3, len(calls)
 
 
+def paired_flop_ratio(fn: Callable[[], object], flops: float, threads: int, repeats: int) -> tuple[float, float, float, float]:
+    """`fn` (`flops` matmul FLOPs a call) timed `repeats` times after one warm-up, each call right
+    after a short measurement of the matmul rate (`matmul_gflops`, best of 5): this virtual
+    machine's speed drifts by a factor of two within minutes, and a rate measured once per run
+    made the ratio follow the drift. Returns the median wall and CPU seconds of a call, the median
+    of the calls' achieved FLOP rate over their paired matmul rate, and the median matmul GFLOP/s."""
+    fn()
+    wall, cpu, ratios, rates = [], [], [], []
+    for _ in range(repeats):
+        rate = matmul_gflops(threads, repeats=5)
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - w)
+        ratios.append(flops / wall[-1] / (rate * 1e9))
+        rates.append(rate)
+    return float(np.median(wall)), float(np.median(cpu)), float(np.median(ratios)), float(np.median(rates))
+
+
 def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     """Median wall and median process CPU seconds of `fn` over `repeats` calls, after one warm-up."""
     fn()
@@ -325,26 +347,32 @@ def speed_bench(args: argparse.Namespace) -> None:
             rows.append((name, est, clouds, Tw))
     if not args.throughput:
         return
-    print("\nobjects/s (wall; in brackets per CPU second), FLOPs per object, achieved FLOP rate / matmul rate"
+    print("\nobjects/s (wall; in brackets per CPU second), FLOPs per object; at B=32, each call paired with a"
+          " matmul-rate measurement just before it: the median rate (GFLOP/s), the limit it implies and the"
+          " median of the calls' achieved FLOP rate / their rate"
           + ("; the B=32 estimate's products alone, objects/s" if args.products else ""))
-    print(f"{'checkpoint':<22}" + "".join(f"{'B=' + str(b):>18}" for b in BATCHES) + f"{'MFLOP/obj':>11}{'limit obj/s':>13}{'B=32 ratio':>12}"
+    print(f"{'checkpoint':<22}" + "".join(f"{'B=' + str(b):>18}" for b in BATCHES)
+          + f"{'MFLOP/obj':>11}{'matmul':>8}{'limit obj/s':>13}{'B=32 ratio':>12}"
           + (f"{'products':>10}" if args.products else ""))
     for name, est, clouds, Tw in rows:
         flops = flops_per_object(est, clouds[0], Tw[0], H)
-        cells, rate32 = [], 0.0
+        cells = []
         for b in BATCHES:
             reps = max(3, args.repeats // b)
-            wall, cpu = _timed(lambda: est.estimate(clouds[:b], T_world_cam=Tw[:b], hypotheses=H), reps)
+            call = lambda: est.estimate(clouds[:b], T_world_cam=Tw[:b], hypotheses=H)  # noqa: E731
+            if b == BATCHES[-1]:
+                wall, cpu, ratio, rate = paired_flop_ratio(call, b * flops, args.threads, reps)
+            else:
+                wall, cpu = _timed(call, reps)
             cells.append(f"{b / wall:>9.0f} ({b / max(cpu, 1e-9):>5.0f})")
-            rate32 = b / wall
-        limit = gflops * 1e9 / flops if flops else float("inf")
-        ratio = rate32 * flops / (gflops * 1e9)
+        limit = rate * 1e9 / flops if flops else float("inf")
         extra = ""
         if args.products:
             b = BATCHES[-1]
             ms, _ = product_ms(est, clouds[:b], Tw[:b], H, max(3, args.repeats // b))
             extra = f"{b / (ms / 1e3):>10.0f}"
-        print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{limit:>13.0f}{ratio:>11.1%}{extra}")
+        print(f"{name:<22}" + "".join(f"{c:>18}" for c in cells) + f"{flops / 1e6:>11.1f}{rate:>8.1f}{limit:>13.0f}"
+              f"{ratio:>11.1%}{extra}")
 
 
 def _sampler_steps(text: str) -> tuple[int, int]:

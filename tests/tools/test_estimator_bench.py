@@ -54,3 +54,18 @@ def test_fresh_keeps_transposed_and_broadcast_layouts():
     assert t.stride() == (1, 5)
     b = _fresh(torch.Size([4, 3]), (0, 1), torch.float64)
     assert b.stride() == (0, 1) and b.dtype == torch.float64 and torch.equal(b[0], b[3])
+
+
+def test_throughput_pairs_each_batched_call_with_a_matmul_rate(capsys, tmp_path):
+    threads = torch.get_num_threads()
+    try:
+        main(["--throughput", "--threads", "1", "--checkpoints", "mug-regression", "--repeats", "3", "--data", str(tmp_path)])
+    finally:
+        torch.set_num_threads(threads)
+    out = capsys.readouterr().out
+    row = re.search(r"^mug-regression\s+(?:\d+ \(\s*\d+\)\s+){3}([\d.]+)\s+([\d.]+)\s+(\d+)\s+([\d.]+)%$", out, re.M)
+    assert row, out
+    mflop, rate, limit, ratio = (float(g) for g in row.groups())
+    assert mflop == 76.6  # the regression's matmuls per object, as docs/speed.md counts them
+    assert rate > 0 and 0 < ratio < 100  # a product-bound model cannot beat the matmul rate
+    assert abs(limit - rate * 1e3 / mflop) <= 1
