@@ -120,7 +120,7 @@ class ConditionedVelocity:
         self.W_z = W[:, F_dim:F_dim + D].t()
         self.time_proj = weight_cached(head, "_step_cache", (first.weight,), lambda: head.time(times) @ W[:, F_dim + D:].t(),
                                        (times.device, tuple(times.tolist())))
-        self.rest = plain_forward(head.net[1:])
+        self.rest = plain_forward(list(head.net)[1:])
         self.predict = predict
         self.a = 1 - path.sigma_min
         self.denom = 1 - self.a * times  # (S + 1,): the same elementwise products as one per step

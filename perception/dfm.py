@@ -281,7 +281,7 @@ class ConditionedDFM:
 
         self.table, self.time_proj = weight_cached(head, "_step_cache", (head.embed.weight, first.weight), tables,
                                                    (times.device, tuple(times.tolist())))
-        self.rest = plain_forward(head.net[1:])
+        self.rest = plain_forward(list(head.net)[1:])
 
     @property
     def num_bins(self) -> int:

@@ -8,7 +8,7 @@ canonicalized cloud (stage 2), since a rigid motion preserves both FPS order and
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from typing import Callable, Iterable
 
 import torch
 import torch.nn.functional as F
@@ -320,11 +320,13 @@ def mlp(in_dim: int, hidden: int, out_dim: int, num_layers: int) -> nn.Sequentia
     return nn.Sequential(*layers)
 
 
-def plain_forward(layers: nn.Sequential) -> Callable[[Tensor], Tensor]:
-    """`layers`' forward (Linear, LayerNorm and SiLU modules, as `mlp` builds them) as direct
+def plain_forward(layers: Iterable[nn.Module]) -> Callable[[Tensor], Tensor]:
+    """The forward of `layers` in order (Linear, LayerNorm and SiLU modules, as `mlp` builds them) as direct
     functional calls: the same kernels on the same weights (read at call time, so a loaded state
     dict counts), without `nn.Module.__call__`'s per-module dispatch, which the sampler pays 20
-    times an estimate (tests/perception/test_speed.py holds it equal to the module's forward)."""
+    times an estimate (tests/perception/test_speed.py holds it equal to the module's forward).
+    A list of a Sequential's modules (`list(net)[1:]`) costs less to make than a slice of it
+    (`net[1:]` builds a new Sequential, about 0.04 ms)."""
     ops: list[Callable[[Tensor], Tensor]] = []
     for layer in layers:
         if isinstance(layer, nn.Linear):

@@ -177,7 +177,8 @@ def _pull_towards(estimate: PoseEstimate, T_cam_prior: np.ndarray, weight: float
     """Move each row's root pose (and rigidly with it every part and joint) to the weighted mean
     of the prior (B, 4, 4) and itself, in place."""
     T_root = estimate.T_cam_part[:, 0]
-    q_prior, q_root = matrix_to_quat(T_cam_prior[:, :3, :3]), matrix_to_quat(T_root[:, :3, :3])
+    B = len(T_root)
+    q_prior, q_root = np.split(matrix_to_quat(np.concatenate([T_cam_prior[:, :3, :3], T_root[:, :3, :3]])), [B])
     q_root = np.where((np.sum(q_prior * q_root, -1) < 0)[:, None], -q_root, q_root)  # the same hemisphere
     q = weight * q_prior + (1 - weight) * q_root
     target = make_transform(quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True)),
@@ -193,6 +194,9 @@ def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int, keep_bins: bool) -
     """Row b of the result is row rows[b][1] of estimate rows[b][0]."""
     sources = [rows[b] for b in range(B)]
     first = sources[0][0]
+    if all(est is first and j == b for b, (est, j) in enumerate(sources)) and len(first.R) == B \
+            and (keep_bins or first.diagnostics.top_bins is None):
+        return first  # one estimate in order (every object tracked, or every one cold): nothing to gather
 
     def take(name: str) -> np.ndarray:
         return np.stack([getattr(est, name)[j] for est, j in sources])
