@@ -2,8 +2,9 @@
 
     python scripts/estimator_ab_table.py runs/estimator-ab
 
-Columns per side: batch-1 preprocessing, DFM and total wall ms, and objects/s at B = 32 (wall, and
-in brackets per CPU second), for H = 3 and H = 1.
+Columns per side: batch-1 preprocessing, DFM and total wall ms, objects/s at B = 32 (wall, and
+in brackets per CPU second) and the B = 32 FLOP ratio (the bench's last column: achieved FLOP rate
+over the matmul rate measured just before each call), for H = 3 and H = 1.
 """
 from __future__ import annotations
 
@@ -14,11 +15,12 @@ from pathlib import Path
 
 LATENCY = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total", "cpu")
 THROUGHPUT = re.compile(r"(\S+)\s+(\d+) \(\s*(\d+)\)\s+(\d+) \(\s*(\d+)\)\s+(\d+) \(\s*(\d+)\)")
+RATIO = re.compile(r"([\d.]+)%")
 
 
-def parse(path: Path) -> tuple[dict[str, dict[str, float]], dict[str, tuple[int, ...]]]:
+def parse(path: Path) -> tuple[dict[str, dict[str, float]], dict[str, tuple[float, ...]]]:
     """One benchmark output -> (batch-1 stages per checkpoint, objects/s per checkpoint:
-    B=1, its per-CPU-second rate, B=8, ..., B=32, ...)."""
+    B=1, its per-CPU-second rate, B=8, ..., B=32, ..., then the B=32 FLOP ratio in %)."""
     latency, throughput = {}, {}
     for line in path.read_text().splitlines():
         fields = line.split()
@@ -26,7 +28,8 @@ def parse(path: Path) -> tuple[dict[str, dict[str, float]], dict[str, tuple[int,
             latency[fields[0]] = dict(zip(LATENCY, map(float, fields[1:9])))
         m = THROUGHPUT.match(line)
         if m:
-            throughput[m.group(1)] = tuple(int(m.group(i)) for i in range(2, 8))
+            ratio = RATIO.findall(line)
+            throughput[m.group(1)] = tuple(int(m.group(i)) for i in range(2, 8)) + (float(ratio[-1]) if ratio else float("nan"),)
     return latency, throughput
 
 
@@ -38,8 +41,9 @@ def main(folder: Path) -> None:
         runs = {side: [parse(p) for p in sorted(folder.glob(f"{side}-H{H}-r*.txt"))] for side in ("old", "new")}
         if not runs["old"] or not runs["new"]:
             continue
-        print(f"\nH = {H}: batch 1 preprocess / dfm / total ms, objects/s at B = 32 (per CPU s); mean of {len(runs['new'])} rounds")
-        print(f"{'checkpoint':20s} {'old':>36s} {'new':>36s}")
+        print(f"\nH = {H}: batch 1 preprocess / dfm / total ms, objects/s at B = 32 (per CPU s), B = 32 FLOP ratio;"
+              f" mean of {len(runs['new'])} rounds")
+        print(f"{'checkpoint':20s} {'old':>43s} {'new':>43s}")
         for ckpt in runs["old"][0][0]:
             cells = []
             for side in ("old", "new"):
@@ -49,8 +53,9 @@ def main(folder: Path) -> None:
                 total = statistics.mean(r[0][ckpt]["total"] for r in rows)
                 b32 = statistics.mean(r[1][ckpt][4] for r in rows)
                 b32_cpu = statistics.mean(r[1][ckpt][5] for r in rows)
-                cells.append(f"{pre:5.1f} / {dfm:5.2f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f})")
-            print(f"{ckpt:20s} {cells[0]:>36s} {cells[1]:>36s}")
+                ratio = statistics.mean(r[1][ckpt][6] for r in rows)
+                cells.append(f"{pre:5.1f} / {dfm:5.2f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f}) {ratio:5.1f}%")
+            print(f"{ckpt:20s} {cells[0]:>43s} {cells[1]:>43s}")
 
 
 if __name__ == "__main__":
