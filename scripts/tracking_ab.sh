@@ -20,3 +20,10 @@ for r in $(seq "$rounds"); do
         | grep "in one call" | sed "s/^/$side round $r: /" | tee -a "$out"
   done
 done
+# The mean over rounds of each side's tracked and cold ms per object, per category and batch size.
+echo "means over $rounds rounds, ms per object: tracked (old -> new), cold (old -> new)" | tee -a "$out"
+awk '/in one call/ {side=$1; key=$4 " " $5; tr[side, key] += $13; co[side, key] += $NF; n[side, key]++; keys[key]=1}
+     END {for (k in keys) printf "%-14s tracked %5.2f -> %5.2f   cold %5.2f -> %5.2f\n", k,
+          tr["old", k] / n["old", k], tr["new", k] / n["new", k], co["old", k] / n["old", k], co["new", k] / n["new", k]}' \
+    "$out" | sort -V | tee -a "$out.means"
+cat "$out.means" >> "$out" && rm "$out.means"
