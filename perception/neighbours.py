@@ -19,7 +19,8 @@ Conventions, which the tests hold to:
   query on an object's surface looks at the points near it, not at all of them. Ranked by
   (distance, index), it returns what the brute-force loop returns, index for index.
 
-The kernels release the GIL (`nogil`), so batches can run on Python threads, and use no numba
+The kernels release the GIL (`nogil`), so batches can run on Python threads (a cloud's whole
+two-level grouping is one call, `two_level_grouping`, so it releases the GIL once), and use no numba
 thread pool of their own, so worker processes can fork after a call. The first call after an
 install compiles them; the machine code is cached beside this file (`__pycache__`, or numba's
 user-wide cache where that is not writable) for every later process. Inputs: C-contiguous
@@ -244,11 +245,23 @@ def _grid_smallest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarr
     return idx, dist
 
 
-def _nearest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+@njit(cache=True, nogil=True)
+def _nearest(query: np.ndarray, ref: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """(S, k) indices and squared distances of the k nearest, by grid or brute force by size."""
     if ref.shape[0] >= GRID_MIN_REFERENCES:
         return _grid_smallest(query, ref, k)
     return _smallest(query, ref, k)
+
+
+@njit(cache=True, nogil=True)
+def _two_levels(points: np.ndarray, s1: int, k1: int, s2: int, k2: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    idx1 = _fps(points, s1)
+    c1 = np.ascontiguousarray(points[idx1])
+    nbr1 = _nearest(c1, points, k1)[0]
+    idx2 = _fps(c1, s2)
+    nbr2 = _nearest(np.ascontiguousarray(c1[idx2]), c1, k2)[0]
+    return idx1, nbr1, idx2, nbr2
 
 
 def _f32(a: np.ndarray, name: str) -> np.ndarray:
@@ -272,6 +285,25 @@ def knn(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:
     if not 1 <= k <= r.shape[0]:
         raise ValueError(f"cannot take {k} nearest of {r.shape[0]} points.")
     return _nearest(q, r, int(k))[0]
+
+
+def two_level_grouping(points: np.ndarray, s1: int, k1: int, s2: int, k2: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A set-abstraction encoder's two levels of grouping, in one compiled call (one release of
+    the GIL, where four calls took and gave it back four times on a thread that shares it):
+
+        idx1 = farthest_point_sample(points, s1);  nbr1 = knn(points[idx1], points, k1)
+        idx2 = farthest_point_sample(points[idx1], s2);  nbr2 = knn(points[idx1][idx2], points[idx1], k2)
+
+    Args:
+        points: (N, 3); s2 <= s1 <= N, k1 <= N, k2 <= s1.
+    Returns:
+        idx1 (s1,), nbr1 (s1, k1), idx2 (s2,), nbr2 (s2, k2), int64; the indices of those four calls.
+    """
+    p = _f32(points, "points")
+    if not (1 <= s2 <= s1 <= p.shape[0] and 1 <= k1 <= p.shape[0] and 1 <= k2 <= s1):
+        raise ValueError(f"cannot group {p.shape[0]} points into {s1} x {k1}, then {s2} x {k2}.")
+    return _two_levels(p, int(s1), int(k1), int(s2), int(k2))
 
 
 def kth_nearest_distance(query: np.ndarray, ref: np.ndarray, k: int) -> np.ndarray:

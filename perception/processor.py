@@ -22,7 +22,7 @@ from perception.config import EncoderConfig
 from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation, symmetry_code
 from perception.joints import KinematicTree, joint_targets
-from perception.neighbours import farthest_point_sample, kth_nearest_distance, knn
+from perception.neighbours import kth_nearest_distance, two_level_grouping
 from sim.categories import get_category
 from sim.categories.spec import unit_hint
 
@@ -144,13 +144,7 @@ def compute_grouping(points: np.ndarray, cfg: EncoderConfig) -> Grouping:
     invariant to a rotation of the cloud); `perception.neighbours` gives the same indices as
     `fpsample.fps_sampling(points, n, start_idx=0)`.
     """
-    p = np.ascontiguousarray(points, dtype=np.float32)
-    idx1 = farthest_point_sample(p, cfg.sa1_centroids)
-    c1 = p[idx1]
-    nbr1 = knn(c1, p, cfg.sa1_neighbors)
-    idx2 = farthest_point_sample(c1, cfg.sa2_centroids)
-    nbr2 = knn(c1[idx2], c1, cfg.sa2_neighbors)
-    return Grouping(idx1, nbr1, idx2, nbr2)
+    return Grouping(*two_level_grouping(points, cfg.sa1_centroids, cfg.sa1_neighbors, cfg.sa2_centroids, cfg.sa2_neighbors))
 
 
 def above_support(points_cam: np.ndarray, T_world_cam: np.ndarray, margin: float) -> np.ndarray:

@@ -126,3 +126,24 @@ def test_grid_search_returns_the_brute_force_result_index_for_index():
             query = np.ascontiguousarray(query)
             expected, got = _smallest(query, p, k), _grid_smallest(query, p, k)
             assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
+
+
+def test_two_level_grouping_is_the_four_calls_it_replaces():
+    from perception.neighbours import two_level_grouping
+
+    rng = np.random.default_rng(9)
+    for p in (_surface(rng, 1024), _surface(rng, 2048), *_clouds(10, 4)):  # grid and brute-force kNN
+        idx1 = farthest_point_sample(p, 128)
+        c1 = p[idx1]
+        idx2 = farthest_point_sample(c1, 32)
+        expected = (idx1, knn(c1, p, 16), idx2, knn(c1[idx2], c1, 16))
+        got = two_level_grouping(p.astype(np.float64), 128, 16, 32, 16)  # converted like the wrappers
+        assert all(a.dtype == np.int64 and np.array_equal(a, b) for a, b in zip(got, expected))
+
+
+@pytest.mark.parametrize("sizes", [(700, 16, 32, 16), (128, 16, 200, 16), (128, 700, 32, 16), (128, 16, 32, 200)])
+def test_two_level_grouping_rejects_impossible_sizes_in_one_line(sizes):
+    from perception.neighbours import two_level_grouping
+
+    with pytest.raises(ValueError, match="cannot group 600 points"):
+        two_level_grouping(next(_clouds(11)), *sizes)
