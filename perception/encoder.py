@@ -19,10 +19,14 @@ from perception.weight_cache import weight_cached
 
 
 def gather(x: Tensor, idx: Tensor) -> Tensor:
-    """x (B, N, C), idx (B, ...) long -> (B, ..., C)."""
-    B = x.shape[0]
-    b = torch.arange(B, device=x.device).view((B,) + (1,) * (idx.dim() - 1))
-    return x[b, idx]
+    """x (B, N, C), idx (B, ...) long -> (B, ..., C): row idx[b, ...] of x[b].
+
+    One `index_select` over the flattened rows: the same values as `x[b, idx]`, and a backward
+    that adds each gradient row into place (`index_add_`), where advanced indexing's backward
+    (`index_put_` with accumulation) took five times as long at SA2's training shapes
+    (docs/speed.md, "Training")."""
+    B, N = x.shape[:2]
+    return x.reshape(B * N, *x.shape[2:]).index_select(0, _flat_index(idx, N)).view(*idx.shape, *x.shape[2:])
 
 
 class PointMLP(nn.Module):

@@ -105,3 +105,19 @@ def test_max_pool_gradient_goes_to_the_maximum_and_is_shared_evenly_among_ties()
     torch.testing.assert_close(ours[1, 1, 2], g[1, 1])
     assert torch.equal(ours[1, 1, 1], torch.zeros(4, dtype=torch.float64))
     assert torch.equal(max_pool(x, 2), x.amax(dim=2))
+
+
+def test_gather_equals_advanced_indexing_in_values_and_gradient():
+    from perception.encoder import gather
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(3, 10, 5, dtype=torch.float64, generator=g, requires_grad=True)
+    idx = torch.randint(0, 10, (3, 4, 6), generator=g)  # repeated indices: gradients add up
+    upstream = torch.randn(3, 4, 6, 5, dtype=torch.float64, generator=g)
+    y = gather(x, idx)
+    expected = x[torch.arange(3).view(3, 1, 1), idx]
+    assert y.shape == (3, 4, 6, 5) and torch.equal(y, expected)
+    grad, = torch.autograd.grad(y, x, upstream)
+    grad_ref, = torch.autograd.grad(expected, x, upstream)
+    assert torch.allclose(grad, grad_ref, rtol=0, atol=1e-12) and grad.abs().sum() > 0
+    assert torch.equal(gather(x.detach()[..., 0], idx[:, 0]), x.detach()[..., 0][torch.arange(3).view(3, 1), idx[:, 0]])
