@@ -48,6 +48,15 @@ def pooling_ops(repeats: int) -> None:
     x, gz = torch.randn(262144, 3), torch.randn(262144, 32)
     print(f"  3-channel weight gradient, grad.T @ x    {median_ms(lambda: gz.t() @ x, repeats):7.1f} ms")
     print(f"  the same as (x.T @ grad).T               {median_ms(lambda: (x.t() @ gz).t(), repeats):7.1f} ms")
+    # SA2's gather of the SA1 features at its neighbours, forward and backward.
+    from perception.encoder import gather
+
+    f1 = torch.randn(128, 128, 64, requires_grad=True)
+    nbr2 = torch.randint(0, 128, (128, 32, 16), generator=torch.Generator().manual_seed(0))
+    g2 = torch.randn(128, 32, 16, 64)
+    b = torch.arange(128).view(128, 1, 1)
+    print(f"  SA2 gather by indexing, fwd + bwd        {median_ms(lambda: f1[b, nbr2].backward(g2), repeats):7.1f} ms")
+    print(f"  by index_select (encoder.gather)         {median_ms(lambda: gather(f1, nbr2).backward(g2), repeats):7.1f} ms")
 
 
 def main(argv: list[str] | None = None) -> None:
