@@ -11,15 +11,8 @@ cp scripts/tracking_bench.py "$tree/scripts/tracking_bench.py"
 out=runs/tracking-ab.txt
 mkdir -p runs
 echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
-for r in $(seq "$rounds"); do
-  for side in new old; do
-    dir=$here
-    [ "$side" = old ] && dir=$tree
-    (cd "$dir" && PYTHONPATH="$dir" python scripts/tracking_bench.py --categories "${CATEGORIES:-mug,can,box,bottle}" \
-        --objects 0 --batch 1 6 32 --repeats 7 --threads 2 --data "$here/data") 2>&1 \
-        | grep "in one call" | sed "s/^/$side round $r: /" | tee -a "$out"
-  done
-done
+alternate "$out" "in one call" python scripts/tracking_bench.py --categories "${CATEGORIES:-mug,can,box,bottle}" \
+    --objects 0 --batch 1 6 32 --repeats 7 --threads 2 --data "$here/data"
 # The mean over rounds of each side's tracked and cold ms per object, per category and batch size.
 echo "means over $rounds rounds, ms per object: tracked (old -> new), cold (old -> new)" | tee -a "$out"
 awk '/in one call/ {side=$1; key=$4 " " $5; tr[side, key] += $13; co[side, key] += $NF; n[side, key]++; keys[key]=1}

@@ -7,11 +7,4 @@
 out=runs/train-step-ab.txt
 mkdir -p runs
 echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
-for r in $(seq "$rounds"); do
-  for side in new old; do
-    dir=$here
-    [ "$side" = old ] && dir=$tree
-    (cd "$dir" && PYTHONPATH="$dir" python -m tools.estimator_bench --threads 2 --steps 4) 2>&1 \
-        | grep "train step" | sed "s/^/$side round $r: /" | tee -a "$out"
-  done
-done
+alternate "$out" "train step" python -m tools.estimator_bench --threads 2 --steps 4
