@@ -291,7 +291,9 @@ class Flow6DEstimator:
             for _ in range(H):
                 yield prepare_points(base, T, self.frame, cfg, rng, R_work_cam=R_wc, supported=True)
 
-        rows = group_rows((row for i, c in enumerate(clouds) for row in rows_of(i, c)), cfg, torch.get_num_threads())
+        # A lone row has nothing to overlap its grouping with: it is grouped on this thread.
+        threads = torch.get_num_threads() if B * H > 1 else 1
+        rows = group_rows((row for i, c in enumerate(clouds) for row in rows_of(i, c)), cfg, threads)
         batch_np = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
         return B, batch_np, to_torch(batch_np, self.device)
 
