@@ -20,7 +20,8 @@ from torch import nn
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
-from perception.frames import work_rotation
+from perception.frames import flip_reference, symmetry_reference, work_rotation
+from perception.geometry import canonical_symmetric_rotation
 from perception.hypotheses import pool_hypotheses
 from perception.processor import (check_extent, check_points, group_rows, prepare_points, supported_points, symmetry_order,
                                   to_torch)
@@ -255,11 +256,24 @@ class Flow6DEstimator:
         R_wc, c = batch_np["R_work_cam"], batch_np["centroid"]
         R_prior = R_wc @ T_prior[:, :3, :3]
         t_prior = (R_wc @ (T_prior[:, :3, 3] - c)[..., None])[..., 0]
+        # A symmetric object's prior enters as the member of its family that training anchors are
+        # (the canonical member in this view's working frame), and the refined pose goes back to
+        # the prior's member: S, with R_prior S the canonical member, is a symmetry of the object.
+        S = None
+        if self.symmetry != 1:
+            R_canon = canonical_symmetric_rotation(torch.from_numpy(R_prior), torch.from_numpy(symmetry_reference(self.frame)),
+                                                   self.symmetry, up=torch.from_numpy(flip_reference(self.frame))).numpy()
+            S = np.swapaxes(R_prior, -1, -2) @ R_canon
+            R_prior = R_canon
         t_pre = (time.perf_counter() - t0) * 1e3
         with torch.inference_mode():
             pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
                                      start_step=start_step, steps=steps)
-            return self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
+            est = self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
+        if S is not None:
+            est.R = est.R.copy()
+            est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S, -1, -2)
+        return est
 
     def _prepare(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None, H: int,
                  rng: np.random.Generator) -> tuple[int, dict[str, np.ndarray], dict[str, torch.Tensor]]:
