@@ -23,7 +23,7 @@ from perception.config import Flow6DConfig, RegressionConfig, check_preprocessin
 from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation
 from perception.hypotheses import pool_hypotheses
-from perception.processor import (check_extent, check_points, group_rows, prepare_points, supported_points, symmetry_order,
+from perception.processor import (check_extent, check_points, group_rows, sample_supported, supported_points, symmetry_order,
                                   to_torch)
 from sim.categories import get_category
 
@@ -303,7 +303,7 @@ class Flow6DEstimator:
             base = supported_points(cloud, T, cfg, checked=True)  # once per cloud, not per hypothesis
             R_wc = R_wc_all if R_wc_all.ndim == 2 else R_wc_all[i]
             for _ in range(H):
-                yield prepare_points(base, T, self.frame, cfg, rng, R_work_cam=R_wc, supported=True)
+                yield sample_supported(base, T, self.frame, cfg, rng, R_work_cam=R_wc)
 
         # A lone row has nothing to overlap its grouping with: it is grouped on this thread.
         threads = torch.get_num_threads() if B * H > 1 else 1

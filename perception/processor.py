@@ -195,16 +195,22 @@ def supported_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, cfg
 
 
 def prepare_points(points_cam: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
-                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None,
-                   supported: bool = False) -> dict[str, np.ndarray]:
-    """`prepare_cloud` without the grouping: the part that draws from `rng`.
+                   rng: np.random.Generator, checked: bool = False, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """`prepare_cloud` without the grouping: `supported_points`, then `sample_supported`, the
+    part that draws from `rng`."""
+    return sample_supported(supported_points(points_cam, T_world_cam, cfg, checked), T_world_cam, frame, cfg, rng, R_work_cam)
 
-    `supported`: `points_cam` is already `supported_points`' output (then `checked` is implied).
+
+def sample_supported(points: np.ndarray, T_world_cam: np.ndarray | None, frame: str, cfg: EncoderConfig,
+                     rng: np.random.Generator, R_work_cam: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """One resampling of `supported_points`' output (a caller preparing several resamplings of
+    one cloud cuts it once): `cfg.num_points` of them, isolated points replaced, centred and
+    turned into the working frame.
+
     Returns points (n, 3) float32, centroid (3,) float64 and R_work_cam (3, 3) float64, as
     `prepare_cloud` does.
     """
-    p = points_cam if supported else supported_points(points_cam, T_world_cam, cfg, checked)
-    p = resample(p, cfg.num_points, rng)
+    p = resample(points, cfg.num_points, rng)
     if cfg.outlier_factor > 0:
         p = drop_isolated(p, cfg.outlier_factor, rng)
     centroid = p.mean(0)
