@@ -243,6 +243,9 @@ class Flow6DEstimator:
             steps: that grid's steps (None: the CFM sampler's, `sampler_steps[1]`).
             seed: seed of the resampling (the flow itself is deterministic).
         Returns a PoseEstimate with `hypotheses` 1 and no bins (`diagnostics.top_bins` etc. None).
+        A symmetric object's root comes back in the prior's member of its symmetry family, and
+        does not depend on which member the prior is (docs/speed.md, "What a refinement does to
+        a prior").
         """
         if self.bins is None:
             raise ValueError("refining from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
