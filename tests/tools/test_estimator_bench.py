@@ -68,4 +68,6 @@ def test_throughput_pairs_each_batched_call_with_a_matmul_rate(capsys, tmp_path)
     mflop, rate, limit, ratio = (float(g) for g in row.groups())
     assert mflop == 76.6  # the regression's matmuls per object, as docs/speed.md counts them
     assert rate > 0 and 0 < ratio < 100  # a product-bound model cannot beat the matmul rate
-    assert abs(limit - rate * 1e3 / mflop) <= 1
+    # The limit is the paired rate over the FLOPs, both printed to one decimal: it lies within what
+    # the rounded figures allow (and is itself rounded to an integer).
+    assert (rate - 0.05) * 1e3 / (mflop + 0.05) - 0.5 <= limit <= (rate + 0.05) * 1e3 / (mflop - 0.05) + 0.5
