@@ -138,7 +138,8 @@ def _spin_error(R_pred: Tensor, R_gt: Tensor, order: Tensor) -> Tensor:
         angle = 2 * math.pi * k / order.clamp(min=1).to(R_gt.dtype)
         alt = geodesic_angle(R_pred, R_gt @ rotz(angle))
         err = torch.where(k < order, torch.minimum(err, alt), err)
-    return torch.where(order == 0, up_axis_angle(R_pred, R_gt), err)
+    continuous = order == 0
+    return torch.where(continuous, up_axis_angle(R_pred, R_gt), err) if bool(continuous.any()) else err
 
 
 def rotation_error(R_pred: Tensor, R_gt: Tensor, symmetry: Tensor | int | bool) -> Tensor:

@@ -2,7 +2,7 @@
 
     python scripts/estimator_ab_table.py runs/estimator-ab
 
-Columns per side: batch-1 preprocessing, DFM and total wall ms, objects/s at B = 32 (wall, and
+Columns per side: batch-1 preprocessing, DFM, pooling and total wall ms, objects/s at B = 32 (wall, and
 in brackets per CPU second) and the B = 32 FLOP ratio (the bench's last column: achieved FLOP rate
 over the matmul rate measured just before each call), for H = 3 and H = 1.
 """
@@ -41,21 +41,22 @@ def main(folder: Path) -> None:
         runs = {side: [parse(p) for p in sorted(folder.glob(f"{side}-H{H}-r*.txt"))] for side in ("old", "new")}
         if not runs["old"] or not runs["new"]:
             continue
-        print(f"\nH = {H}: batch 1 preprocess / dfm / total ms, objects/s at B = 32 (per CPU s), B = 32 FLOP ratio;"
+        print(f"\nH = {H}: batch 1 preprocess / dfm / pool / total ms, objects/s at B = 32 (per CPU s), B = 32 FLOP ratio;"
               f" mean of {len(runs['new'])} rounds")
-        print(f"{'checkpoint':20s} {'old':>43s} {'new':>43s}")
+        print(f"{'checkpoint':20s} {'old':>50s} {'new':>50s}")
         for ckpt in runs["old"][0][0]:
             cells = []
             for side in ("old", "new"):
                 rows = runs[side]
                 pre = statistics.mean(r[0][ckpt]["preprocess"] for r in rows)
                 dfm = statistics.mean(r[0][ckpt]["dfm"] for r in rows)
+                pool = statistics.mean(r[0][ckpt]["pool"] for r in rows)
                 total = statistics.mean(r[0][ckpt]["total"] for r in rows)
                 b32 = statistics.mean(r[1][ckpt][4] for r in rows)
                 b32_cpu = statistics.mean(r[1][ckpt][5] for r in rows)
                 ratio = statistics.mean(r[1][ckpt][6] for r in rows)
-                cells.append(f"{pre:5.1f} / {dfm:5.2f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f}) {ratio:5.1f}%")
-            print(f"{ckpt:20s} {cells[0]:>43s} {cells[1]:>43s}")
+                cells.append(f"{pre:5.1f} / {dfm:5.2f} / {pool:4.2f} / {total:5.1f}  {b32:5.0f} ({b32_cpu:4.0f}) {ratio:5.1f}%")
+            print(f"{ckpt:20s} {cells[0]:>50s} {cells[1]:>50s}")
 
 
 if __name__ == "__main__":
