@@ -21,7 +21,7 @@ import torch
 from perception.estimator import Flow6DEstimator
 from perception.geometry import rotation_error
 from perception.tracking import TrackingConfig
-from sim.dataset import load
+from tracking_bench import checkpoint_and_test_set  # scripts/, beside this one
 
 
 def errors(est: Flow6DEstimator, T: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
@@ -47,11 +47,7 @@ def main() -> None:
     print(f"{'category':10s} {'cold H=3':>12s} {'cold H=1':>12s} {'1 from truth':>13s} {'1 from cold':>12s}"
           f" {f'{args.repeats} from truth':>14s} {f'{args.repeats} from cold':>13s}")
     for category in args.categories.split(","):
-        folder = args.data / f"{category}-test"
-        if not folder.is_dir():
-            raise SystemExit(f"{folder} does not exist: generate it first (docs/commands.md, flow6d generate).")
-        est = Flow6DEstimator.from_checkpoint(args.checkpoints / f"{category}.pt")
-        data = load(folder)
+        est, data = checkpoint_and_test_set(args.checkpoints, args.data, category)
         stride = max(1, len(data) // args.objects)
         samples = [data[i * stride % len(data)] for i in range(args.objects)]
         clouds = [np.asarray(s["points"]) for s in samples]

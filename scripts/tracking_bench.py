@@ -105,6 +105,17 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
                         "moved_refused": round(float(np.mean(moved)), 3)}}
 
 
+def checkpoint_and_test_set(checkpoints: Path, data: Path, category: str):
+    """The category's shipped checkpoint as an estimator, and its single-object test set
+    (`DATA/<category>-test`); a missing set exits with a one-line error."""
+    from sim.dataset import load
+
+    data_dir = data / f"{category}-test"
+    if not data_dir.is_dir():
+        raise SystemExit(f"error: no test set at {data_dir} (scripts/generate_training_data.sh makes it)")
+    return Flow6DEstimator.from_checkpoint(checkpoints / f"{category}.pt"), load(data_dir)
+
+
 def batched_timing(est: Flow6DEstimator, data, batch: int, repeats: int, args: argparse.Namespace) -> dict:
     """Wall ms per object: B objects' second views tracked in one `track` call, and cold-started in one
     `estimate` call."""
@@ -165,16 +176,10 @@ def main() -> None:
     if any(b < 1 for b in args.batch):
         raise SystemExit(f"error: --batch sizes must be at least 1. Got {args.batch}.")
     torch.set_num_threads(args.threads)
-    from sim.dataset import load
-
     report = {"settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "json"}}
     print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}{'moved refused':>15}")
     for category in args.categories.split(","):
-        data_dir = args.data / f"{category}-test"
-        if not data_dir.is_dir():
-            raise SystemExit(f"error: no test set at {data_dir} (scripts/generate_training_data.sh makes it)")
-        est = Flow6DEstimator.from_checkpoint(args.checkpoints / f"{category}.pt")
-        data = load(data_dir)
+        est, data = checkpoint_and_test_set(args.checkpoints, args.data, category)
         row: dict = {}
         if args.objects > 0:
             row = bench_category(est, data, args.objects, args.views, args)
