@@ -273,8 +273,7 @@ class Flow6DEstimator:
             pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
                                      start_step=start_step, steps=steps)
             est = self._to_estimate(pred, batch_np, B, 1, t0, t_pre, False)
-        if S is not None:
-            est.R = est.R.copy()
+        if S is not None:  # est.R is this call's own array
             est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S, -1, -2)
         return est
 

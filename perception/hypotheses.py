@@ -100,10 +100,10 @@ def pool_hypotheses(R: Tensor, t: Tensor, symmetry: Tensor | int, rot_tol: float
     medoid = D.sum(-1).argmin(-1)
     R_m, t_m = R[ar, medoid], t[ar, medoid]
     sym = torch.as_tensor(symmetry, device=R.device)
-    sym_bh = sym.view(-1, 1).expand(B, H) if sym.dim() else sym.expand(B, H)
     if bool((sym == 1).all()):
         R_aligned = R  # no symmetry: every family has one member, the rotation itself
     else:
+        sym_bh = sym.view(-1, 1).expand(B, H) if sym.dim() else sym.expand(B, H)
         R_aligned = canonical_symmetric_rotation(R, R_m[:, :, 0].unsqueeze(1).expand(B, H, 3), sym_bh,
                                                  up=R_m[:, :, 2].unsqueeze(1).expand(B, H, 3))
     d_rot = rotation_error(R_aligned, R_m.unsqueeze(1).expand(B, H, 3, 3), 1)
