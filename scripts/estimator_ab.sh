@@ -10,7 +10,7 @@
 cp tools/estimator_bench.py "$tree/tools/estimator_bench.py"
 out=runs/estimator-ab
 mkdir -p "$out"
-echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" > "$out/sides.txt"
+sides > "$out/sides.txt"
 for r in $(seq "$rounds"); do
   for H in 3 1; do
     for side in old new; do

@@ -1,6 +1,6 @@
 # Sourced by the A/B scripts (`. scripts/old_worktree.sh OLD_COMMIT [ROUNDS]`): checks OLD_COMMIT
 # out in a temporary worktree, removed on exit, and sets $old, $rounds (default 2), $here (this
-# checkout) and $tree (the old one), and defines `alternate` (below).
+# checkout) and $tree (the old one), and defines `alternate` and `sides` (below).
 set -euo pipefail
 old=$1
 rounds=${2:-2}
@@ -22,4 +22,10 @@ alternate() {
       (cd "$dir" && PYTHONPATH="$dir" "$@") 2>&1 | grep "$pattern" | sed "s/^/$side round $r: /" | tee -a "$out"
     done
   done
+}
+
+# sides: the line naming the two commits compared ("old C1, new C2", and whether this checkout
+# has uncommitted changes), which each A/B output starts with.
+sides() {
+  echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')"
 }

@@ -10,7 +10,7 @@
 cp scripts/tracking_bench.py "$tree/scripts/tracking_bench.py"
 out=runs/tracking-ab.txt
 mkdir -p runs
-echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
+sides | tee "$out"
 alternate "$out" "in one call" python scripts/tracking_bench.py --categories "${CATEGORIES:-mug,can,box,bottle}" \
     --objects 0 --batch 1 6 32 --repeats 7 --threads 2 --data "$here/data"
 # The mean over rounds of each side's tracked and cold ms per object, per category and batch size.

@@ -6,5 +6,5 @@
 . "$(dirname "$0")/old_worktree.sh" "$@"
 out=runs/train-step-ab.txt
 mkdir -p runs
-echo "old $(git rev-parse --short "$old"), new $(git rev-parse --short HEAD)$(git diff --quiet || echo ' + uncommitted changes')" | tee "$out"
+sides | tee "$out"
 alternate "$out" "train step" python -m tools.estimator_bench --threads 2 --steps 4
