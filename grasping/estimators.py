@@ -145,7 +145,7 @@ class TrackingEstimator(CheckpointEstimator):
 
     `reset()` forgets the object; an episode calls it before its first view. `tracked_views`
     counts the views since then that were tracked rather than cold-started. Tracked views carry
-    no sampler trace (they skip the discrete stage).
+    no sampler trace.
 
     Args:
         model: a `perception.estimator.Flow6DEstimator` with the two-stage sampler.

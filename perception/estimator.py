@@ -21,13 +21,17 @@ from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
 from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import flip_reference, symmetry_reference, work_rotation
-from perception.geometry import canonical_symmetric_rotation
+from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
 from perception.hypotheses import pool_hypotheses
 from perception.processor import (check_extent, check_points, group_rows, sample_supported, supported_points, symmetry_order,
                                   to_torch)
 from sim.categories import get_category
 
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
+
+
+# Which of the six pose dimensions a prior's bins replace the discrete stage in (`estimate_from_prior`).
+PRIOR_DIMS = {"pose": torch.ones(6, dtype=torch.bool), "rotation": torch.tensor([True] * 3 + [False] * 3)}
 
 
 @dataclass
@@ -251,23 +255,7 @@ class Flow6DEstimator:
             raise ValueError("refining from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
         t0 = time.perf_counter()
         B, batch_np, batch = self._prepare(points, T_world_cam, 1, np.random.default_rng(self.seed if seed is None else seed))
-        T_prior = np.asarray(T_cam_prior, dtype=np.float64)
-        if T_prior.shape == (4, 4):
-            T_prior = np.broadcast_to(T_prior, (B, 4, 4))
-        if T_prior.shape != (B, 4, 4) or not np.all(np.isfinite(T_prior)):
-            raise ValueError(f"T_cam_prior must be finite, (4, 4) or (B, 4, 4) with B = {B}. Got shape {T_prior.shape}.")
-        R_wc, c = batch_np["R_work_cam"], batch_np["centroid"]
-        R_prior = R_wc @ T_prior[:, :3, :3]
-        t_prior = (R_wc @ (T_prior[:, :3, 3] - c)[..., None])[..., 0]
-        # A symmetric object's prior enters as the member of its family that training anchors are
-        # (the canonical member in this view's working frame), and the refined pose goes back to
-        # the prior's member: S, with R_prior S the canonical member, is a symmetry of the object.
-        S = None
-        if self.symmetry != 1:
-            R_canon = canonical_symmetric_rotation(torch.from_numpy(R_prior), torch.from_numpy(symmetry_reference(self.frame)),
-                                                   self.symmetry, up=torch.from_numpy(flip_reference(self.frame))).numpy()
-            S = np.swapaxes(R_prior, -1, -2) @ R_canon
-            R_prior = R_canon
+        R_prior, t_prior, S = self._prior_in_work_frame(T_cam_prior, batch_np, B, 1)
         t_pre = (time.perf_counter() - t0) * 1e3
         with torch.inference_mode():
             pred = self.model.refine(batch, torch.from_numpy(R_prior), torch.from_numpy(t_prior),  # type: ignore[operator]
@@ -276,6 +264,74 @@ class Flow6DEstimator:
         if S is not None:  # est.R is this call's own array
             est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S, -1, -2)
         return est
+
+    def estimate_from_prior(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None,
+                            T_cam_prior: np.ndarray, seed: int | None = None, hypotheses: int | None = None,
+                            dims: str = "pose", dfm_steps: int | None = None,
+                            steps: int | None = None) -> PoseEstimate:
+        """`estimate` with the discrete stage replaced by a prior root pose per cloud: its bins are
+        each hypothesis' anchor (`Flow6D.predict`'s `anchor_bins`), and the mixture draw, the
+        continuous stage and the pooling run as in a cold start. What `perception.tracking` runs
+        for consecutive views of one object.
+
+        Args:
+            points, T_world_cam, seed, hypotheses: as for `estimate`.
+            T_cam_prior: (4, 4) or (B, 4, 4) root-part poses in this view's camera frame.
+            dims: "pose": the prior's bins replace the discrete stage in all six dimensions (no
+                DFM run); "rotation": in the three angles, the DFM (`dfm_steps` steps, None: the
+                checkpoint's) still giving the translation's.
+            steps: the continuous stage's Euler steps (None: the CFM sampler's).
+        Returns a PoseEstimate as `estimate`'s, without a DFM trace; `diagnostics.top_bins` are
+        the prior's bins. A symmetric object's root comes back in the prior's member of its
+        symmetry family, as from `refine`.
+        """
+        if dims not in PRIOR_DIMS:
+            raise ValueError(f"dims must be one of {sorted(PRIOR_DIMS)}. Got {dims!r}.")
+        if self.bins is None:
+            raise ValueError("estimating from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
+        t0 = time.perf_counter()
+        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
+        if H < 1:
+            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
+        seed = self.seed if seed is None else seed
+        B, batch_np, batch = self._prepare(points, T_world_cam, H, np.random.default_rng(seed))
+        R_prior, t_prior, S = self._prior_in_work_frame(T_cam_prior, batch_np, B, H)
+        bins = self.bins.encode(matrix_to_euler(torch.from_numpy(R_prior)), torch.from_numpy(t_prior))
+        probs = torch.nn.functional.one_hot(bins, self.bins.num_bins).float()  # the prior's bin, p = 1
+        t_pre = (time.perf_counter() - t0) * 1e3
+        gen = torch.Generator(device=self.device).manual_seed(seed)
+        with torch.inference_mode():
+            pred = self.model.predict(batch, generator=gen, prior_probs=probs, prior_dims=PRIOR_DIMS[dims],  # type: ignore[operator]
+                                      dfm_steps=dfm_steps, cfm_steps=steps)
+            est = self._to_estimate(pred, batch_np, B, H, t0, t_pre, False)
+        if S is not None:  # est.R is this call's own array
+            est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S[::H], -1, -2)
+        return est
+
+    def _prior_in_work_frame(self, T_cam_prior: np.ndarray, batch_np: dict[str, np.ndarray], B: int,
+                             H: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(4, 4) or (B, 4, 4) camera-frame root priors -> their rotations (B H, 3, 3) and
+        translations (B H, 3) in each row's working frame, relative to its centroid, and the
+        symmetries S (B H, 3, 3) that turn them into the canonical member (None without symmetry).
+
+        A symmetric object's prior enters as the member of its family that training anchors are
+        (the canonical member in the row's working frame); the result goes back to the prior's
+        member as R S^T, S being a symmetry of the object.
+        """
+        T_prior = np.asarray(T_cam_prior, dtype=np.float64)
+        if T_prior.shape == (4, 4):
+            T_prior = np.broadcast_to(T_prior, (B, 4, 4))
+        if T_prior.shape != (B, 4, 4) or not np.all(np.isfinite(T_prior)):
+            raise ValueError(f"T_cam_prior must be finite, (4, 4) or (B, 4, 4) with B = {B}. Got shape {T_prior.shape}.")
+        T_prior = np.repeat(T_prior, H, axis=0)
+        R_wc, c = batch_np["R_work_cam"], batch_np["centroid"]
+        R_prior = R_wc @ T_prior[:, :3, :3]
+        t_prior = (R_wc @ (T_prior[:, :3, 3] - c)[..., None])[..., 0]
+        if self.symmetry == 1:
+            return R_prior, t_prior, None
+        R_canon = canonical_symmetric_rotation(torch.from_numpy(R_prior), torch.from_numpy(symmetry_reference(self.frame)),
+                                               self.symmetry, up=torch.from_numpy(flip_reference(self.frame))).numpy()
+        return R_canon, t_prior, np.swapaxes(R_prior, -1, -2) @ R_canon
 
     def _prepare(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None, H: int,
                  rng: np.random.Generator) -> tuple[int, dict[str, np.ndarray], dict[str, torch.Tensor]]:

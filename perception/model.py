@@ -292,8 +292,18 @@ class Flow6D(nn.Module):
     # -- inference ------------------------------------------------------------------------------
     @torch.no_grad()
     def predict(self, batch: dict[str, Tensor], top_n_bins: int | None = None, stage1_only: bool = False,
-                generator: torch.Generator | None = None, return_trace: bool = False) -> Prediction:
-        """Estimate root poses (working frame, relative to the centroid) for a prepared batch."""
+                generator: torch.Generator | None = None, return_trace: bool = False,
+                prior_probs: Tensor | None = None, prior_dims: Tensor | None = None,
+                dfm_steps: int | None = None, cfm_steps: int | None = None) -> Prediction:
+        """Estimate root poses (working frame, relative to the centroid) for a prepared batch.
+
+        Tracking gives a stage-1 posterior of its own: `prior_probs` (B, 6, K), the bins of a
+        prior pose with probability 1, replaces the DFM's in the dimensions `prior_dims` (6,)
+        bool marks (None: all six). Where it replaces all six, the discrete stage and its encoder
+        pass are skipped (no `dfm_trace`); the top-N, the anchor, the mixture draw and the
+        continuous stage run as after the DFM. `dfm_steps`, `cfm_steps`: the samplers' steps
+        (None: the checkpoint's).
+        """
         c = self.config
         n = top_n_bins or c.cfm.top_n
         points, groups = batch["points"], self._groups(batch)
@@ -301,14 +311,25 @@ class Flow6D(nn.Module):
         B, dev = points.shape[0], points.device
         timer = _Timer(dev)
         timings: dict[str, float] = {}
-        feat = self.encoder(points, *groups)
-        timings["encoder"] = timer.lap()
-
-        x_init = torch.randint(0, c.num_bins, (B, 6), device=dev, generator=generator)
-        # Inference: what every sampler step reuses (the features' and times' first-layer terms) once.
-        posterior = ConditionedDFM(self.dfm, feat, self.sampler.time_grid(dev))
-        s = self.sampler.sample(posterior, x_init, generator, return_trace=return_trace, keep=(c.dfm.topn_from,))
-        top_idx, top_p = top_n(self._stage1_probs(s), n)
+        if prior_probs is not None and prior_probs.shape != (B, 6, c.num_bins):
+            raise ValueError(f"prior_probs must be (B, 6, K) = ({B}, 6, {c.num_bins}). Got {tuple(prior_probs.shape)}.")
+        if prior_probs is not None and (prior_dims is None or bool(prior_dims.all())):
+            top_idx, top_p = top_n(prior_probs.to(dev), n)
+            dfm_trace = None
+            timings["encoder"] = 0.0
+        else:
+            feat = self.encoder(points, *groups)
+            timings["encoder"] = timer.lap()
+            x_init = torch.randint(0, c.num_bins, (B, 6), device=dev, generator=generator)
+            sampler = self.sampler if dfm_steps is None else DiscreteEulerSampler(self.schedule, 1.0 / dfm_steps)
+            # Inference: what every sampler step reuses (the features' and times' first-layer terms) once.
+            posterior = ConditionedDFM(self.dfm, feat, sampler.time_grid(dev))
+            s = sampler.sample(posterior, x_init, generator, return_trace=return_trace, keep=(c.dfm.topn_from,))
+            probs = self._stage1_probs(s)
+            if prior_probs is not None:
+                probs = torch.where(prior_dims.to(dev).view(1, 6, 1), prior_probs.to(dev, probs.dtype), probs)
+            top_idx, top_p = top_n(probs, n)
+            dfm_trace = s.trace
         anchor = top_idx[..., 0]
         R_a, T_a = self.anchor_pose(anchor)
         timings["dfm"] = timer.lap()
@@ -319,13 +340,14 @@ class Flow6D(nn.Module):
             R, T = R_a, T_a
         else:
             z0 = self._hypothesis_residual(R_a, T_a, top_idx, top_p, generator).float()
-            velocity_field = ConditionedVelocity(self.velocity, g, self.ode.grid(dev, z0.dtype), self.ot_path, c.cfm.predict)
-            z, traj = self.ode.integrate(velocity_field, z0, return_trace)
+            ode = self.ode if cfm_steps is None else EulerODESolver(1.0 / cfm_steps)
+            velocity_field = ConditionedVelocity(self.velocity, g, ode.grid(dev, z0.dtype), self.ot_path, c.cfm.predict)
+            z, traj = ode.integrate(velocity_field, z0, return_trace)
             R, T = residual_to_pose(R_a, T_a, z, self.scale)
         size = self._size(g)
         timings["cfm"] = timer.lap()
         return self._with_parts(points, groups, R, T, timer, timings, extents=size, bins=anchor, top_idx=top_idx,
-                                top_p=top_p, R_anchor=R_a, t_anchor=T_a, dfm_trace=s.trace, cfm_trace=traj)
+                                top_p=top_p, R_anchor=R_a, t_anchor=T_a, dfm_trace=dfm_trace, cfm_trace=traj)
 
     @torch.no_grad()
     def refine(self, batch: dict[str, Tensor], R_prior: Tensor, T_prior: Tensor, start_step: int,

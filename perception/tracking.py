@@ -1,20 +1,32 @@
 """Tracking: re-estimate an object from its previous estimate, for consecutive views of it.
 
 A robot re-observes the same object after every phase. Its previous estimate, held in the world
-frame (a static object stays put while the camera moves), is moved into the new view and replaces
-the discrete stage: the continuous stage starts from it late in its flow (`start_step` of the
-CFM grid's steps are skipped) and runs deterministically, with no mixture draw and one resampling.
-That costs the preprocessing, one canonical-cloud encoder pass and a few velocity steps, against
-the cold start's two encoder passes, ten DFM and ten CFM steps per hypothesis. The kept root pose
-is then a weighted mean of the prior and the refined pose (`prior_weight`; every part and joint
-moves rigidly with the root): for an object that stays put, a running average over its views.
+frame (a static object stays put while the camera moves), is moved into the new view and stands in
+for the discrete stage, in one of two ways (`TrackingConfig.mode`):
+- "anchor" (the default): the prior's bins are the stage-1 posterior, with probability 1, in the
+  three angles (`prior_dims` "rotation"; "pose": all six). The DFM still runs, shortened to
+  `dfm_steps`, for the translation's bins; the mixture draw, the continuous stage (`cfm_steps`)
+  and the pooling of `hypotheses` resamplings run as in a cold start
+  (`Flow6DEstimator.estimate_from_prior`). The continuous stage was trained from anchors a few
+  bins off, so it corrects a prior within them instead of keeping it: a prior 1 deg off comes
+  back as close as a cold start, and refinements in a row do not drift (docs/speed.md, "What a
+  refinement does to a prior").
+- "late": the continuous stage starts from the prior late in its flow (`start_step` of a grid
+  of `flow_steps`), deterministically, with no mixture draw and one resampling
+  (`Flow6DEstimator.refine`): the preprocessing, one canonical-cloud encoder pass and one
+  velocity step. About half the anchor mode's time, but it keeps most of the prior's error and
+  adds its own, so its errors drift over views.
+The kept root pose is then a weighted mean of the prior and the refined pose (`prior_weight`;
+every part and joint moves rigidly with the root): for an object that stays put, a running
+average over its views.
 
 A cold start (`Flow6DEstimator.estimate`) runs instead where there is no prior, or where the cloud
 disagrees with it (the object was moved, knocked over, or the prior was wrong to begin with):
 - fewer than `min_inside` of the cloud's points lie in the refined parts' boxes (the estimated
   extents grown by `box_margin_m`). The continuous stage only corrects what it was trained to,
-  residuals of a few bins: from a prior 5 cm off it moves a few millimetres, so the size of its
-  correction alone cannot tell a moved object;
+  residuals of a few bins: the late mode moves a prior 5 cm off by millimetres, and the anchor
+  mode's rotation stays in the prior's bins, so the size of a correction alone cannot tell a
+  moved object;
 - or the refinement moved the prior further than `max_rotation_deg` or `max_translation_m`;
 - and, across views (`ObjectTracker`), when the cloud's median point moved more than
   `max_centre_shift_m` from where the previous view put it relative to the object: a moved
@@ -39,9 +51,13 @@ class TrackingConfig:
     """How far a tracked re-estimate trusts its prior.
 
     Attributes:
-        start_step, flow_steps: the prior enters the continuous flow at grid step `start_step` of
-            `flow_steps` (9 of 10 leaves one step: the endpoint head's estimate from the prior);
-            a grid of its own, whatever steps the estimator's cold starts run.
+        mode: "anchor" or "late" (the module's docstring).
+        prior_dims, hypotheses, dfm_steps, cfm_steps: the anchor mode's: the dimensions the
+            prior's bins stand in for the DFM's ("rotation" or "pose"), the pooled resamplings,
+            and the two samplers' steps (their own, whatever steps the cold starts run).
+        start_step, flow_steps: the late mode's: the prior enters the continuous flow at grid
+            step `start_step` of `flow_steps` (9 of 10 leaves one step: the endpoint head's
+            estimate from the prior).
         prior_weight: the prior's weight in the kept root pose (rotations by normalized
             quaternion interpolation); 0 keeps the refined pose as it is.
         min_inside, box_margin_m: a refined pose whose parts' boxes, grown by the margin, hold
@@ -61,6 +77,11 @@ class TrackingConfig:
             start (docs/speed.md, "Tracking in episodes").
     """
 
+    mode: str = "anchor"
+    prior_dims: str = "rotation"
+    hypotheses: int = 1
+    dfm_steps: int = 3
+    cfm_steps: int = 3
     start_step: int = 9
     flow_steps: int = 10
     prior_weight: float = 0.7
@@ -72,7 +93,14 @@ class TrackingConfig:
     test_points: int = 4096
 
     def __post_init__(self) -> None:
-        if not 0 <= self.start_step < self.flow_steps:
+        if self.mode not in ("anchor", "late"):
+            raise ValueError(f"mode must be 'anchor' or 'late'. Got {self.mode!r}.")
+        if self.prior_dims not in ("pose", "rotation"):
+            raise ValueError(f"prior_dims must be 'pose' or 'rotation'. Got {self.prior_dims!r}.")
+        if min(self.hypotheses, self.dfm_steps, self.cfm_steps, self.flow_steps) < 1:
+            raise ValueError(f"hypotheses and step counts must be >= 1. Got hypotheses {self.hypotheses}, "
+                             f"steps {self.dfm_steps}, {self.cfm_steps}, {self.flow_steps}.")
+        if self.mode == "late" and not 0 <= self.start_step < self.flow_steps:
             raise ValueError(f"start_step must be in 0..flow_steps - 1. Got {self.start_step} of {self.flow_steps}.")
         if not self.max_centre_shift_m > 0:
             raise ValueError(f"max_centre_shift_m must be positive. Got {self.max_centre_shift_m}.")
@@ -136,8 +164,7 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
     idx = np.flatnonzero(has_prior)
     if len(idx):
         T_cam_prior = invert_transform(Tw[idx]) @ prior[idx]
-        refined = estimator.refine([clouds[i] for i in idx], Tw[idx], T_cam_prior, config.start_step, seed=seed,
-                                   steps=config.flow_steps)
+        refined = refine(estimator, [clouds[i] for i in idx], Tw[idx], T_cam_prior, config, seed)
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
@@ -154,6 +181,15 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed, hypotheses=hypotheses)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
     return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans, inside)
+
+
+def refine(estimator: Flow6DEstimator, clouds: list[np.ndarray], T_world_cam: np.ndarray, T_cam_prior: np.ndarray,
+           config: TrackingConfig, seed: int | None) -> PoseEstimate:
+    """The continuous stage from each cloud's prior (B, 4, 4), camera frame, as `config.mode` says."""
+    if config.mode == "anchor":
+        return estimator.estimate_from_prior(clouds, T_world_cam, T_cam_prior, seed=seed, hypotheses=config.hypotheses,
+                                             dims=config.prior_dims, dfm_steps=config.dfm_steps, steps=config.cfm_steps)
+    return estimator.refine(clouds, T_world_cam, T_cam_prior, config.start_step, seed=seed, steps=config.flow_steps)
 
 
 def every_nth(points: np.ndarray, limit: int) -> np.ndarray:
@@ -256,4 +292,4 @@ class ObjectTracker:
         return result
 
 
-__all__ = ["TrackingConfig", "TrackedEstimate", "track", "inside_fraction", "every_nth", "ObjectTracker"]
+__all__ = ["TrackingConfig", "TrackedEstimate", "track", "refine", "inside_fraction", "every_nth", "ObjectTracker"]

@@ -34,9 +34,13 @@ import torch
 
 from perception.estimator import Flow6DEstimator
 from perception.geometry import rotation_error
-from perception.tracking import ObjectTracker, TrackingConfig, track
+from perception.tracking import ObjectTracker, TrackingConfig, refine, track
 from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
 from sim.seeding import make_rng
+
+
+# A refinement's stages after each cloud's preparation (the anchor mode's DFM and pooling included).
+MODEL_STAGES = ("encoder", "dfm", "cfm", "joints", "pool")
 
 
 def static_views(points: np.ndarray, T_world_cam: np.ndarray, k: int, rng: np.random.Generator, turn_deg: float,
@@ -76,7 +80,7 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
         T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
         seq = static_views(s["points"], s["T_world_cam"], views, make_rng("tracking-bench", est.category, args.seed, n),
                            args.turn_deg, args.shift_m, args.depth_noise_m)
-        tracker = ObjectTracker(est, TrackingConfig(start_step=args.start_step, prior_weight=args.prior_weight))
+        tracker = ObjectTracker(est, tracking_config(args))
         cold, trk = [], []
         for v, (q, Tw) in enumerate(seq):
             t0 = time.perf_counter()
@@ -105,6 +109,12 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
                         "moved_refused": round(float(np.mean(moved)), 3)}}
 
 
+def tracking_config(args: argparse.Namespace) -> TrackingConfig:
+    return TrackingConfig(mode=args.mode, hypotheses=args.tracked_hypotheses,
+                          prior_dims=args.prior_dims, dfm_steps=args.dfm_steps,
+                          start_step=args.start_step, flow_steps=args.flow_steps, cfm_steps=args.cfm_steps, prior_weight=args.prior_weight)
+
+
 def checkpoint_and_test_set(checkpoints: Path, data: Path, category: str):
     """The category's shipped checkpoint as an estimator, and its single-object test set
     (`DATA/<category>-test`); a missing set exits with a one-line error."""
@@ -131,7 +141,7 @@ def batched_timing(est: Flow6DEstimator, data, batch: int, repeats: int, args: a
     pose = est.estimate([q for q, _ in first], T_world_cam=Tw1, seed=0)
     prior = Tw1 @ pose.T_cam_part[:, 0]
     clouds, Tw2 = [q for q, _ in second], np.stack([Tw for _, Tw in second])
-    config = TrackingConfig(start_step=args.start_step, prior_weight=args.prior_weight)
+    config = tracking_config(args)
 
     def timed(fn) -> float:
         fn()
@@ -143,14 +153,13 @@ def batched_timing(est: Flow6DEstimator, data, batch: int, repeats: int, args: a
         return float(np.median(walls)) * 1e3 / batch
 
     result = track(est, clouds, Tw2, prior, config, seed=1)
-    stages = est.refine(clouds, Tw2, invert_transform(Tw2) @ prior, config.start_step, seed=1,
-                        steps=config.flow_steps).timings_ms
+    stages = refine(est, clouds, Tw2, invert_transform(Tw2) @ prior, config, seed=1).timings_ms
     return {"batch": batch, "tracked_ms_per_object": round(timed(lambda: track(est, clouds, Tw2, prior, config, seed=1)), 3),
             "cold_ms_per_object": round(timed(lambda: est.estimate(clouds, T_world_cam=Tw2, seed=1)), 3),
             "tracked_fraction": round(float(result.tracked.mean()), 3),
             # One refinement's own stage timings, per object: each cloud's preparation, then the model.
             "refine_preprocess_ms_per_object": round(stages["preprocess"] / batch, 3),
-            "refine_model_ms_per_object": round((stages["cfm"] + stages["joints"]) / batch, 3)}
+            "refine_model_ms_per_object": round(sum(stages.get(k, 0.0) for k in MODEL_STAGES) / batch, 3)}
 
 
 def main() -> None:
@@ -163,7 +172,13 @@ def main() -> None:
     ap.add_argument("--turn-deg", type=float, default=2.0)
     ap.add_argument("--shift-m", type=float, default=0.005)
     ap.add_argument("--depth-noise-m", type=float, default=0.001)
+    ap.add_argument("--mode", choices=("anchor", "late"), default=TrackingConfig.mode)
+    ap.add_argument("--tracked-hypotheses", type=int, default=TrackingConfig.hypotheses)
+    ap.add_argument("--prior-dims", choices=("pose", "rotation"), default=TrackingConfig.prior_dims)
+    ap.add_argument("--dfm-steps", type=int, default=TrackingConfig.dfm_steps)
     ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)
+    ap.add_argument("--flow-steps", type=int, default=TrackingConfig.flow_steps, help="late mode's grid")
+    ap.add_argument("--cfm-steps", type=int, default=TrackingConfig.cfm_steps, help="anchor mode's CFM steps")
     ap.add_argument("--moved-m", type=float, default=0.05)
     ap.add_argument("--prior-weight", type=float, default=TrackingConfig.prior_weight)
     ap.add_argument("--threads", type=int, default=1)

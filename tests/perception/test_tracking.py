@@ -64,6 +64,58 @@ def test_refine_refuses_a_regression_checkpoint(samples, tmp_path):
     est = Flow6DEstimator(ckpt_io.load(out).model)
     with pytest.raises(ValueError, match="needs a Flow6D checkpoint"):
         est.refine(samples[0]["points"], samples[0]["T_world_cam"], np.eye(4), start_step=9)
+    with pytest.raises(ValueError, match="needs a Flow6D checkpoint"):
+        est.estimate_from_prior(samples[0]["points"], samples[0]["T_world_cam"], np.eye(4))
+
+
+def test_estimate_from_prior_anchors_the_continuous_stage_at_the_priors_bins(trained_ckpt, samples):
+    from perception.evaluate import true_bins
+
+    est = Flow6DEstimator.from_checkpoint(trained_ckpt)
+    s = samples[0]
+    prior = np.asarray(s["T_cam_part"][0], dtype=np.float64)
+    a = est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=3, hypotheses=2, steps=3)
+    b = est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=3, hypotheses=2, steps=3)
+    np.testing.assert_array_equal(a.R, b.R)
+    np.testing.assert_array_equal(a.t, b.t)
+    assert a.R.shape == (1, 1, 3, 3) and a.hypotheses == 2
+    assert a.timings_ms["encoder"] == 0.0  # no discrete stage, so no encoder pass for it
+    d = a.diagnostics
+    prior_bins = true_bins(est.bins, d.frame, d.R_work_cam, d.centroid, prior[None], np.array([est.symmetry]))
+    np.testing.assert_array_equal(d.anchor_bins, prior_bins)
+    # In the angles only: the DFM still runs and gives the translation's bins.
+    r = est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=3, hypotheses=1, dims="rotation", dfm_steps=2)
+    assert r.timings_ms["encoder"] > 0.0
+    d = r.diagnostics
+    prior_bins = true_bins(est.bins, d.frame, d.R_work_cam, d.centroid, prior[None], np.array([est.symmetry]))
+    np.testing.assert_array_equal(d.anchor_bins[:, :3], prior_bins[:, :3])
+    # A prior elsewhere anchors elsewhere: the result follows the prior, not a DFM draw.
+    far = prior.copy()
+    far[:3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.radians(90.0)) @ prior[:3, :3]
+    f = est.estimate_from_prior(s["points"], s["T_world_cam"], far, seed=3, hypotheses=1, steps=3)
+    assert not np.array_equal(f.diagnostics.anchor_bins, a.diagnostics.anchor_bins)
+    with pytest.raises(ValueError, match="dims must be one of"):
+        est.estimate_from_prior(s["points"], s["T_world_cam"], prior, dims="yaw")
+    with pytest.raises(ValueError, match="T_cam_prior must be finite"):
+        est.estimate_from_prior(s["points"], s["T_world_cam"], np.full((4, 4), np.nan))
+    with pytest.raises(ValueError, match="hypotheses must be >= 1"):
+        est.estimate_from_prior(s["points"], s["T_world_cam"], prior, hypotheses=0)
+
+
+def test_estimate_from_prior_of_a_symmetric_object_does_not_depend_on_which_member_the_prior_is():
+    from assets import CHECKPOINT_DIR
+    from perception.synthetic import make_samples
+
+    est = Flow6DEstimator.from_checkpoint(CHECKPOINT_DIR / "bottle.pt")
+    s = make_samples(1, seed=4, category="bottle", num_points=1024)[0]
+    prior = np.asarray(s["T_cam_part"][0], dtype=np.float64)
+    spun = prior.copy()
+    spun[:3, :3] = prior[:3, :3] @ axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.radians(70.0))
+    a = est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=1, hypotheses=2, steps=3)
+    b = est.estimate_from_prior(s["points"], s["T_world_cam"], spun, seed=1, hypotheses=2, steps=3)
+    np.testing.assert_allclose(b.R[0, 0], a.R[0, 0] @ prior[:3, :3].T @ spun[:3, :3], atol=1e-5)
+    np.testing.assert_allclose(b.t, a.t, atol=1e-6)
+    assert np.degrees(np.arccos(np.clip((np.trace(spun[:3, :3].T @ b.R[0, 0]) - 1) / 2, -1, 1))) < 10
 
 
 class ScriptedEstimator:
@@ -88,10 +140,17 @@ class ScriptedEstimator:
                                                             R_work_cam=np.broadcast_to(np.eye(3), (B, 3, 3)).copy()))
 
     def refine(self, points, T_world_cam, T_cam_prior, start_step, seed=None, steps=None):
-        self.calls.append(("refine", len(points)))
+        if start_step is not None:  # called as itself, not for `estimate_from_prior`
+            self.calls.append(("refine", len(points)))
         offsets = np.array([self.refine_offsets.pop(0) for _ in points])
         t = T_cam_prior[:, :3, 3] + offsets[:, None] * np.array([1.0, 0.0, 0.0])
         return self._estimate(T_cam_prior[:, :3, :3].copy(), t)
+
+    def estimate_from_prior(self, points, T_world_cam, T_cam_prior, seed=None, hypotheses=None, dims="pose",
+                            dfm_steps=None, steps=None):
+        self.calls.append(("from_prior", len(points)))
+        self.tracked_hypotheses = hypotheses
+        return self.refine(points, T_world_cam, T_cam_prior, None, seed, steps)
 
     def estimate(self, points, T_world_cam=None, seed=None, hypotheses=None):
         self.calls.append(("estimate", len(points)))
@@ -113,13 +172,22 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
     out = track(est, _clouds(3), Tw, priors, TrackingConfig(max_translation_m=0.02, prior_weight=0.0),  # type: ignore[arg-type]
                 hypotheses=2)
     assert out.tracked.tolist() == [True, False, False]
-    assert est.calls == [("refine", 2), ("estimate", 2)] and est.hypotheses == 2  # the cold starts' pooling
+    assert est.calls == [("from_prior", 2), ("estimate", 2)]
+    assert est.hypotheses == 2 and est.tracked_hypotheses == 1  # the cold starts' pooling, the tracked views' own
     np.testing.assert_allclose(out.correction_m[:2], [0.005, 0.08])
     assert np.isnan(out.correction_m[2])
     np.testing.assert_allclose(out.estimate.t[0, 0], [0.105, 0.0, 0.6])  # refined prior kept
     np.testing.assert_allclose(out.estimate.t[1, 0], [0.0, 0.0, 0.7])  # cold
     np.testing.assert_allclose(out.estimate.t[2, 0], [0.0, 0.0, 0.7])
     np.testing.assert_allclose(out.estimate.R[0, 0], priors[0, :3, :3])
+
+
+def test_the_late_mode_refines_from_the_prior_as_the_flows_state():
+    est = ScriptedEstimator(refine_offsets=[0.003])
+    out = track(est, _clouds(1), np.eye(4), make_transform(np.eye(3), [0.0, 0.0, 0.6])[None],  # type: ignore[arg-type]
+                TrackingConfig(mode="late", prior_weight=0.0))
+    assert out.tracked.tolist() == [True] and est.calls == [("refine", 1)]
+    np.testing.assert_allclose(out.estimate.t[0, 0], [0.003, 0.0, 0.6])
 
 
 def test_a_prior_whose_box_misses_the_cloud_is_refused_however_small_the_correction():
@@ -143,7 +211,7 @@ def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
     np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
     moved = make_transform(np.eye(3), [0.05, 0.0, 0.1])  # the camera moved 5 cm: the prior follows in its frame
     second = tracker.update(_clouds(1)[0] - [0.05, 0.0, 0.0], moved)  # and so does the static object's cloud
-    assert second.tracked[0] and est.calls[-1] == ("refine", 1)
+    assert second.tracked[0] and est.calls[-1] == ("from_prior", 1)
     np.testing.assert_allclose(second.estimate.t[0, 0], [-0.05, 0.0, 0.7])
     np.testing.assert_allclose(tracker.T_world_obj[:3, 3], [0.0, 0.0, 0.8])
     tracker.reset()
@@ -157,7 +225,7 @@ def test_object_tracker_cold_starts_when_the_cloud_moved_without_the_camera():
     cloud = _clouds(1)[0]
     tracker.update(cloud, np.eye(4))
     tracker.update(cloud + [0.004, 0.0, 0.0], np.eye(4))  # 4 mm: tracked
-    assert est.calls[-1] == ("refine", 1)
+    assert est.calls[-1] == ("from_prior", 1)
     pushed = tracker.update(cloud + [0.05, 0.0, 0.0], np.eye(4))  # the object was pushed 5 cm
     assert not pushed.tracked[0] and est.calls[-1] == ("estimate", 1)
 
@@ -187,9 +255,16 @@ def test_the_kept_pose_is_the_weighted_mean_of_prior_and_refinement_with_parts_m
 
 def test_tracking_config_is_checked():
     with pytest.raises(ValueError, match="start_step"):
-        TrackingConfig(start_step=-1)
+        TrackingConfig(start_step=-1, mode="late")
     with pytest.raises(ValueError, match="start_step must be in 0..flow_steps - 1. Got 3 of 3"):
-        TrackingConfig(start_step=3, flow_steps=3)
+        TrackingConfig(start_step=3, flow_steps=3, mode="late")
+    TrackingConfig(start_step=3, flow_steps=3, mode="anchor")  # the late mode's grid: not the anchor mode's
+    with pytest.raises(ValueError, match="mode must be"):
+        TrackingConfig(mode="warm")
+    with pytest.raises(ValueError, match="prior_dims must be"):
+        TrackingConfig(prior_dims="yaw")
+    with pytest.raises(ValueError, match="step counts must be >= 1"):
+        TrackingConfig(dfm_steps=0)
     with pytest.raises(ValueError, match="min_inside"):
         TrackingConfig(min_inside=1.5)
     with pytest.raises(ValueError, match="prior_weight"):
