@@ -3,11 +3,16 @@
 # on the same machine (run it otherwise idle): `scripts/tracking_bench.py --objects 0 --batch 1 6
 # 32 --repeats 7 --threads 2` in each (B objects' second views tracked in one call, against the
 # same views cold-started in one call; test clouds from data/). The old commit runs this
-# checkout's scripts/tracking_bench.py, so both sides measure the same way.
+# checkout's scripts/tracking_bench.py, so both sides measure the same way (where it can: below).
+# Each side tracks in its default mode; `scripts/tracking_modes.sh` compares the modes of this checkout.
 # Usage: [CATEGORIES=mug,can,box,bottle] scripts/tracking_ab.sh OLD_COMMIT [ROUNDS (default 2)]
 # Output: runs/tracking-ab.txt
 . "$(dirname "$0")/old_worktree.sh" "$@"
-cp scripts/tracking_bench.py "$tree/scripts/tracking_bench.py"
+# An old commit from before `tracking.refine` (and the anchor mode) runs its own bench, which
+# prints the same lines, in the one mode it had (late).
+if grep -q "^def refine" "$tree/perception/tracking.py"; then
+  cp scripts/tracking_bench.py "$tree/scripts/tracking_bench.py"
+fi
 out=runs/tracking-ab.txt
 mkdir -p runs
 sides | tee "$out"

@@ -34,21 +34,28 @@ def test_refine_is_deterministic_and_keeps_the_estimate_contract(trained_ckpt, s
         est.refine(s["points"], s["T_world_cam"], prior, start_step=9)
 
 
-def test_refine_of_a_symmetric_object_does_not_depend_on_which_member_the_prior_is():
+# Both refinements, late (from the prior as the flow's state) and anchored (at the prior's bins).
+REFINEMENTS = {
+    "late": lambda est, s, prior: est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=1),
+    "anchor": lambda est, s, prior: est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=1,
+                                                            hypotheses=2, steps=3),
+}
+
+
+@pytest.mark.parametrize("mode", sorted(REFINEMENTS))
+def test_a_refinement_of_a_symmetric_object_does_not_depend_on_which_member_the_prior_is(mode):
     # The prior enters as the canonical member of its symmetry family (what training anchors are)
     # and the refinement comes back in the prior's member: a prior spun about a bottle's axis gives
     # the same refinement, spun the same way.
     from assets import CHECKPOINT_DIR
     from perception.synthetic import make_samples
-    from sim.geometry import axis_angle_to_matrix
 
     est = Flow6DEstimator.from_checkpoint(CHECKPOINT_DIR / "bottle.pt")
     s = make_samples(1, seed=4, category="bottle", num_points=1024)[0]
     prior = np.asarray(s["T_cam_part"][0], dtype=np.float64)
     spun = prior.copy()
     spun[:3, :3] = prior[:3, :3] @ axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.radians(70.0))
-    a = est.refine(s["points"], s["T_world_cam"], prior, start_step=9, seed=1)
-    b = est.refine(s["points"], s["T_world_cam"], spun, start_step=9, seed=1)
+    a, b = (REFINEMENTS[mode](est, s, p) for p in (prior, spun))
     np.testing.assert_allclose(b.R[0, 0], a.R[0, 0] @ prior[:3, :3].T @ spun[:3, :3], atol=1e-5)
     np.testing.assert_allclose(b.t, a.t, atol=1e-6)
     # In the prior's member: the refinement is a small correction of it, not a jump to another member.
@@ -100,22 +107,6 @@ def test_estimate_from_prior_anchors_the_continuous_stage_at_the_priors_bins(tra
         est.estimate_from_prior(s["points"], s["T_world_cam"], np.full((4, 4), np.nan))
     with pytest.raises(ValueError, match="hypotheses must be >= 1"):
         est.estimate_from_prior(s["points"], s["T_world_cam"], prior, hypotheses=0)
-
-
-def test_estimate_from_prior_of_a_symmetric_object_does_not_depend_on_which_member_the_prior_is():
-    from assets import CHECKPOINT_DIR
-    from perception.synthetic import make_samples
-
-    est = Flow6DEstimator.from_checkpoint(CHECKPOINT_DIR / "bottle.pt")
-    s = make_samples(1, seed=4, category="bottle", num_points=1024)[0]
-    prior = np.asarray(s["T_cam_part"][0], dtype=np.float64)
-    spun = prior.copy()
-    spun[:3, :3] = prior[:3, :3] @ axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.radians(70.0))
-    a = est.estimate_from_prior(s["points"], s["T_world_cam"], prior, seed=1, hypotheses=2, steps=3)
-    b = est.estimate_from_prior(s["points"], s["T_world_cam"], spun, seed=1, hypotheses=2, steps=3)
-    np.testing.assert_allclose(b.R[0, 0], a.R[0, 0] @ prior[:3, :3].T @ spun[:3, :3], atol=1e-5)
-    np.testing.assert_allclose(b.t, a.t, atol=1e-6)
-    assert np.degrees(np.arccos(np.clip((np.trace(spun[:3, :3].T @ b.R[0, 0]) - 1) / 2, -1, 1))) < 10
 
 
 class ScriptedEstimator:
