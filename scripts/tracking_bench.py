@@ -11,7 +11,9 @@ does not change between views, only the sensor's sampling of it.)
 
 For every object both run over the same views: cold starts (`Flow6DEstimator.estimate`, the
 checkpoint's pooling) and a `perception.tracking.ObjectTracker` (a cold start on the first view,
-tracked after). Reported per category: the mean rotation and translation errors and 5deg2cm over
+tracked after), in `--mode` anchor (the default; `--prior-dims`, `--tracked-hypotheses`,
+`--dfm-steps`, `--cfm-steps`) or late (`--start-step` of `--flow-steps`), as `TrackingConfig`
+has them. Reported per category: the mean rotation and translation errors and 5deg2cm over
 all views, the jitter (mean change of the world-frame estimate from one view to the next:
 rotation under the category's symmetry, translation), the median wall ms per view (tracked: the
 views after the first), and the fraction of later views that were tracked (not refused).
