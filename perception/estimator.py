@@ -269,10 +269,11 @@ class Flow6DEstimator:
                             T_cam_prior: np.ndarray, seed: int | None = None, hypotheses: int | None = None,
                             dims: str = "pose", dfm_steps: int | None = None,
                             steps: int | None = None) -> PoseEstimate:
-        """`estimate` with the discrete stage replaced by a prior root pose per cloud: its bins are
-        each hypothesis' anchor (`Flow6D.predict`'s `anchor_bins`), and the mixture draw, the
-        continuous stage and the pooling run as in a cold start. What `perception.tracking` runs
-        for consecutive views of one object.
+        """`estimate` with the discrete stage's output replaced by a prior root pose per cloud: its
+        bins, with probability 1, are each hypothesis' stage-1 posterior (`Flow6D.predict`'s
+        `prior_probs`) in the dimensions `dims` names, and the mixture draw, the continuous stage
+        and the pooling run as in a cold start. What `perception.tracking`'s anchor mode runs for
+        consecutive views of one object.
 
         Args:
             points, T_world_cam, seed, hypotheses: as for `estimate`.
@@ -281,9 +282,9 @@ class Flow6DEstimator:
                 DFM run); "rotation": in the three angles, the DFM (`dfm_steps` steps, None: the
                 checkpoint's) still giving the translation's.
             steps: the continuous stage's Euler steps (None: the CFM sampler's).
-        Returns a PoseEstimate as `estimate`'s, without a DFM trace; `diagnostics.top_bins` are
-        the prior's bins. A symmetric object's root comes back in the prior's member of its
-        symmetry family, as from `refine`.
+        Returns a PoseEstimate as `estimate`'s, without a trace; `diagnostics.top_bins` are the
+        prior's bins in the dimensions it replaced. A symmetric object's root comes back in the
+        prior's member of its symmetry family, as from `refine`.
         """
         if dims not in PRIOR_DIMS:
             raise ValueError(f"dims must be one of {sorted(PRIOR_DIMS)}. Got {dims!r}.")
