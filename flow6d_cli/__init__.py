@@ -38,6 +38,17 @@ def parse_sampler_steps(text: str) -> tuple[int, int]:
     return dfm, cfm
 
 
+def tracking_option(args) -> dict:
+    """`--tracking` / `--no-tracking` as `EpisodeConfig` keywords: {} (the config's default,
+    tracking) when neither was given. Asked explicitly of another estimator than flow6d, a
+    one-line error: the oracle and the regression baseline have no prior to track from."""
+    if args.tracking is None:
+        return {}
+    if args.tracking and args.estimator != "flow6d":
+        raise ValueError(f"--tracking needs --estimator flow6d, not {args.estimator!r}.")
+    return {"tracking": args.tracking}
+
+
 def _frame(text: str) -> tuple[float, ...]:
     import argparse
 

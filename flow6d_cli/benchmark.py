@@ -2,7 +2,7 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps, tracking_option
 
 import argparse
 import json
@@ -43,9 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
                    help="Flow6D checkpoints: DFM and CFM sampler steps (default: the checkpoint's, 10,10)")
-    p.add_argument("--tracking", action="store_true",
+    p.add_argument("--tracking", action=argparse.BooleanOptionalAction, default=None,
                    help="flow6d: re-estimate each view of an object from the view before (perception.tracking), "
-                        "cold-starting where the cloud disagrees (default: every view from scratch)")
+                        "cold-starting where the cloud disagrees (the default); --no-tracking: every view from scratch")
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="summary JSON file")
     p.add_argument("--log", type=Path, default=None, metavar="FILE.jsonl",
                    help="one JSON line per trial, appended as trials finish; rerunning the same command "
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, categories)),
                            hypotheses=args.hypotheses,
-                           sampler_steps=args.sampler_steps, tracking=args.tracking)
+                           sampler_steps=args.sampler_steps, **tracking_option(args))
     log = args.log if args.log is not None else args.json.with_suffix(".jsonl")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(categories) * args.episodes, unit="episode", desc=f"benchmark {args.estimator}") as bar:
@@ -139,7 +139,7 @@ def run_declutter(args: argparse.Namespace) -> int:
     categories = RIGID if args.categories == "all" else tuple(c.strip() for c in args.categories.split(",") if c.strip())
     config = DeclutterConfig(objects=args.objects, categories=categories, fit_gripper=not args.all_boxes,
                              episode=EpisodeConfig(hypotheses=args.hypotheses, sampler_steps=args.sampler_steps,
-                                                   tracking=args.tracking))
+                                                   **tracking_option(args)))
     if args.toppled_fraction is not None:
         config = dataclasses.replace(config, clutter=dataclasses.replace(config.clutter,
                                                                          toppled_fraction=args.toppled_fraction))

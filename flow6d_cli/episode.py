@@ -1,7 +1,7 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps
+from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps, tracking_option
 
 import argparse
 import json
@@ -30,9 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="checkpoint estimators: resampled runs pooled per estimate (default: the checkpoint's, 3)")
     p.add_argument("--sampler-steps", type=parse_sampler_steps, default=None, metavar="DFM,CFM",
                    help="Flow6D checkpoints: DFM and CFM sampler steps (default: the checkpoint's, 10,10)")
-    p.add_argument("--tracking", action="store_true",
+    p.add_argument("--tracking", action=argparse.BooleanOptionalAction, default=None,
                    help="flow6d: re-estimate each view of an object from the view before (perception.tracking), "
-                        "cold-starting where the cloud disagrees (default: every view from scratch)")
+                        "cold-starting where the cloud disagrees (the default); --no-tracking: every view from scratch")
     p.add_argument("--disturb", action="store_true", help="displace the object while the arm waits to grasp it")
     add_object_arguments(p, "the episode's object")
     p.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     # Refuses a bad count before any recording opens.
     config = EpisodeConfig(scene=SceneConfig(clutter=args.clutter, user_object=episode_user_object(args, [args.category])),
                            hypotheses=args.hypotheses,
-                           sampler_steps=args.sampler_steps, tracking=args.tracking)
+                           sampler_steps=args.sampler_steps, **tracking_option(args))
 
     recorder = None
     if args.record is not None or args.spawn:

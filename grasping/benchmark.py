@@ -121,9 +121,11 @@ def _estimator_for(category: str) -> Estimator | str:
             if _job["factory"] is not None:
                 cache[category] = _job["factory"](category)
             else:
-                config = _job["config"]
+                from grasping.episode import EpisodeConfig
+
+                config = _job["config"] or EpisodeConfig()  # the episode's defaults, tracking included
                 cache[category] = make_estimator(_job["estimator"], category, _job["checkpoint_dir"],
-                                                 **({} if config is None else config.estimator_options()))
+                                                 **config.estimator_options())
         except (ValueError, FileNotFoundError):
             cache[category] = _job["estimator"] or "oracle"  # run_episode turns it into BAD_INPUT
     return cache[category]
@@ -221,11 +223,12 @@ def run_identity(categories: Sequence[str], episodes: int, seed: int, estimator:
                  config: EpisodeConfig | None, checkpoint_dir: str | None) -> dict[str, Any]:
     """What a log line must match to be reused on resume: everything that decides the trials' set
     and outcomes (the episode config as a digest: it is large and only equality matters; None
-    for the defaults, so that a driver given none need not import the episode machinery)."""
-    digest = None
-    if config is not None:
-        text = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str)
-        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    stands for the defaults, digested as they are now, so a log written under other defaults is
+    not resumed as if they were the same)."""
+    from grasping.episode import EpisodeConfig
+
+    text = json.dumps(dataclasses.asdict(config or EpisodeConfig()), sort_keys=True, default=str)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     return {"categories": list(categories), "episodes": int(episodes), "seed": int(seed), "estimator": estimator,
             "disturb": bool(disturb), "checkpoints": checkpoint_dir,
             "episode_config": digest}
@@ -357,10 +360,12 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
     if path is not None:
         write_bytes_atomic(path, "".join(json.dumps(line, sort_keys=True) + "\n" for line in lines).encode())
     summary = summarize(lines, categories, estimator)
+    from grasping.episode import EpisodeConfig
+
+    options = (config or EpisodeConfig()).estimator_options()
     summary["config"] = {"episodes": episodes, "seed": seed, "disturb": disturb, "categories": list(categories),
-                         "hypotheses": None if config is None else config.hypotheses,
-                         "sampler_steps": None if config is None else config.sampler_steps,
-                         "tracking": False if config is None else config.tracking}
+                         "hypotheses": options["hypotheses"], "sampler_steps": options["sampler_steps"],
+                         "tracking": options["tracking"] and estimator == "flow6d"}
     return summary
 
 

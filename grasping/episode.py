@@ -67,8 +67,9 @@ class EpisodeConfig:
     # Flow6D checkpoints: (DFM, CFM) sampler steps (None: the checkpoint's, the paper's 10 and 10).
     sampler_steps: tuple[int, int] | None = None
     # Flow6D checkpoints: re-estimate each view from the one before (`perception.tracking`)
-    # instead of from scratch, cold-starting where the cloud disagrees with the prior.
-    tracking: bool = False
+    # instead of from scratch, cold-starting where the cloud disagrees with the prior. The other
+    # estimators have no prior to track from and estimate every view from scratch.
+    tracking: bool = True
     max_plans: int = 4  # plans tried (re-plans after a moved target or a failed grasp included)
     # Re-plan when a new estimate moves the planned grasp by more than this.
     # Re-plan at the pre-grasp only past these: with the hand in view the re-estimate moves by

@@ -144,20 +144,21 @@ class TrackingEstimator(CheckpointEstimator):
     cold-started where there is none or the cloud disagrees with it (the object was moved or lifted).
 
     `reset()` forgets the object; an episode calls it before its first view. `tracked_views`
-    counts the views since then that were tracked rather than cold-started. Tracked views carry
-    no sampler trace.
+    counts the views since then that were tracked rather than cold-started. With `trace`, cold
+    starts and tracked views carry their samplers' traces (a tracked view's are shorter: its
+    3-step DFM and CFM; the late mode's none).
 
     Args:
         model: a `perception.estimator.Flow6DEstimator` with the two-stage sampler.
         config: how far a re-estimate trusts its prior.
-        min_points, hypotheses: as `CheckpointEstimator` (`hypotheses` for the cold starts).
+        min_points, hypotheses, trace: as `CheckpointEstimator` (`hypotheses` for the cold starts).
     """
 
     def __init__(self, model, name: str = "flow6d", config: TrackingConfig = TrackingConfig(), min_points: int = 64,
-                 hypotheses: int | None = None):
+                 hypotheses: int | None = None, trace: bool = False):
         if getattr(model, "sampler_steps", None) is None:
             raise ValueError(f"{name}: tracking needs a Flow6D checkpoint (its continuous stage); this one has none")
-        super().__init__(model, name, min_points=min_points, hypotheses=hypotheses)
+        super().__init__(model, name, min_points=min_points, trace=trace, hypotheses=hypotheses)
         self.tracker = ObjectTracker(model, config, hypotheses=hypotheses)
         self.tracked_views = 0
 
@@ -168,7 +169,7 @@ class TrackingEstimator(CheckpointEstimator):
     def estimate(self, observation: Observation) -> PoseEstimate:
         self._check_visible(observation)
         try:
-            result = self.tracker.update(observation.points, observation.T_world_cam)
+            result = self.tracker.update(observation.points, observation.T_world_cam, return_trace=self.trace)
         except ValueError as exc:
             raise EstimatorError(f"{self.name}: {exc}") from None
         self.tracked_views += int(result.tracked[0])
@@ -186,18 +187,16 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
                    sampler_steps: tuple[int, int] | None = None, tracking: bool = False) -> Estimator:
     """The estimator called `name` for `category`; `sampler_steps` (DFM, CFM) applies to Flow6D
     checkpoints only (`Flow6DEstimator.set_sampler_steps`), and so does `tracking` (a
-    `TrackingEstimator`, with no sampler trace on its tracked views).
+    `TrackingEstimator`): the oracle and the
+    regression baseline estimate every view from scratch whatever it says.
 
     Raises:
         ValueError: unknown estimator or category, or a missing checkpoint
-            ("no checkpoint at assets/checkpoints/<category>.pt"), or tracking asked of another
-            estimator than flow6d.
+            ("no checkpoint at assets/checkpoints/<category>.pt").
     """
     get_category(category)
     if name not in ESTIMATORS:
         raise ValueError(f"unknown estimator {name!r}; choose from: {', '.join(ESTIMATORS)}")
-    if tracking and name != "flow6d":
-        raise ValueError(f"tracking needs the flow6d estimator, not {name!r}")
     if name == "oracle":
         return OracleEstimator()
     path = checkpoint_path(category, name, checkpoint_dir)
@@ -208,8 +207,8 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
     model = Flow6DEstimator.from_checkpoint(path, category=category, device=device, seed=seed)
     if sampler_steps is not None and model.sampler_steps is not None:
         model.set_sampler_steps(*sampler_steps)
-    if tracking:
-        return TrackingEstimator(model, name, hypotheses=hypotheses)
+    if tracking and name == "flow6d":
+        return TrackingEstimator(model, name, hypotheses=hypotheses, trace=trace)
     return CheckpointEstimator(model, name, trace=trace, hypotheses=hypotheses)
 
 

@@ -268,7 +268,7 @@ class Flow6DEstimator:
     def estimate_from_prior(self, points: np.ndarray | Sequence[np.ndarray], T_world_cam: np.ndarray | None,
                             T_cam_prior: np.ndarray, seed: int | None = None, hypotheses: int | None = None,
                             dims: str = "pose", dfm_steps: int | None = None,
-                            steps: int | None = None) -> PoseEstimate:
+                            steps: int | None = None, return_trace: bool = False) -> PoseEstimate:
         """`estimate` with the discrete stage's output replaced by a prior root pose per cloud: its
         bins, with probability 1, are each hypothesis' stage-1 posterior (`Flow6D.predict`'s
         `prior_probs`) in the dimensions `dims` names, and the mixture draw, the continuous stage
@@ -282,8 +282,10 @@ class Flow6DEstimator:
                 DFM run); "rotation": in the three angles, the DFM (`dfm_steps` steps, None: the
                 checkpoint's) still giving the translation's.
             steps: the continuous stage's Euler steps (None: the CFM sampler's).
-        Returns a PoseEstimate as `estimate`'s, without a trace; `diagnostics.top_bins` are the
-        prior's bins in the dimensions it replaced. A symmetric object's root comes back in the
+            return_trace: as for `estimate`, where a DFM runs ("rotation"): its own trajectory,
+                whose angles the prior's bins then replace, and the CFM's.
+        Returns a PoseEstimate as `estimate`'s; `diagnostics.top_bins` are the prior's bins in
+        the dimensions it replaced. A symmetric object's root comes back in the
         prior's member of its symmetry family, as from `refine`.
         """
         if dims not in PRIOR_DIMS:
@@ -303,8 +305,8 @@ class Flow6DEstimator:
         gen = torch.Generator(device=self.device).manual_seed(seed)
         with torch.inference_mode():
             pred = self.model.predict(batch, generator=gen, prior_probs=probs, prior_dims=PRIOR_DIMS[dims],  # type: ignore[operator]
-                                      dfm_steps=dfm_steps, cfm_steps=steps)
-            est = self._to_estimate(pred, batch_np, B, H, t0, t_pre, False)
+                                      dfm_steps=dfm_steps, cfm_steps=steps, return_trace=return_trace)
+            est = self._to_estimate(pred, batch_np, B, H, t0, t_pre, return_trace)
         if S is not None:  # est.R is this call's own array
             est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S[::H], -1, -2)
         return est

@@ -138,7 +138,7 @@ class TrackedEstimate:
 
 def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_world_cam: np.ndarray,
           T_world_prior: np.ndarray | None, config: TrackingConfig = TrackingConfig(),
-          seed: int | None = None, hypotheses: int | None = None) -> TrackedEstimate:
+          seed: int | None = None, hypotheses: int | None = None, return_trace: bool = False) -> TrackedEstimate:
     """Re-estimate B objects from their previous root poses.
 
     Args:
@@ -148,6 +148,10 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
             None for all) where there is none.
         seed: the resampling seed (default: the estimator's).
         hypotheses: the cold starts' pooled resamplings (default: the checkpoint's).
+        return_trace: attach the samplers' traces, as `estimate` does: the cold starts' and the
+            anchor mode's (its shortened DFM's own trajectory, whose angles the prior's bins then
+            replace, and its CFM steps); the late mode has none. Kept where all B rows come from
+            one call, as every single object's view does.
     """
     clouds = [np.asarray(p) for p in points]
     B = len(clouds)
@@ -164,7 +168,7 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
     idx = np.flatnonzero(has_prior)
     if len(idx):
         T_cam_prior = invert_transform(Tw[idx]) @ prior[idx]
-        refined = refine(estimator, [clouds[i] for i in idx], Tw[idx], T_cam_prior, config, seed)
+        refined = refine(estimator, [clouds[i] for i in idx], Tw[idx], T_cam_prior, config, seed, return_trace)
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
@@ -178,17 +182,20 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         rows.update({int(i): (refined, j) for j, i in enumerate(idx) if ok[j]})
     cold = np.flatnonzero(~tracked)
     if len(cold):
-        fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed, hypotheses=hypotheses)
+        fresh = estimator.estimate([clouds[i] for i in cold], T_world_cam=Tw[cold], seed=seed, hypotheses=hypotheses,
+                                   return_trace=return_trace)
         rows.update({int(i): (fresh, j) for j, i in enumerate(cold)})
-    return TrackedEstimate(_merge(rows, B, keep_bins=not tracked.any()), tracked, rot, trans, inside)
+    return TrackedEstimate(_merge(rows, B), tracked, rot, trans, inside)
 
 
 def refine(estimator: Flow6DEstimator, clouds: list[np.ndarray], T_world_cam: np.ndarray, T_cam_prior: np.ndarray,
-           config: TrackingConfig, seed: int | None) -> PoseEstimate:
-    """The continuous stage from each cloud's prior (B, 4, 4), camera frame, as `config.mode` says."""
+           config: TrackingConfig, seed: int | None, return_trace: bool = False) -> PoseEstimate:
+    """The continuous stage from each cloud's prior (B, 4, 4), camera frame, as `config.mode` says
+    (a trace in the anchor mode only)."""
     if config.mode == "anchor":
         return estimator.estimate_from_prior(clouds, T_world_cam, T_cam_prior, seed=seed, hypotheses=config.hypotheses,
-                                             dims=config.prior_dims, dfm_steps=config.dfm_steps, steps=config.cfm_steps)
+                                             dims=config.prior_dims, dfm_steps=config.dfm_steps, steps=config.cfm_steps,
+                                             return_trace=return_trace)
     return estimator.refine(clouds, T_world_cam, T_cam_prior, config.start_step, seed=seed, steps=config.flow_steps)
 
 
@@ -226,13 +233,14 @@ def _pull_towards(estimate: PoseEstimate, T_cam_prior: np.ndarray, weight: float
     estimate.joint_origin = (C[:, None, :3, :3] @ estimate.joint_origin[..., None])[..., 0] + C[:, None, :3, 3]
 
 
-def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int, keep_bins: bool) -> PoseEstimate:
-    """Row b of the result is row rows[b][1] of estimate rows[b][0]."""
+def _merge(rows: dict[int, tuple[PoseEstimate, int]], B: int) -> PoseEstimate:
+    """Row b of the result is row rows[b][1] of estimate rows[b][0]; the bins are kept where every
+    source has them (the late mode has none), a trace only where there is one source."""
     sources = [rows[b] for b in range(B)]
     first = sources[0][0]
-    if all(est is first and j == b for b, (est, j) in enumerate(sources)) and len(first.R) == B \
-            and (keep_bins or first.diagnostics.top_bins is None):
+    if all(est is first and j == b for b, (est, j) in enumerate(sources)) and len(first.R) == B:
         return first  # one estimate in order (every object tracked, or every one cold): nothing to gather
+    keep_bins = all(est.diagnostics.top_bins is not None for est, _ in sources)
 
     def take(name: str) -> np.ndarray:
         return np.stack([getattr(est, name)[j] for est, j in sources])
@@ -277,7 +285,8 @@ class ObjectTracker:
         self.T_world_obj = None
         self.centre_offset = None
 
-    def update(self, points: np.ndarray, T_world_cam: np.ndarray, seed: int | None = None) -> TrackedEstimate:
+    def update(self, points: np.ndarray, T_world_cam: np.ndarray, seed: int | None = None,
+               return_trace: bool = False) -> TrackedEstimate:
         T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
         sample = every_nth(np.asarray(points), self.config.test_points)
         centre = T_world_cam[:3, :3] @ np.median(sample.astype(np.float64), axis=0) + T_world_cam[:3, 3]
@@ -286,7 +295,8 @@ class ObjectTracker:
             expected = self.T_world_obj[:3, 3] + self.centre_offset
             if np.linalg.norm(centre - expected) <= self.config.max_centre_shift_m:
                 prior = self.T_world_obj[None]
-        result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed, hypotheses=self.hypotheses)
+        result = track(self.estimator, [points], T_world_cam, prior, self.config, seed=seed, hypotheses=self.hypotheses,
+                       return_trace=return_trace)
         self.T_world_obj = T_world_cam @ result.estimate.T_cam_part[0, 0]
         self.centre_offset = centre - self.T_world_obj[:3, 3]
         return result

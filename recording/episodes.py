@@ -100,6 +100,7 @@ class EpisodeRecorder:
         self._plans = 0
         self._phases = 0
         self._estimates = 0
+        self._next_steps = (0, 0)  # where the next estimate's DFM and CFM flows start (dfm_step, cfm_step)
         self._robot_links: list[tuple[str, int]] = []
         self._scene_doc = ""
 
@@ -161,8 +162,11 @@ class EpisodeRecorder:
         self._stamp()
         self._estimate = world_estimate
         T_world_cam = self._T_world_cam if self._T_world_cam is not None else np.eye(4)
-        log_estimate(self.rec, estimate, None, T_world_cam=T_world_cam,
-                     part_names=self._part_names(world_estimate.num_parts), truth=self._truth(), number=self._estimates)
+        # A tracker's cold starts and tracked views trace flows of other lengths: each estimate's
+        # steps follow the last one's.
+        self._next_steps = log_estimate(self.rec, estimate, None, T_world_cam=T_world_cam,
+                                        part_names=self._part_names(world_estimate.num_parts), truth=self._truth(),
+                                        number=self._estimates, first_steps=self._next_steps)
         self._estimates += 1
 
     def on_plan(self, plan: GraspPlan) -> None:

@@ -38,7 +38,8 @@ def log_estimate(
     item: int = 0,
     truth: Mapping[str, Any] | None = None,
     number: int | None = None,
-) -> None:
+    first_steps: tuple[int, int] | None = None,
+) -> tuple[int, int]:
     """Log cloud `item` of `estimate` at `index` on the `sample` timeline, in the world frame.
 
     With `index=None` nothing is set on the `sample` timeline: the estimate goes at the caller's
@@ -56,8 +57,11 @@ def log_estimate(
     has no bins) they are skipped.
 
     Estimate `number` n of a recording takes steps n * S .. n * S + S - 1 on `dfm_step` (S DFM
-    steps; likewise on `cfm_step`), so no two estimates overwrite each other's flow there, and
-    everything this call logs carries n on the `estimate` timeline.
+    steps; likewise on `cfm_step`), or, given `first_steps` (d, c), steps d .. d + S - 1 and
+    c .. c + S' - 1 (estimates whose traces differ in length, as a tracker's cold starts and
+    tracked views do), so no two estimates overwrite each other's flow there; everything this
+    call logs carries n on the `estimate` timeline. Returns the (dfm_step, cfm_step) the next
+    estimate's flow starts at.
 
     Args:
         rec: the recorder; nothing happens when it is disabled.
@@ -75,7 +79,7 @@ def log_estimate(
         number: this estimate's number in the recording; default `index`, else 0.
     """
     if not rec.enabled:
-        return
+        return (0, 0) if first_steps is None else first_steps
     B = estimate.batch_size
     if not 0 <= item < B:
         raise ValueError(f"item must be in 0..{B - 1} for this batch of {B}. Got {item}.")
@@ -110,16 +114,17 @@ def log_estimate(
     values = None if trace is None else _display_units(np.asarray(trace.bin_centers, dtype=np.float64))
     truth_bins = None if truth is None else true_bins(estimate, truth, item)
     steps: dict[str, tuple[int, int]] = {}
-    if trace is not None:
-        S = trace.dfm_probs.shape[1]
-        log_bin_distributions(rec, paths.ESTIMATOR_DFM, trace.dfm_probs[item], abscissa=values, start=number * S,
+    S_dfm = 0 if trace is None else trace.dfm_probs.shape[1]
+    S_cfm = 0 if trace is None or trace.cfm_states is None else trace.cfm_states.shape[1]
+    dfm_start, cfm_start = (number * S_dfm, number * S_cfm) if first_steps is None else first_steps
+    if S_dfm:
+        log_bin_distributions(rec, paths.ESTIMATOR_DFM, trace.dfm_probs[item], abscissa=values, start=dfm_start,
                               marks=truth_bins)
-        steps[paths.DFM_STEP] = (number * S, number * S + S - 1)
-        if trace.cfm_states is not None:
-            S = trace.cfm_states.shape[1]
-            log_scalar_trajectory(rec, paths.ESTIMATOR_CFM_RESIDUAL, trace.cfm_states[item], timeline=paths.CFM_STEP,
-                                  names=paths.POSE_DIMS, start=number * S)
-            steps[paths.CFM_STEP] = (number * S, number * S + S - 1)
+        steps[paths.DFM_STEP] = (dfm_start, dfm_start + S_dfm - 1)
+    if S_cfm:
+        log_scalar_trajectory(rec, paths.ESTIMATOR_CFM_RESIDUAL, trace.cfm_states[item], timeline=paths.CFM_STEP,
+                              names=paths.POSE_DIMS, start=cfm_start)
+        steps[paths.CFM_STEP] = (cfm_start, cfm_start + S_cfm - 1)
     if diagnostics is not None and diagnostics.top_probs is not None:
         log_bar_chart(rec, paths.ESTIMATOR_TOPN, np.asarray(diagnostics.top_probs[item]).reshape(-1))
 
@@ -133,6 +138,7 @@ def log_estimate(
                  _describe(estimate, item, index, number, values, errors, truth_bins, steps))
     # Later logs (the next sample's ground truth, an episode's robot) belong to no estimate.
     rec.disable_timeline(paths.ESTIMATE)
+    return dfm_start + S_dfm, cfm_start + S_cfm
 
 
 def root_errors(estimate: PoseEstimate, sample: Mapping[str, Any], item: int = 0) -> tuple[float, float]:

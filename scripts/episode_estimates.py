@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from grasping.episode import EPISODE_THREADS, run_episode
+from grasping.episode import EPISODE_THREADS, EpisodeConfig, run_episode
 from perception.metrics import axis_errors_deg, line_distances
 from sim.geometry import rotation_angle_deg
 
@@ -82,7 +82,9 @@ def main() -> None:
         outcomes[folder] = []
         for seed in seeds:
             log = EstimateLog()
-            result = run_episode(args.category, seed, "flow6d", observer=log, checkpoint_dir=folder)
+            # Every view from scratch: the estimates' own errors, not a tracker's running mean.
+            result = run_episode(args.category, seed, "flow6d", observer=log, checkpoint_dir=folder,
+                                 config=EpisodeConfig(tracking=False))
             outcomes[folder].append("ok" if result.success else result.reason.value)
             for truth, est, grasped in log.rows:
                 per_phase[grasped].append(errors(truth, est))

@@ -18,7 +18,7 @@ import torch
 
 import grasping.episode as episode
 import grasping.feasibility as feasibility
-from grasping.episode import EPISODE_THREADS, run_episode
+from grasping.episode import EPISODE_THREADS, EpisodeConfig, run_episode
 
 
 def _traced_search(search):
@@ -83,7 +83,9 @@ def main() -> None:
     loop = episode._Episode  # the closed loop's internals: a diagnostic, not an API
     loop._execute = _traced_execute(loop._execute)
     loop._move = _traced_move(loop._move)
-    result = run_episode(args.category, args.seed, args.estimator, checkpoint_dir=args.checkpoints)
+    # Every view from scratch, as the replayed failures were found.
+    result = run_episode(args.category, args.seed, args.estimator, checkpoint_dir=args.checkpoints,
+                         config=EpisodeConfig(tracking=False))
     print(f"{result.reason.value}: {result.detail}")
 
 

@@ -51,7 +51,10 @@ def main() -> None:
     categories = parse_categories(args.categories)
     per = -(-args.episodes // len(categories))
     todo = [t for i in range(per) for t in trials(categories, per, args.seed)[i::per]][: args.episodes]
-    _init(args.estimator, None, None, False, None)
+    from grasping.episode import EpisodeConfig
+
+    # Every view from scratch, as the figures of docs/faults.md were measured.
+    _init(args.estimator, None, None, False, EpisodeConfig(tracking=False))
     samples, t0 = [], time.perf_counter()
     start = rss_mib()
     for n, trial in enumerate(todo, 1):

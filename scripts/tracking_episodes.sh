@@ -17,6 +17,6 @@ run() {  # MODE FLAGS...
   flow6d benchmark --categories "$disturbed" --episodes "$episodes" --seed 0 --estimator flow6d --workers 1 \
     --disturb --json "$out/$mode-disturb.json" "$@" > "$out/$mode-disturb.log" 2>&1
 }
-run cold &
+run cold --no-tracking &
 run tracked --tracking &
 wait

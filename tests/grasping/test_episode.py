@@ -179,10 +179,10 @@ def test_tracking_estimator_tracks_a_still_object_and_forgets_it_on_reset():
     with build_scene("mug", 0) as scene:
         rng = np.random.default_rng(0)
         first = est.estimate(observe(scene, rng))
-        assert est.tracked_views == 0 and first.diagnostics.top_bins is not None  # a cold start
+        assert est.tracked_views == 0 and first.hypotheses == 3  # a cold start, the checkpoint's pooling
         views = [observe(scene, rng) for _ in range(2)]  # fresh depth noise, nothing moved
         tracked = [est.estimate(v) for v in views]
-        assert est.tracked_views == 2 and all(t.diagnostics.top_bins is None for t in tracked)
+        assert est.tracked_views == 2 and all(t.hypotheses == 1 for t in tracked)  # tracked: one resampling
         a, b = (to_world(t, v.T_world_cam) for t, v in zip(tracked, views))
         assert np.linalg.norm(a.T_world_part[0, :3, 3] - b.T_world_part[0, :3, 3]) < 0.01
         est.reset()
@@ -190,15 +190,28 @@ def test_tracking_estimator_tracks_a_still_object_and_forgets_it_on_reset():
         assert est.tracked_views == 0  # no prior after a reset: a cold start
 
 
-def test_tracking_is_for_flow6d_and_part_of_a_benchmarks_identity():
+def test_tracking_is_the_default_for_flow6d_only_and_part_of_a_benchmarks_identity():
+    import argparse
+
+    from flow6d_cli import tracking_option
     from grasping.benchmark import run_identity
     from grasping.episode import EpisodeConfig
+    from grasping.estimators import CheckpointEstimator, TrackingEstimator
 
-    with pytest.raises(ValueError, match="tracking needs the flow6d estimator, not 'regression'"):
-        make_estimator("regression", "mug", tracking=True)
-    assert EpisodeConfig(tracking=True).estimator_options()["tracking"] is True
+    assert EpisodeConfig().tracking and EpisodeConfig().estimator_options()["tracking"] is True
+    assert isinstance(make_estimator("flow6d", "mug", tracking=True), TrackingEstimator)
+    # The baseline has no prior to track from: it estimates every view from scratch.
+    baseline = make_estimator("regression", "mug", tracking=True)
+    assert isinstance(baseline, CheckpointEstimator) and not isinstance(baseline, TrackingEstimator)
     ids = [run_identity(["mug"], 5, 0, "flow6d", False, EpisodeConfig(tracking=t), None) for t in (False, True)]
     assert ids[0]["episode_config"] != ids[1]["episode_config"]  # a resumed log never mixes the two
+    # No config is the defaults, digested as such: not a log written from scratch.
+    assert run_identity(["mug"], 5, 0, "flow6d", False, None, None) == ids[1]
+    # The command line: neither flag keeps the default; asked of another estimator, a one-line error.
+    assert tracking_option(argparse.Namespace(tracking=None, estimator="oracle")) == {}
+    assert tracking_option(argparse.Namespace(tracking=False, estimator="flow6d")) == {"tracking": False}
+    with pytest.raises(ValueError, match="--tracking needs --estimator flow6d, not 'oracle'"):
+        tracking_option(argparse.Namespace(tracking=True, estimator="oracle"))
 
 
 @pytest.mark.slow

@@ -138,12 +138,12 @@ class ScriptedEstimator:
         return self._estimate(T_cam_prior[:, :3, :3].copy(), t)
 
     def estimate_from_prior(self, points, T_world_cam, T_cam_prior, seed=None, hypotheses=None, dims="pose",
-                            dfm_steps=None, steps=None):
+                            dfm_steps=None, steps=None, return_trace=False):
         self.calls.append(("from_prior", len(points)))
         self.tracked_hypotheses = hypotheses
         return self.refine(points, T_world_cam, T_cam_prior, None, seed, steps)
 
-    def estimate(self, points, T_world_cam=None, seed=None, hypotheses=None):
+    def estimate(self, points, T_world_cam=None, seed=None, hypotheses=None, return_trace=False):
         self.calls.append(("estimate", len(points)))
         self.hypotheses = hypotheses
         return self._estimate(np.broadcast_to(np.eye(3), (len(points), 3, 3)).copy(),

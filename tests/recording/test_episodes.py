@@ -284,7 +284,8 @@ def test_preview_is_drawn_from_the_recording(episode, tmp_path):
 
 @pytest.mark.slow
 def test_flow6d_episode_records_estimator_internals(tmp_path):
-    """With the shipped can checkpoint, every re-estimate's DFM and CFM traces, apart and scored."""
+    """With the shipped can checkpoint, tracked as episodes are by default, every re-estimate's
+    DFM and CFM traces (a cold start's 10 steps, a tracked view's 3), apart and scored."""
     from assets import CHECKPOINT_DIR
     from flow6d_cli.main import main
     from perception.estimator import STAGES
@@ -298,15 +299,22 @@ def test_flow6d_episode_records_estimator_internals(tmp_path):
     s = read_recording(rrd)
     estimates = s[paths.EST_BOXES].num_rows
     assert estimates >= 3 and s[paths.EST_BOXES].times(paths.ESTIMATE) == list(range(estimates))
-    # Each estimate's flow on its own stretch of the step timelines, the true bin marked at every step.
+    # Each estimate's flow on its own stretch of the step timelines, one after the other, the true
+    # bin marked at every step: the first estimate (a cold start) takes 10 DFM steps, a tracked
+    # view 3.
+    lengths = []
     for dim in paths.POSE_DIMS:
         for entity in (s[paths.dfm_dim(dim)], s[paths.dfm_truth(dim)]):
             steps = entity.times(paths.DFM_STEP)
-            assert steps == list(range(len(steps))) and len(steps) % estimates == 0, dim
-            per = len(steps) // estimates
-            assert entity.times(paths.ESTIMATE) == [n for n in range(estimates) for _ in range(per)]
+            assert steps == list(range(len(steps))), dim
+            owners = entity.times(paths.ESTIMATE)
+            assert owners == sorted(owners) and sorted(set(owners)) == list(range(estimates)), dim
+            lengths.append([owners.count(n) for n in range(estimates)])
+    assert all(ls == lengths[0] for ls in lengths) and lengths[0][0] == 10 and 3 in lengths[0], lengths[0]
     cfm = s[paths.ESTIMATOR_CFM_RESIDUAL]
-    assert cfm.times(paths.CFM_STEP) == list(range(cfm.num_rows)) and cfm.num_rows % estimates == 0
+    assert cfm.times(paths.CFM_STEP) == list(range(cfm.num_rows))
+    owners = cfm.times(paths.ESTIMATE)
+    assert owners == sorted(owners) and sorted(set(owners)) == list(range(estimates))
     for entity in [paths.ESTIMATOR_TOPN, paths.ESTIMATOR_SUMMARY, paths.ESTIMATOR_ERROR_ROT] + [
             paths.timing(stage) for stage in STAGES]:
         assert s[entity].times(paths.ESTIMATE) == list(range(estimates)), entity

@@ -174,6 +174,28 @@ def test_without_trace_or_sample_only_boxes_and_timings(estimator, samples, tmp_
         assert absent not in s, absent
 
 
+def test_flows_of_other_lengths_follow_each_other_on_the_step_timelines(estimator, samples, tmp_path):
+    # A tracker's cold start traces the checkpoint's steps, a tracked view its own fewer ones.
+    s0 = samples[0]
+    cold = estimator.estimate(s0["points"], T_world_cam=s0["T_world_cam"], return_trace=True)
+    tracked = estimator.estimate_from_prior(s0["points"], s0["T_world_cam"], s0["T_cam_part"][0], hypotheses=1,
+                                            dims="rotation", dfm_steps=3, steps=3, return_trace=True)
+    S, S_cfm = cold.diagnostics.trace.dfm_probs.shape[1], cold.diagnostics.trace.cfm_states.shape[1]
+    assert tracked.diagnostics.trace.dfm_probs.shape[1] == 3 < S
+    rrd = tmp_path / "lengths.rrd"
+    with Recorder(rrd) as rec:
+        nxt = log_estimate(rec, cold, None, number=0, first_steps=(0, 0))
+        assert nxt == (S, S_cfm)
+        nxt = log_estimate(rec, tracked, None, number=1, first_steps=nxt)
+        assert nxt == (S + 3, S_cfm + 4)  # the CFM trace holds its start state and 3 steps
+        assert log_estimate(rec, cold, None, number=2, first_steps=nxt) == (2 * S + 3, 2 * S_cfm + 4)
+    s = read_recording(rrd)
+    rx = s[paths.dfm_dim("rx")]
+    assert rx.times(paths.DFM_STEP) == list(range(2 * S + 3))
+    assert rx.times(paths.ESTIMATE) == [0] * S + [1] * 3 + [2] * S
+    assert s[paths.ESTIMATOR_CFM_RESIDUAL].times(paths.CFM_STEP) == list(range(2 * S_cfm + 4))
+
+
 def test_estimated_joints_are_drawn_in_the_world(estimator, samples, tmp_path):
     pose = estimator.estimate(samples[0]["points"], T_world_cam=samples[0]["T_world_cam"])
     axis = np.array([[[0.0, 0.0, 2.0], [1.0, 0.0, 0.0]]])
