@@ -2,7 +2,8 @@
 cluttered tables), as JSON and a JSON-lines log."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps, tracking_option
+from flow6d_cli import (SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps,
+                        tracking_option)
 
 import argparse
 import json

@@ -1,7 +1,8 @@
 """`flow6d episode`: one headless closed-loop grasp episode, its outcome printed."""
 from __future__ import annotations
 
-from flow6d_cli import SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps, tracking_option
+from flow6d_cli import (SUBCOMMANDS, add_object_arguments, clutter_range, episode_user_object, parse_sampler_steps,
+                        tracking_option)
 
 import argparse
 import json

@@ -187,8 +187,8 @@ def make_estimator(name: str, category: str, checkpoint_dir: str | Path | None =
                    sampler_steps: tuple[int, int] | None = None, tracking: bool = False) -> Estimator:
     """The estimator called `name` for `category`; `sampler_steps` (DFM, CFM) applies to Flow6D
     checkpoints only (`Flow6DEstimator.set_sampler_steps`), and so does `tracking` (a
-    `TrackingEstimator`): the oracle and the
-    regression baseline estimate every view from scratch whatever it says.
+    `TrackingEstimator`): the oracle and the regression baseline estimate every view from
+    scratch whatever it says.
 
     Raises:
         ValueError: unknown estimator or category, or a missing checkpoint
