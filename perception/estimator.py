@@ -218,9 +218,7 @@ class Flow6DEstimator:
                 centimetres), bad shapes, missing T_world_cam.
         """
         t0 = time.perf_counter()
-        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
-        if H < 1:
-            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
+        H = self._hypotheses(hypotheses)
         if top_n is not None and self.bins is not None and not 1 <= top_n <= self.bins.num_bins:
             raise ValueError(f"top_n must be in 1..{self.bins.num_bins}. Got {top_n}.")
         seed = self.seed if seed is None else seed
@@ -293,9 +291,7 @@ class Flow6DEstimator:
         if self.bins is None:
             raise ValueError("estimating from a prior needs a Flow6D checkpoint; this one is a regression baseline.")
         t0 = time.perf_counter()
-        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
-        if H < 1:
-            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
+        H = self._hypotheses(hypotheses)
         seed = self.seed if seed is None else seed
         B, batch_np, batch = self._prepare(points, T_world_cam, H, np.random.default_rng(seed))
         R_prior, t_prior, S = self._prior_in_work_frame(T_cam_prior, batch_np, B, H)
@@ -310,6 +306,13 @@ class Flow6DEstimator:
         if S is not None:  # est.R is this call's own array
             est.R[:, 0] = est.R[:, 0] @ np.swapaxes(S[::H], -1, -2)
         return est
+
+    def _hypotheses(self, hypotheses: int | None) -> int:
+        """Resampled runs pooled per cloud: `hypotheses`, or the checkpoint's when None."""
+        H = self.config.hypotheses.num if hypotheses is None else int(hypotheses)
+        if H < 1:
+            raise ValueError(f"hypotheses must be >= 1. Got {hypotheses}.")
+        return H
 
     def _prior_in_work_frame(self, T_cam_prior: np.ndarray, batch_np: dict[str, np.ndarray], B: int,
                              H: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from perception.estimator import EstimateDiagnostics, Flow6DEstimator, PoseEstimate
+from perception.estimator import PRIOR_DIMS, EstimateDiagnostics, Flow6DEstimator, PoseEstimate
 from perception.geometry import rotation_error
 from sim.geometry import invert_transform, make_transform, matrix_to_quat, quat_to_matrix
 
@@ -95,8 +95,8 @@ class TrackingConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("anchor", "late"):
             raise ValueError(f"mode must be 'anchor' or 'late'. Got {self.mode!r}.")
-        if self.prior_dims not in ("pose", "rotation"):
-            raise ValueError(f"prior_dims must be 'pose' or 'rotation'. Got {self.prior_dims!r}.")
+        if self.prior_dims not in PRIOR_DIMS:
+            raise ValueError(f"prior_dims must be one of {sorted(PRIOR_DIMS)}. Got {self.prior_dims!r}.")
         if min(self.hypotheses, self.dfm_steps, self.cfm_steps, self.flow_steps) < 1:
             raise ValueError(f"hypotheses and step counts must be >= 1. Got hypotheses {self.hypotheses}, "
                              f"steps {self.dfm_steps}, {self.cfm_steps}, {self.flow_steps}.")
