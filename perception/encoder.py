@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from perception.config import EncoderConfig
+from perception.max_pool import fusable, linear_batch_norm_max_pool, max_pool, two_layer_max_pool
 from perception.weight_cache import weight_cached
 
 
@@ -80,24 +81,25 @@ class PointMLP(nn.Module):
         shape = x.shape[:-1]
         x = x.reshape(-1, x.shape[-1])
         layers = list(self.layers)
-        last_bias = None
+        kinds = [type(layer) for layer in layers[from_layer:]]
+        if kinds == [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU] and layers[from_layer].bias is not None:
+            # Both layers and the max in one op, the backward in one pass (max_pool.py; SA1).
+            first, second = layers[from_layer], layers[from_layer + 2]
+            pooled = two_layer_max_pool(x.view(shape + (x.shape[-1],)), first, second, dim)
+            return torch.relu(pooled if second.bias is None else pooled + second.bias)
         for i in range(from_layer, len(layers) - 1):
             layer = layers[i]
+            if i == len(layers) - 3 and isinstance(layer, nn.Linear) and fusable(layers[i + 1]):
+                # The last Linear, its BatchNorm and the max in one op (max_pool.py); the ReLU after the max.
+                return torch.relu(linear_batch_norm_max_pool(x.view(shape + (x.shape[-1],)), layer, layers[i + 1], dim))
             if isinstance(layer, nn.Linear):
                 # A contiguous W.T: autograd forms the gradient of a transposed view as grad.T @ x.
                 w_t = layer.weight.t().contiguous()
-                if i == len(layers) - 2 and layer.bias is not None:
-                    x, last_bias = torch.mm(x, w_t), layer.bias
-                elif layer.bias is not None:
-                    x = torch.addmm(layer.bias, x, w_t)
-                else:
-                    x = torch.mm(x, w_t)
+                x = torch.mm(x, w_t) if layer.bias is None else torch.addmm(layer.bias, x, w_t)
             else:
                 x = layer(x)
-        x = max_pool(x.reshape(shape + (x.shape[-1],)), dim)
-        if last_bias is not None:
-            x = x + last_bias
-        return torch.relu(x)
+        # No fused kernel covers these layers (e.g. a BatchNorm in eval mode).
+        return torch.relu(max_pool(x.reshape(shape + (x.shape[-1],)), dim))
 
     def folded(self) -> list[tuple[Tensor, Tensor | None]]:
         """(weight, bias) per layer with eval-mode BatchNorm folded in (running statistics); kept
@@ -125,42 +127,6 @@ class PointMLP(nn.Module):
                 out.append((lin.weight, lin.bias))
                 i += 2
         return out
-
-
-class _MaxPool(torch.autograd.Function):
-    """`amax` over a dimension whose backward shares each gradient evenly among the tied maxima
-    (as `amax`'s own backward does) in three passes over the input: 22.5 ms forward and backward
-    at (128, 128, 16, 64) on two threads, against 37.9 ms for `max(dim)`'s forward alone
-    (scripts/train_ops_bench.py)."""
-
-    @staticmethod
-    def forward(ctx, x: Tensor, dim: int) -> Tensor:  # type: ignore[override]
-        out = x.amax(dim)
-        ctx.save_for_backward(x, out)
-        ctx.dim = dim
-        return out
-
-    @staticmethod
-    def backward(ctx, grad: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
-        x, out = ctx.saved_tensors
-        # 1.0 at each maximum, written straight as floats (a bool mask and its casts cost 3x).
-        at_max = torch.eq(x, out.unsqueeze(ctx.dim), out=torch.empty_like(x))
-        ties = at_max.sum(ctx.dim, keepdim=True)
-        return at_max.mul_(grad.unsqueeze(ctx.dim) / ties), None
-
-
-def max_pool(x: Tensor, dim: int) -> Tensor:
-    """Max over `dim`; the same values whichever way, computed the fastest way for the mode.
-
-    With gradients: `_MaxPool`, whose backward gives each tied maximum an equal share (ties are
-    common: a cloud with fewer points than the encoder takes repeats some, and a neighbourhood
-    holding both copies has equal rows). `max(dim).values` would compute indices in the forward
-    pass (11x slower than `amax` at (128, 128, 16, 64)) and scatter into a zero-filled tensor in
-    the backward. Without gradients: `amax`.
-    """
-    if torch.is_grad_enabled() and x.requires_grad:
-        return _MaxPool.apply(x, dim)
-    return x.amax(dim=dim)
 
 
 class PointNet2Encoder(nn.Module):

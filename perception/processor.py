@@ -9,9 +9,6 @@ Everything here is numpy; `to_torch` moves a prepared batch to tensors on a devi
 """
 from __future__ import annotations
 
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -23,6 +20,7 @@ from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation, symmetry_code
 from perception.joints import KinematicTree, joint_targets
 from perception.neighbours import kth_nearest_distance, two_level_grouping
+from perception.thread_pools import thread_pool
 from sim.categories import get_category
 from sim.categories.spec import unit_hint
 
@@ -252,7 +250,7 @@ def group_rows(rows: Iterable[dict[str, np.ndarray]], cfg: EncoderConfig, thread
         for r in out:
             r.update(vars(compute_grouping(r["points"], cfg)))
         return out
-    pool = _thread_pool(threads)
+    pool = thread_pool(threads)
     out, pending = [], []
     for r in rows:
         out.append(r)
@@ -262,27 +260,6 @@ def group_rows(rows: Iterable[dict[str, np.ndarray]], cfg: EncoderConfig, thread
     return out
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-_POOLS_LOCK = threading.Lock()
-
-
-def _thread_pool(threads: int) -> ThreadPoolExecutor:
-    """One pool per size per process, kept for the process's life (a caller on another thread
-    may still be submitting to it), and forgotten after a fork, whose child inherits the pool
-    objects but none of their threads."""
-    with _POOLS_LOCK:
-        if threads not in _POOLS:
-            _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="grouping")
-        return _POOLS[threads]
-
-
-def _forget_pool() -> None:
-    global _POOLS_LOCK
-    _POOLS.clear()
-    _POOLS_LOCK = threading.Lock()  # the parent's may have been held at the fork
-
-
-os.register_at_fork(after_in_child=_forget_pool)
 
 
 def prepare_targets(sample: Mapping[str, Any], cloud: Mapping[str, np.ndarray], frame: str) -> dict[str, np.ndarray]:

@@ -1,7 +1,8 @@
 import numpy as np
 import torch
 
-from perception.encoder import PointNet2Encoder, max_pool
+from perception.encoder import PointNet2Encoder
+from perception.max_pool import max_pool
 from perception.processor import prepare_dataset, to_torch
 from tests.perception.conftest import tiny_encoder
 
@@ -66,11 +67,11 @@ def test_inference_buffers_serve_inference_mode_and_no_grad_calls_in_either_orde
 
 
 def test_the_pooled_mlp_equals_the_mlp_then_the_max_in_values_and_gradients():
-    # `PointMLP.pooled` moves the last bias and ReLU after the max; BatchNorm must stay before it
-    # (its scale may be negative, and its batch statistics are over every row).
+    # `PointMLP.pooled` moves the last bias and ReLU after the max and fuses the last layers with
+    # it (max_pool.py); the BatchNorm's scale may be negative, and its statistics are over every row.
     from perception.encoder import PointMLP
 
-    for norm in (False, True):
+    for norm, input_grad in ((False, True), (False, False), (True, True), (True, False)):
         torch.manual_seed(0)
         net = PointMLP(5, (8, 6), norm=norm).double().train()
         with torch.no_grad():
@@ -78,9 +79,10 @@ def test_the_pooled_mlp_equals_the_mlp_then_the_max_in_values_and_gradients():
                 if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.Linear)) and m.bias is not None:
                     m.weight.copy_(torch.randn_like(m.weight))
                     m.bias.copy_(torch.randn_like(m.bias))
-        x = torch.randn(4, 7, 9, 5, dtype=torch.float64, requires_grad=True)
-        params = [x, *net.parameters()]
-        ref = max_pool(net(x), 2)
+        # Without an input gradient (SA1's offsets) the two-layer MLP takes the fused kernel.
+        x = torch.randn(4, 7, 9, 5, dtype=torch.float64, requires_grad=input_grad)
+        params = [x, *net.parameters()] if input_grad else list(net.parameters())
+        ref = net(x).amax(2)
         out = net.pooled(x, 2)
         assert out.shape == ref.shape == (4, 7, 6) and (ref == 0).any() and (ref > 0).any()
         torch.testing.assert_close(out, ref, rtol=1e-12, atol=1e-12)
