@@ -33,7 +33,7 @@ import torch
 from numba import njit
 from torch import Tensor, nn
 
-from perception.thread_pools import thread_pool
+from perception.thread_pools import per_thread, run_split, split
 
 
 @njit(cache=True, nogil=True)
@@ -185,35 +185,6 @@ def _sparse_pooled_backward(h, w, ties, num, gh, gw, lo, hi):  # pragma: no cove
         _scatter_pooled(ties[g], num[g], h[g], w, gh[g], gw, share, first)
 
 
-def _split(n: int) -> list[tuple[int, int]]:
-    parts = max(1, min(torch.get_num_threads(), n))
-    edges = np.linspace(0, n, parts + 1).astype(np.int64)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-
-
-def _run(kernel, *args) -> None:
-    """kernel(*args, lo, hi) over the first dimension of args[0], on torch's thread count."""
-    spans = _split(args[0].shape[0])
-    if len(spans) == 1:
-        kernel(*args, *spans[0])
-        return
-    futures = [thread_pool(len(spans)).submit(kernel, *args, lo, hi) for lo, hi in spans]
-    for f in futures:
-        f.result()
-
-
-def _per_thread(kernel, args: tuple, *shapes: tuple[int, ...], dtype: np.dtype, n: int) -> list[np.ndarray]:
-    """kernel(*args, *accumulators, lo, hi) over n rows on torch's thread count, with zeroed float
-    accumulators of `shapes` per thread; returns each accumulator summed over the threads."""
-    spans = _split(n)
-    acc = [np.zeros((len(spans),) + s, dtype) for s in shapes]
-    futures = [thread_pool(len(spans)).submit(kernel, *args, *(a[i] for a in acc), lo, hi)
-               for i, (lo, hi) in enumerate(spans)]
-    for f in futures:
-        f.result()
-    return [a.sum(0) for a in acc]
-
-
 def _compiled(*tensors: Tensor) -> bool:
     return all(t.device.type == "cpu" and t.dtype in (torch.float32, torch.float64) and t.is_contiguous()
                for t in tensors) and len({t.dtype for t in tensors}) == 1
@@ -241,7 +212,7 @@ class _MaxPool(torch.autograd.Function):
         if _compiled(x, out, grad):
             groups, _ = _as_groups(x, ctx.dim)
             gx = torch.empty_like(groups)
-            _run(_tied_share_backward, groups.detach().numpy(), out.detach().reshape(groups.shape[0], -1).numpy(),
+            run_split(_tied_share_backward, groups.detach().numpy(), out.detach().reshape(groups.shape[0], -1).numpy(),
                  grad.reshape(groups.shape[0], -1).numpy(), gx.numpy())
             return gx.view(x.shape), None
         at_max = torch.eq(x, out.unsqueeze(ctx.dim), out=torch.empty_like(x))
@@ -267,7 +238,7 @@ class _TwoLayerMaxPool(torch.autograd.Function):
         y = torch.mm(h.view(G * K, -1), w2.detach().t()).view(G, K, -1)
         top = torch.empty(G, y.shape[-1], dtype=x.dtype)
         ties = torch.empty(G, y.shape[-1], dtype=torch.int32)
-        _run(_max_and_ties, y.numpy(), top.numpy(), ties.numpy())
+        run_split(_max_and_ties, y.numpy(), top.numpy(), ties.numpy())
         ctx.save_for_backward(x, h, w1, w2, ties)
         return top
 
@@ -275,7 +246,7 @@ class _TwoLayerMaxPool(torch.autograd.Function):
     def backward(ctx, gz: Tensor) -> tuple[None, Tensor, Tensor, Tensor]:  # type: ignore[override]
         x, h, w1, w2, ties = ctx.saved_tensors
         w1_out, w1_in = w1.shape
-        gw1t, gb1, gw2 = _per_thread(_two_layer_pooled_backward, (x.numpy(), h.numpy(), w2.detach().contiguous().numpy(),
+        gw1t, gb1, gw2 = per_thread(_two_layer_pooled_backward, (x.numpy(), h.numpy(), w2.detach().contiguous().numpy(),
                                      ties.numpy(), gz.contiguous().numpy()), (w1_in, w1_out), (w1_out,), tuple(w2.shape),
                                      dtype=h.numpy().dtype, n=x.shape[0])
         return None, torch.from_numpy(np.ascontiguousarray(gw1t.T)), torch.from_numpy(gb1), torch.from_numpy(gw2)
@@ -305,10 +276,27 @@ def two_layer_max_pool(x: Tensor, first: nn.Linear, second: nn.Linear, dim: int)
 
 
 def fusable(bn: nn.Module) -> bool:
-    """Whether `linear_batch_norm_max_pool` computes what `bn` would (training mode, batch statistics,
-    affine, running statistics with a momentum)."""
+    """Whether the fused ops compute what `bn` would: a BatchNorm1d in training mode (batch
+    statistics), affine, keeping running statistics with a momentum."""
     return (isinstance(bn, nn.BatchNorm1d) and bn.training and bn.affine and bn.track_running_stats
             and bn.momentum is not None and bn.running_mean is not None)
+
+
+def batch_statistics(total: np.ndarray, squares: np.ndarray, n: int, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """Per-channel mean and biased variance from float64 sums of x and x^2 over n rows."""
+    mean = total / n
+    var = np.maximum(squares / n - mean * mean, 0.0)
+    return torch.from_numpy(mean).to(dtype), torch.from_numpy(var).to(dtype)
+
+
+def update_running_stats(bn: nn.BatchNorm1d, mean: Tensor, var: Tensor, n: int) -> None:
+    """What `nn.BatchNorm1d` does to its buffers after a training batch of n rows with these
+    statistics (the running variance takes the unbiased one)."""
+    # In place through `.data`, as BatchNorm's own kernel writes them: without a version bump, so
+    # a graph built earlier that saved the buffers (an unfused BatchNorm's) can still run backward.
+    bn.num_batches_tracked.data.add_(1)
+    bn.running_mean.data.mul_(1 - bn.momentum).add_(mean, alpha=bn.momentum)
+    bn.running_var.data.mul_(1 - bn.momentum).add_(var * (n / max(n - 1, 1)), alpha=bn.momentum)
 
 
 class _LinearBatchNormMaxPool(torch.autograd.Function):
@@ -321,12 +309,9 @@ class _LinearBatchNormMaxPool(torch.autograd.Function):
         x = torch.mm(h.detach().view(G * K, D), w.detach().t()).view(G, K, C)
         top, bottom = torch.empty(G, C, dtype=h.dtype), torch.empty(G, C, dtype=h.dtype)
         top_ties, bottom_ties = torch.empty(G, C, dtype=torch.int32), torch.empty(G, C, dtype=torch.int32)
-        total, squares = _per_thread(_stats_extremes_ties, (x.numpy(), top.numpy(), bottom.numpy(), top_ties.numpy(),
+        total, squares = per_thread(_stats_extremes_ties, (x.numpy(), top.numpy(), bottom.numpy(), top_ties.numpy(),
                                      bottom_ties.numpy()), (C,), (C,), dtype=np.float64, n=G)
-        n = G * K
-        mean64 = total / n
-        var64 = np.maximum(squares / n - mean64 * mean64, 0.0)
-        mean, var = torch.from_numpy(mean64).to(h.dtype), torch.from_numpy(var64).to(h.dtype)
+        mean, var = batch_statistics(total, squares, G * K, h.dtype)
         invstd = torch.rsqrt(var + eps)
         scale = gamma.detach() * invstd  # BatchNorm as the affine map scale x + shift
         up = scale >= 0  # the max of scale x + shift is at x's max where scale >= 0, else at its min
@@ -356,7 +341,7 @@ class _LinearBatchNormMaxPool(torch.autograd.Function):
         gram, h_sum = rows.t() @ rows, rows.sum(0)
         gw_dense = slope[:, None] * (w @ gram - mean[:, None] * h_sum) + offset[:, None] * h_sum
         # The pooled part, scale g at the tied rows, added in place.
-        (gw_sparse,) = _per_thread(_sparse_pooled_backward, (h.numpy(), w.numpy(), ties.numpy(),
+        (gw_sparse,) = per_thread(_sparse_pooled_backward, (h.numpy(), w.numpy(), ties.numpy(),
                                    (scale * gz).numpy(), gh.numpy()), tuple(w.shape), dtype=h.numpy().dtype, n=G)
         return gh, gw_dense + torch.from_numpy(gw_sparse), grad_gamma, grad_beta, None
 
@@ -385,10 +370,5 @@ def linear_batch_norm_max_pool(h: Tensor, linear: nn.Linear, bn: nn.BatchNorm1d,
     if not ok:
         return max_pool(bn(linear(h.reshape(-1, h.shape[-1]))).view(h.shape[:-1] + (-1,)), dim)
     z, mean, var = _LinearBatchNormMaxPool.apply(groups, linear.weight, bn.weight, bn.bias, bn.eps)
-    # In place through `.data`, as BatchNorm's own kernel writes them: without a version bump, so
-    # a graph built earlier that saved the buffers (the unfused BatchNorm's) can still run backward.
-    n = groups.shape[0] * groups.shape[1]
-    bn.num_batches_tracked.data.add_(1)
-    bn.running_mean.data.mul_(1 - bn.momentum).add_(mean, alpha=bn.momentum)
-    bn.running_var.data.mul_(1 - bn.momentum).add_(var * (n / max(n - 1, 1)), alpha=bn.momentum)
+    update_running_stats(bn, mean, var, groups.shape[0] * groups.shape[1])
     return z.view(pooled_shape[:-1] + (linear.out_features,))

@@ -34,7 +34,7 @@ def heap_ops(repeats: int) -> None:
 
 
 def pooling_ops(repeats: int) -> None:
-    from perception.encoder import max_pool
+    from perception.max_pool import max_pool
 
     z = torch.randn(128, 128, 16, 64, requires_grad=True)
     g = torch.randn(128, 128, 64)
@@ -57,6 +57,30 @@ def pooling_ops(repeats: int) -> None:
     b = torch.arange(128).view(128, 1, 1)
     print(f"  SA2 gather by indexing, fwd + bwd        {median_ms(lambda: f1[b, nbr2].backward(g2), repeats):7.1f} ms")
     print(f"  by index_select (encoder.gather)         {median_ms(lambda: gather(f1, nbr2).backward(g2), repeats):7.1f} ms")
+
+
+def fused_ops(repeats: int) -> None:
+    """The set abstractions' fused last layers (perception/max_pool.py) against the same layers as
+    tensor operations with `amax`, forward and backward, at SA1's and SA2's batch-128 shapes."""
+    from torch import nn
+
+    from perception.max_pool import linear_batch_norm_max_pool, two_layer_max_pool
+
+    torch.manual_seed(0)
+    x = torch.randn(128 * 128, 16, 3)  # SA1's neighbour offsets
+    first, second = nn.Linear(3, 32), nn.Linear(32, 64, bias=False)
+    g1 = torch.randn(128 * 128, 64)
+    unfused = lambda: (torch.relu(first(x)) @ second.weight.t()).amax(1).backward(g1)  # noqa: E731
+    print(f"  SA1 two layers + max, as tensor ops      {median_ms(unfused, repeats):7.1f} ms")
+    print(f"  fused (two_layer_max_pool)               "
+          f"{median_ms(lambda: two_layer_max_pool(x, first, second, 1).backward(g1), repeats):7.1f} ms")
+    h = torch.rand(128 * 32, 16, 64, requires_grad=True)  # SA2's last input
+    linear, bn = nn.Linear(64, 128, bias=False), nn.BatchNorm1d(128)
+    g2 = torch.randn(128 * 32, 128)
+    unfused = lambda: bn(linear(h.view(-1, 64))).view(128 * 32, 16, 128).amax(1).backward(g2)  # noqa: E731
+    print(f"  SA2 Linear + BatchNorm + max, tensor ops {median_ms(unfused, repeats):7.1f} ms")
+    print(f"  fused (linear_batch_norm_max_pool)       "
+          f"{median_ms(lambda: linear_batch_norm_max_pool(h, linear, bn, 1).backward(g2), repeats):7.1f} ms")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -84,6 +108,8 @@ def main(argv: list[str] | None = None) -> None:
 
     keep_freed_heap()
     pooling_ops(args.repeats)
+    print("the set abstractions' fused last layers (heap kept)")
+    fused_ops(args.repeats)
 
 
 if __name__ == "__main__":
