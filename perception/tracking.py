@@ -60,8 +60,9 @@ class TrackingConfig:
             estimate from the prior).
         prior_weight: the prior's weight in the kept root pose (rotations by normalized
             quaternion interpolation); 0 keeps the refined pose as it is.
-        min_inside, box_margin_m: a refined pose whose parts' boxes, grown by the margin, hold
-            fewer than this fraction of the cloud is refused, and that cloud cold-started.
+        min_inside, box_scale, box_margin_m: a refined pose whose parts' boxes, scaled by
+            box_scale about their centres and grown by the margin, hold fewer than this fraction
+            of the cloud is refused, and that cloud cold-started.
         max_rotation_deg, max_translation_m: so is a refined pose further than this from its
             prior (rotation under the category's symmetry).
         max_centre_shift_m: `ObjectTracker` cold-starts a view whose cloud median (world frame)
@@ -86,6 +87,7 @@ class TrackingConfig:
     flow_steps: int = 10
     prior_weight: float = 0.7
     min_inside: float = 0.8
+    box_scale: float = 1.0
     box_margin_m: float = 0.01
     max_rotation_deg: float = 10.0
     max_translation_m: float = 0.02
@@ -104,9 +106,9 @@ class TrackingConfig:
             raise ValueError(f"start_step must be in 0..flow_steps - 1. Got {self.start_step} of {self.flow_steps}.")
         if not self.max_centre_shift_m > 0:
             raise ValueError(f"max_centre_shift_m must be positive. Got {self.max_centre_shift_m}.")
-        if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0:
-            raise ValueError(f"min_inside must be in [0, 1] and box_margin_m >= 0. Got {self.min_inside}, "
-                             f"{self.box_margin_m}.")
+        if not 0.0 <= self.min_inside <= 1.0 or self.box_margin_m < 0 or not self.box_scale > 0:
+            raise ValueError(f"min_inside must be in [0, 1], box_scale > 0 and box_margin_m >= 0. Got {self.min_inside}, "
+                             f"{self.box_scale}, {self.box_margin_m}.")
         if self.test_points < 1:
             raise ValueError(f"test_points must be >= 1. Got {self.test_points}.")
         if not 0.0 <= self.prior_weight < 1.0:
@@ -172,8 +174,8 @@ def track(estimator: Flow6DEstimator, points: np.ndarray | list[np.ndarray], T_w
         rot[idx] = np.degrees(rotation_error(torch.from_numpy(refined.R[:, 0]), torch.from_numpy(T_cam_prior[:, :3, :3]),
                                              estimator.symmetry).numpy())
         trans[idx] = np.linalg.norm(refined.t[:, 0] - T_cam_prior[:, :3, 3], axis=-1)
-        inside[idx] = [inside_fraction(every_nth(clouds[i], config.test_points), refined, j, config.box_margin_m)
-                       for j, i in enumerate(idx)]
+        inside[idx] = [inside_fraction(every_nth(clouds[i], config.test_points), refined, j, config.box_margin_m,
+                                       config.box_scale) for j, i in enumerate(idx)]
         ok = ((inside[idx] >= config.min_inside) & (rot[idx] <= config.max_rotation_deg)
               & (trans[idx] <= config.max_translation_m))
         tracked[idx] = ok
@@ -205,14 +207,14 @@ def every_nth(points: np.ndarray, limit: int) -> np.ndarray:
     return points[:: max(1, len(points) // limit)]
 
 
-def inside_fraction(points: np.ndarray, estimate: PoseEstimate, row: int, margin: float) -> float:
+def inside_fraction(points: np.ndarray, estimate: PoseEstimate, row: int, margin: float, scale: float = 1.0) -> float:
     """The fraction of a (N, 3) camera-frame cloud inside any of row `row`'s part boxes (each
-    part's pose and extents, grown by `margin` on every side)."""
+    part's pose and extents, the extents times `scale`, grown by `margin` on every side)."""
     p = np.asarray(points, dtype=np.float64)
     inside = np.zeros(len(p), dtype=bool)
     for k in range(estimate.R.shape[1]):
         local = (p - estimate.t[row, k]) @ estimate.R[row, k]
-        inside |= np.all(np.abs(local) <= estimate.extents[row, k] / 2 + margin, axis=1)
+        inside |= np.all(np.abs(local) <= estimate.extents[row, k] * scale / 2 + margin, axis=1)
     return float(inside.mean())
 
 

@@ -77,6 +77,7 @@ def sequence_metrics(T_world_est: np.ndarray, T_world_gt: np.ndarray, symmetry: 
 def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: argparse.Namespace) -> dict:
     stride = max(1, len(data) // objects)
     cold_rows, track_rows, cold_ms, track_ms, tracked, moved = [], [], [], [], [], []
+    refusals = dict.fromkeys(REFUSALS, 0)
     for n in range(objects):
         s = data[(n * stride) % len(data)]
         T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
@@ -94,6 +95,8 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
             if v:
                 track_ms.append((time.perf_counter() - t0) * 1e3)
                 tracked.append(bool(result.tracked[0]))
+                if not result.tracked[0]:
+                    refusals[refusal_reason(result, tracker.config)] += 1
             trk.append(Tw @ result.estimate.T_cam_part[0, 0])
         a = make_rng("tracking-bench-moved", est.category, args.seed, n).uniform(-np.pi, np.pi)
         shift = args.moved_m * np.array([np.cos(a), np.sin(a), 0.0])  # world frame
@@ -107,14 +110,29 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
 
     return {"objects": objects, "views": views, "cold": {**mean(cold_rows), "ms_median": round(float(np.median(cold_ms)), 2)},
             "tracked": {**mean(track_rows), "ms_median": round(float(np.median(track_ms)), 2),
-                        "tracked_fraction": round(float(np.mean(tracked)), 3),
+                        "tracked_fraction": round(float(np.mean(tracked)), 3), "refused_by": refusals,
                         "moved_refused": round(float(np.mean(moved)), 3)}}
+
+
+# Why a static view was cold-started, by the first of `track`'s tests it failed (in this order).
+REFUSALS = ("cloud median moved", "part boxes", "rotation", "translation")
+
+
+def refusal_reason(result, config: TrackingConfig) -> str:
+    """The test that refused a view's prior: no refinement ran (the tracker's cloud-median test),
+    too few points in the refined parts' boxes, or the refinement turned or moved the prior too far."""
+    if not np.isfinite(result.inside[0]):
+        return REFUSALS[0]
+    if result.inside[0] < config.min_inside:
+        return REFUSALS[1]
+    return REFUSALS[2] if result.correction_deg[0] > config.max_rotation_deg else REFUSALS[3]
 
 
 def tracking_config(args: argparse.Namespace) -> TrackingConfig:
     return TrackingConfig(mode=args.mode, hypotheses=args.tracked_hypotheses,
                           prior_dims=args.prior_dims, dfm_steps=args.dfm_steps,
-                          start_step=args.start_step, flow_steps=args.flow_steps, cfm_steps=args.cfm_steps, prior_weight=args.prior_weight)
+                          start_step=args.start_step, flow_steps=args.flow_steps, cfm_steps=args.cfm_steps, prior_weight=args.prior_weight,
+                          box_scale=args.box_scale)
 
 
 def checkpoint_and_test_set(checkpoints: Path, data: Path, category: str):
@@ -183,6 +201,7 @@ def main() -> None:
     ap.add_argument("--cfm-steps", type=int, default=TrackingConfig.cfm_steps, help="anchor mode's CFM steps")
     ap.add_argument("--moved-m", type=float, default=0.05)
     ap.add_argument("--prior-weight", type=float, default=TrackingConfig.prior_weight)
+    ap.add_argument("--box-scale", type=float, default=TrackingConfig.box_scale, help="the part-box test's box scale")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch", type=int, nargs="*", default=[], metavar="B",
@@ -205,6 +224,9 @@ def main() -> None:
                 print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
                       f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
                       f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
+            if any(row["tracked"]["refused_by"].values()):
+                print(f"{category:<10}static views refused by: "
+                      + ", ".join(f"{k} {n}" for k, n in row["tracked"]["refused_by"].items() if n))
         report[category] = row
         for batch in args.batch:
             b = batched_timing(est, data, batch, args.repeats, args)

@@ -193,6 +193,19 @@ def test_a_prior_whose_box_misses_the_cloud_is_refused_however_small_the_correct
     np.testing.assert_allclose(out.correction_m, [0.0, 0.0])
 
 
+def test_the_box_scale_grows_each_part_box_with_its_size():
+    # A box estimated too small for its cloud (a cabinet's depth 3 to 6 cm short): scaled by 1.3
+    # its 10 cm box reaches the cloud's 12 cm, where the 1 cm margin alone does not.
+    est = ScriptedEstimator(refine_offsets=[0.0, 0.0])
+    est.extents = 0.1
+    cloud = np.random.default_rng(1).uniform(-0.065, 0.065, (400, 3)) + [0.0, 0.0, 0.7]
+    prior = make_transform(np.eye(3), [0.0, 0.0, 0.7])[None]
+    default = track(est, [cloud], np.eye(4), prior)  # type: ignore[arg-type]
+    scaled = track(est, [cloud], np.eye(4), prior, TrackingConfig(box_scale=1.3))  # type: ignore[arg-type]
+    assert default.inside[0] < 0.8 and not default.tracked[0]
+    assert scaled.inside[0] > 0.95 and scaled.tracked[0]
+
+
 def test_object_tracker_cold_starts_then_tracks_in_the_world_frame():
     est = ScriptedEstimator(refine_offsets=[0.0, 0.0])
     tracker = ObjectTracker(est)  # type: ignore[arg-type]
@@ -258,6 +271,8 @@ def test_tracking_config_is_checked():
         TrackingConfig(dfm_steps=0)
     with pytest.raises(ValueError, match="min_inside"):
         TrackingConfig(min_inside=1.5)
+    with pytest.raises(ValueError, match="box_scale > 0"):
+        TrackingConfig(box_scale=0.0)
     with pytest.raises(ValueError, match="prior_weight"):
         TrackingConfig(prior_weight=1.0)
     with pytest.raises(ValueError, match="refusal bounds"):
