@@ -36,7 +36,7 @@ import torch
 
 from perception.estimator import Flow6DEstimator
 from perception.geometry import rotation_error
-from perception.tracking import ObjectTracker, TrackingConfig, refine, track
+from perception.tracking import ObjectTracker, TrackingConfig, every_nth, inside_fraction, refine, track
 from sim.geometry import axis_angle_to_matrix, invert_transform, make_transform, transform_points
 from sim.seeding import make_rng
 
@@ -78,6 +78,7 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
     stride = max(1, len(data) // objects)
     cold_rows, track_rows, cold_ms, track_ms, tracked, moved = [], [], [], [], [], []
     refusals = dict.fromkeys(REFUSALS, 0)
+    cold_inside, short_cm = [], []
     for n in range(objects):
         s = data[(n * stride) % len(data)]
         T_world_gt = np.asarray(s["T_world_cam"]) @ np.asarray(s["T_cam_part"])[0]
@@ -89,6 +90,11 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
             t0 = time.perf_counter()
             pose = est.estimate(q, T_world_cam=Tw, seed=v)
             cold_ms.append((time.perf_counter() - t0) * 1e3)
+            # Would the part-box test accept the cold start itself? (Its root box's shortfall if not.)
+            config = tracker.config
+            cold_inside.append(inside_fraction(every_nth(q, config.test_points), pose, 0, config.box_margin_m, config.box_scale))
+            if cold_inside[-1] < config.min_inside:
+                short_cm.append(float(np.max(np.asarray(s["part_extents"])[0] - pose.extents[0, 0])) * 100)
             cold.append(Tw @ pose.T_cam_part[0, 0])
             t0 = time.perf_counter()
             result = tracker.update(q, Tw, seed=v)
@@ -108,7 +114,11 @@ def bench_category(est: Flow6DEstimator, data, objects: int, views: int, args: a
     def mean(rows: list[dict]) -> dict:
         return {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}
 
-    return {"objects": objects, "views": views, "cold": {**mean(cold_rows), "ms_median": round(float(np.median(cold_ms)), 2)},
+    return {"objects": objects, "views": views,
+            "cold": {**mean(cold_rows), "ms_median": round(float(np.median(cold_ms)), 2),
+                     "boxes_refused": int(np.sum(np.array(cold_inside) < tracker.config.min_inside)),
+                     "boxes_min_inside": round(float(np.min(cold_inside)), 3),
+                     "refused_root_shortfall_cm": round(float(np.mean(short_cm)), 2) if short_cm else None},
             "tracked": {**mean(track_rows), "ms_median": round(float(np.median(track_ms)), 2),
                         "tracked_fraction": round(float(np.mean(tracked)), 3), "refused_by": refusals,
                         "moved_refused": round(float(np.mean(moved)), 3)}}
@@ -224,6 +234,10 @@ def main() -> None:
                 print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"
                       f"{r['jitter_rot_deg']:>12.2f}{r['jitter_trans_cm']:>11.3f}{r['ms_median']:>8.1f}"
                       f"{r.get('tracked_fraction', float('nan')):>9.2f}{r.get('moved_refused', float('nan')):>15.2f}")
+            c = row["cold"]
+            print(f"{category:<10}cold starts the part-box test would refuse: {c['boxes_refused']} of {args.objects * args.views}"
+                  + (f" (least inside {c['boxes_min_inside']:.2f}; their root box short of the true extents by "
+                     f"{c['refused_root_shortfall_cm']:.1f} cm on its most short axis, mean)" if c["boxes_refused"] else ""))
             if any(row["tracked"]["refused_by"].values()):
                 print(f"{category:<10}static views refused by: "
                       + ", ".join(f"{k} {n}" for k, n in row["tracked"]["refused_by"].items() if n))
