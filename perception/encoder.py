@@ -69,7 +69,10 @@ class PointMLP(nn.Module):
         tensor, k times smaller than the (B, S, k, C) activations, whose memory traffic is most
         of a training step (docs/speed.md, "Training"). Each Linear runs as `x @ W.T`, whose
         backward forms the weight gradient as `x.T @ grad` (W.T contiguous): for the 3-channel
-        first layer 3x faster than `F.linear`'s `grad.T @ x`.
+        first layer 3x faster than `F.linear`'s `grad.T @ x`. Where `max_pool.py` covers them,
+        the last layers run fused with the max, their backward through the pooled rows alone: a
+        two-layer MLP without BatchNorm on an input without gradient (SA1), or a last Linear and
+        its training-mode BatchNorm (SA2, the global level).
 
         Args:
             x: (..., C_in) channel-last input of `layers[from_layer]` (from_layer > 0: the caller
