@@ -221,6 +221,10 @@ def main() -> None:
     args = ap.parse_args()
     if any(b < 1 for b in args.batch):
         raise SystemExit(f"error: --batch sizes must be at least 1. Got {args.batch}.")
+    try:
+        tracking_config(args)
+    except ValueError as e:  # TrackingConfig names the bad setting
+        raise SystemExit(f"error: {e}") from None
     torch.set_num_threads(args.threads)
     report = {"settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "json"}}
     print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}{'moved refused':>15}")
