@@ -33,7 +33,7 @@ import torch
 from numba import njit
 from torch import Tensor, nn
 
-from perception.thread_pools import per_thread, run_split, split
+from perception.thread_pools import per_thread, run_split
 
 
 @njit(cache=True, nogil=True)
