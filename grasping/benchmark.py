@@ -51,6 +51,21 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return round(100 * max(0.0, centre - half), 6), round(100 * min(1.0, centre + half), 6)
 
 
+def paired_sign_test(gained: int, lost: int) -> float:
+    """Two-sided exact p-value that two modes run on the same seeded trials succeed equally often.
+
+    Only the trials whose outcome differs count (McNemar's exact test): `gained` succeed in the
+    second mode alone, `lost` in the first alone. Under equal rates each such trial goes either
+    way with probability 1/2, so p = P(a split at least this uneven) of Binomial(gained + lost, 1/2),
+    capped at 1; 1.0 when no outcome differs.
+    """
+    if gained < 0 or lost < 0:
+        raise ValueError(f"need gained, lost >= 0. Got {gained}, {lost}.")
+    n, low = gained + lost, min(gained, lost)
+    tail = sum(math.comb(n, i) for i in range(low + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
 def episode_seed(seed: int, category: str, index: int) -> int:
     return derive_seed("benchmark", int(seed), category, int(index)) % 2**31
 
@@ -369,5 +384,5 @@ def benchmark(categories: Sequence[str], episodes: int, seed: int, estimator: st
     return summary
 
 
-__all__ = ["benchmark", "summarize", "wilson_interval", "episode_seed", "parse_categories", "trials", "run_trials",
+__all__ = ["benchmark", "summarize", "wilson_interval", "paired_sign_test", "episode_seed", "parse_categories", "trials", "run_trials",
            "read_log", "append_line", "run_identity", "MAX_ATTEMPTS"]

@@ -5,14 +5,22 @@
 OUT_DIR holds the benchmark logs `cold.jsonl` and `tracked.jsonl` (and `cold-disturb.jsonl`,
 `tracked-disturb.jsonl`, the same with `--disturb`). Prints, per category, the successes of
 each mode on the same trials, the trials whose outcome differs (index and each mode's reason),
-the estimator's mean wall ms per observation and, for the tracked mode, the fraction of
-observations that were tracked rather than cold-started.
+how many of those the second mode gained and lost with the exact sign test's p-value (how likely
+so uneven a split is if both modes succeed equally often), the estimator's mean wall ms per
+observation and the fraction of observations that were tracked rather than cold-started.
+
+    python -m tools.tracking_episodes_table --pair runs/a/tracked.jsonl runs/b/tracked.jsonl
+
+compares any two benchmark logs of the same seeded trials the same way (e.g. two settings of
+tracking), the first in the place of `cold`.
 """
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+
+from grasping.benchmark import paired_sign_test
 
 
 def read_trials(path: Path) -> dict[tuple[str, int], dict]:
@@ -43,26 +51,43 @@ def compare(cold: dict[tuple[str, int], dict], tracked: dict[tuple[str, int], di
         keys = [k for k in shared if k[0] == category]
         differ = [(i, cold[(c, i)]["reason"], tracked[(c, i)]["reason"]) for c, i in keys
                   if cold[(c, i)]["success"] != tracked[(c, i)]["success"]]
+        gained = sum(b == "success" for _, _, b in differ)
         rows.append({"category": category, "cold": mode_figures([cold[k] for k in keys]),
-                     "tracked": mode_figures([tracked[k] for k in keys]), "differ": differ})
+                     "tracked": mode_figures([tracked[k] for k in keys]), "differ": differ,
+                     "gained": gained, "lost": len(differ) - gained,
+                     "p": paired_sign_test(gained, len(differ) - gained)})
     return rows
 
 
-def table(rows: list[dict], title: str) -> list[str]:
-    lines = ["", title, "| category | successes: cold / tracked (of) | outcomes that differ: index cold -> tracked "
-             "| ms per observation: cold / tracked | views tracked |", "|---|---|---|---|---|"]
+def table(rows: list[dict], title: str, names: tuple[str, str] = ("cold", "tracked")) -> list[str]:
+    a, b = names
+    lines = ["", title, f"| category | successes: {a} / {b} (of) | outcomes that differ: index {a} -> {b} "
+             f"| gained / lost, p | ms per observation: {a} / {b} | views tracked: {a} / {b} |", "|---|---|---|---|---|---|"]
     for r in rows:
         c, t = r["cold"], r["tracked"]
-        differ = ", ".join(f"{i} {a} -> {b}" for i, a, b in r["differ"]) or "none"
+        differ = ", ".join(f"{i} {x} -> {y}" for i, x, y in r["differ"]) or "none"
         lines.append(f"| {r['category']} | {c['successes']} / {t['successes']} ({c['trials']}) | {differ} "
-                     f"| {c['ms_per_observation']:.1f} / {t['ms_per_observation']:.1f} | {t['tracked_fraction']:.2f} |")
+                     f"| {r['gained']} / {r['lost']}, {r['p']:.2f} "
+                     f"| {c['ms_per_observation']:.1f} / {t['ms_per_observation']:.1f} "
+                     f"| {c['tracked_fraction']:.2f} / {t['tracked_fraction']:.2f} |")
     return lines
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("out_dir", type=Path, help="the folder scripts/tracking_episodes.sh wrote")
+    p.add_argument("out_dir", type=Path, nargs="?", help="the folder scripts/tracking_episodes.sh wrote")
+    p.add_argument("--pair", type=Path, nargs=2, metavar=("FIRST", "SECOND"), help="compare these two logs instead")
     args = p.parse_args(argv)
+    if (args.out_dir is None) == (args.pair is None):
+        p.error("give either OUT_DIR or --pair FIRST SECOND")
+    if args.pair is not None:
+        for path in args.pair:
+            if not path.is_file():
+                p.error(f"no benchmark log at {path}")
+        first, second = args.pair
+        print("\n".join(table(compare(read_trials(first), read_trials(second)), f"{first} against {second}",
+                               ("first", "second"))))
+        return 0
     lines: list[str] = []
     for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)")):
         cold, tracked = args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl"

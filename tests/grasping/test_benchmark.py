@@ -5,7 +5,17 @@ import json
 
 import pytest
 
-from grasping.benchmark import benchmark, episode_seed, parse_categories, summarize, wilson_interval
+from grasping.benchmark import benchmark, episode_seed, paired_sign_test, parse_categories, summarize, wilson_interval
+
+
+def test_paired_sign_test_known_values():
+    assert paired_sign_test(0, 0) == 1.0  # no outcome differs
+    assert paired_sign_test(3, 4) == 1.0  # the most even split of 7 is capped at 1
+    assert paired_sign_test(0, 6) == pytest.approx(2 / 64)
+    assert paired_sign_test(9, 1) == pytest.approx(2 * 11 / 1024)  # P(X <= 1) of Binomial(10, 1/2), both tails
+    assert paired_sign_test(1, 9) == paired_sign_test(9, 1)
+    with pytest.raises(ValueError, match="gained, lost >= 0"):
+        paired_sign_test(-1, 2)
 
 
 def test_wilson_interval_known_values():

@@ -34,7 +34,7 @@ def test_compares_the_trials_both_logs_hold(tmp_path, capsys):
     assert box["differ"] == [] and box["cold"]["ms_per_observation"] == pytest.approx(50.0)
     assert tet.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| mug | 1 / 1 (2) | 0 success -> timeout, 1 no_grasp -> success | 20.0 / 10.0 | 0.70 |" in out
+    assert "| mug | 1 / 1 (2) | 0 success -> timeout, 1 no_grasp -> success | 1 / 1, 1.00 | 20.0 / 10.0 | 0.00 / 0.70 |" in out
     assert "--disturb" not in out  # no disturbed pair of logs
 
 
@@ -42,3 +42,17 @@ def test_refuses_a_folder_without_both_logs(tmp_path):
     _write(tmp_path / "cold.jsonl", [_line("mug", 0, True)])
     with pytest.raises(SystemExit):
         tet.main([str(tmp_path)])
+
+
+def test_pair_compares_any_two_logs_with_the_sign_test(tmp_path, capsys):
+    # Six trials lost, none gained: p = 2 / 2**6 under equal success rates.
+    _write(tmp_path / "a.jsonl", [_line("box", i, True) for i in range(8)])
+    _write(tmp_path / "b.jsonl", [_line("box", i, i >= 6, "success" if i >= 6 else "collision", tracked=3) for i in range(8)])
+    (row,) = tet.compare(tet.read_trials(tmp_path / "a.jsonl"), tet.read_trials(tmp_path / "b.jsonl"))
+    assert (row["gained"], row["lost"]) == (0, 6) and row["p"] == pytest.approx(2 / 64)
+    assert tet.main(["--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl")]) == 0
+    assert "| box | 8 / 2 (8) |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # a missing log, or both ways of naming the logs
+        tet.main(["--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "missing.jsonl")])
+    with pytest.raises(SystemExit):
+        tet.main([str(tmp_path), "--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl")])
