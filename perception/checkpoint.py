@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import nn
@@ -170,9 +170,29 @@ def set_hypotheses(path: str | os.PathLike, num: int) -> None:
     Raises:
         FileNotFoundError, ValueError: as `load`, or an invalid count.
     """
+    _edit_config(path, lambda ckpt, config: {**config, "hypotheses": {**config.get("hypotheses", {}), "num": int(num)}})
+
+
+def set_tracking_prior_dims(path: str | os.PathLike, dims: str) -> None:
+    """Rewrite where a Flow6D checkpoint's tracked views take their prior's bins ("rotation" or
+    "pose", `config.Flow6DConfig.tracking_prior_dims`; inference only, as `set_hypotheses`).
+
+    Raises:
+        FileNotFoundError, ValueError: as `load`, a regression checkpoint, or another value.
+    """
+    def edit(ckpt: dict[str, Any], config: dict[str, Any]) -> dict[str, Any]:
+        if ckpt.get("model_type") != "flow6d":
+            raise ValueError(f"{path} is a {ckpt.get('model_type')} checkpoint; only a Flow6D one tracks")
+        return {**config, "tracking_prior_dims": str(dims)}
+    _edit_config(path, edit)
+
+
+def _edit_config(path: str | os.PathLike, edit: Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]) -> None:
+    """Rewrite a checkpoint's config dict as `edit(checkpoint, config)` returns it, in place, after
+    validating it by rebuilding the model."""
     ckpt = _read(Path(path))
     if isinstance(ckpt, dict) and isinstance(ckpt.get("config"), dict):
-        ckpt["config"] = {**ckpt["config"], "hypotheses": {**ckpt["config"].get("hypotheses", {}), "num": int(num)}}
+        ckpt["config"] = edit(ckpt, ckpt["config"])
     build_from_dict(ckpt, str(path))  # refuses another format, and validates the edited config
     atomic_torch_save(ckpt, path)
 

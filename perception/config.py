@@ -312,6 +312,11 @@ class JointConfig(_Serializable):
                 raise ValueError(f"joints.{name} must be >= 0. Got {getattr(self, name)}.")
 
 
+# Where a tracked re-estimate takes its prior's bins for the discrete stage's (perception/tracking.py,
+# the anchor mode): in the three angles, a shortened DFM giving the translation's, or in all six.
+PRIOR_DIM_NAMES = ("rotation", "pose")
+
+
 @dataclass
 class Flow6DConfig(_Serializable):
     """The full two-stage estimator for one category."""
@@ -327,6 +332,11 @@ class Flow6DConfig(_Serializable):
     cfm: CFMConfig = field(default_factory=CFMConfig)
     joints: JointConfig = field(default_factory=JointConfig)
     hypotheses: HypothesisConfig = field(default_factory=HypothesisConfig)
+    # Inference only: the dimensions of `PRIOR_DIM_NAMES` in which a tracked view takes its prior's
+    # bins (`perception.tracking.TrackingConfig.prior_dims`, whose None means this). Measured per
+    # checkpoint with scripts/tracking_bench.py (docs/speed.md, "Tracking"); checkpoints written
+    # before this existed load with "rotation".
+    tracking_prior_dims: str = "rotation"
     cfm_weight: float = 1.0
     size_weight: float = 1.0
     joint_weight: float = 1.0
@@ -335,6 +345,7 @@ class Flow6DConfig(_Serializable):
 
     def __post_init__(self) -> None:
         _choice("frame", self.frame, FRAMES)
+        _choice("tracking_prior_dims", self.tracking_prior_dims, PRIOR_DIM_NAMES)
         _positive("num_parts", self.num_parts)
         if self.num_joints < 0:
             raise ValueError(f"num_joints must be >= 0. Got {self.num_joints}.")

@@ -19,7 +19,7 @@ from torch import nn
 
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
-from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
+from perception.config import PRIOR_DIM_NAMES, Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
 from perception.hypotheses import pool_hypotheses
@@ -32,6 +32,7 @@ STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "poo
 
 # Which of the six pose dimensions a prior's bins replace the discrete stage in (`estimate_from_prior`).
 PRIOR_DIMS = {"pose": torch.ones(6, dtype=torch.bool), "rotation": torch.tensor([True] * 3 + [False] * 3)}
+assert set(PRIOR_DIMS) == set(PRIOR_DIM_NAMES)
 
 
 @dataclass
@@ -181,6 +182,12 @@ class Flow6DEstimator:
     @property
     def category(self) -> str:
         return self.config.category
+
+    @property
+    def tracking_prior_dims(self) -> str:
+        """Where this checkpoint's tracked views take their prior's bins ("rotation" or "pose",
+        `Flow6DConfig.tracking_prior_dims`; a regression baseline, which cannot track, says "rotation")."""
+        return getattr(self.config, "tracking_prior_dims", "rotation")
 
     @property
     def frame(self) -> str:

@@ -4,8 +4,9 @@ A robot re-observes the same object after every phase. Its previous estimate, he
 frame (a static object stays put while the camera moves), is moved into the new view and stands in
 for the discrete stage, in one of two ways (`TrackingConfig.mode`):
 - "anchor" (the default): the prior's bins are the stage-1 posterior, with probability 1, in the
-  three angles (`prior_dims` "rotation"; "pose": all six). The DFM still runs, shortened to
-  `dfm_steps`, for the translation's bins; the mixture draw, the continuous stage (`cfm_steps`)
+  three angles (`prior_dims` "rotation"; the DFM still runs, shortened to `dfm_steps`, for the
+  translation's bins) or in all six ("pose": no DFM), as the checkpoint says
+  (`Flow6DConfig.tracking_prior_dims`) unless the config names one; the mixture draw, the continuous stage (`cfm_steps`)
   and the pooling of `hypotheses` resamplings run as in a cold start
   (`Flow6DEstimator.estimate_from_prior`). The continuous stage was trained from anchors a few
   bins off, so it corrects a prior within them instead of keeping it: a prior 1 deg off comes
@@ -53,8 +54,9 @@ class TrackingConfig:
     Attributes:
         mode: "anchor" or "late" (the module's docstring).
         prior_dims, hypotheses, dfm_steps, cfm_steps: the anchor mode's: the dimensions the
-            prior's bins stand in for the DFM's ("rotation" or "pose"), the pooled resamplings,
-            and the two samplers' steps (their own, whatever steps the cold starts run).
+            prior's bins stand in for the DFM's ("rotation", "pose", or None: the checkpoint's
+            `tracking_prior_dims`), the pooled resamplings, and the two samplers' steps (their
+            own, whatever steps the cold starts run).
         start_step, flow_steps: the late mode's: the prior enters the continuous flow at grid
             step `start_step` of `flow_steps` (9 of 10 leaves one step: the endpoint head's
             estimate from the prior).
@@ -79,7 +81,7 @@ class TrackingConfig:
     """
 
     mode: str = "anchor"
-    prior_dims: str = "rotation"
+    prior_dims: str | None = None
     hypotheses: int = 1
     dfm_steps: int = 3
     cfm_steps: int = 3
@@ -97,8 +99,8 @@ class TrackingConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("anchor", "late"):
             raise ValueError(f"mode must be 'anchor' or 'late'. Got {self.mode!r}.")
-        if self.prior_dims not in PRIOR_DIMS:
-            raise ValueError(f"prior_dims must be one of {sorted(PRIOR_DIMS)}. Got {self.prior_dims!r}.")
+        if self.prior_dims is not None and self.prior_dims not in PRIOR_DIMS:
+            raise ValueError(f"prior_dims must be None or one of {sorted(PRIOR_DIMS)}. Got {self.prior_dims!r}.")
         if min(self.hypotheses, self.dfm_steps, self.cfm_steps, self.flow_steps) < 1:
             raise ValueError(f"hypotheses and step counts must be >= 1. Got hypotheses {self.hypotheses}, "
                              f"steps {self.dfm_steps}, {self.cfm_steps}, {self.flow_steps}.")
@@ -195,8 +197,9 @@ def refine(estimator: Flow6DEstimator, clouds: list[np.ndarray], T_world_cam: np
     """The continuous stage from each cloud's prior (B, 4, 4), camera frame, as `config.mode` says
     (a trace in the anchor mode only)."""
     if config.mode == "anchor":
+        dims = config.prior_dims if config.prior_dims is not None else estimator.tracking_prior_dims
         return estimator.estimate_from_prior(clouds, T_world_cam, T_cam_prior, seed=seed, hypotheses=config.hypotheses,
-                                             dims=config.prior_dims, dfm_steps=config.dfm_steps, steps=config.cfm_steps,
+                                             dims=dims, dfm_steps=config.dfm_steps, steps=config.cfm_steps,
                                              return_trace=return_trace)
     return estimator.refine(clouds, T_world_cam, T_cam_prior, config.start_step, seed=seed, steps=config.flow_steps)
 

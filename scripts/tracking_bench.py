@@ -204,7 +204,8 @@ def main() -> None:
     ap.add_argument("--depth-noise-m", type=float, default=0.001)
     ap.add_argument("--mode", choices=("anchor", "late"), default=TrackingConfig.mode)
     ap.add_argument("--tracked-hypotheses", type=int, default=TrackingConfig.hypotheses)
-    ap.add_argument("--prior-dims", choices=("pose", "rotation"), default=TrackingConfig.prior_dims)
+    ap.add_argument("--prior-dims", choices=("pose", "rotation"), default=TrackingConfig.prior_dims,
+                    help="where tracked views take the prior's bins (default: each checkpoint's tracking_prior_dims)")
     ap.add_argument("--dfm-steps", type=int, default=TrackingConfig.dfm_steps)
     ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)
     ap.add_argument("--flow-steps", type=int, default=TrackingConfig.flow_steps, help="late mode's grid")
@@ -230,7 +231,7 @@ def main() -> None:
     print(f"{'category':<10}{'mode':<9}{'rot err':>9}{'trans cm':>10}{'5deg2cm':>9}{'jitter deg':>12}{'jitter cm':>11}{'ms':>8}{'tracked':>9}{'moved refused':>15}")
     for category in args.categories.split(","):
         est, data = checkpoint_and_test_set(args.checkpoints, args.data, category)
-        row: dict = {}
+        row: dict = {"prior_dims": args.prior_dims or est.tracking_prior_dims}
         if args.objects > 0:
             row = bench_category(est, data, args.objects, args.views, args)
             for mode in ("cold", "tracked"):
@@ -242,6 +243,7 @@ def main() -> None:
             print(f"{category:<10}cold starts the part-box test would refuse: {c['boxes_refused']} of {args.objects * args.views}"
                   + (f" (least inside {c['boxes_min_inside']:.2f}; their root box short of the true extents by "
                      f"{c['refused_root_shortfall_cm']:.1f} cm on its most short axis, mean)" if c["boxes_refused"] else ""))
+            print(f"{category:<10}tracked views take the prior's bins in: {row['prior_dims']}")
             if any(row["tracked"]["refused_by"].values()):
                 print(f"{category:<10}static views refused by: "
                       + ", ".join(f"{k} {n}" for k, n in row["tracked"]["refused_by"].items() if n))

@@ -183,6 +183,33 @@ def test_set_hypotheses_rewrites_only_the_inference_count(trained_ckpt, samples,
         ckpt_io.set_hypotheses(tmp_path / "missing.pt", 3)
 
 
+def test_set_tracking_prior_dims_rewrites_only_that_setting(trained_ckpt, samples, tmp_path):
+    import shutil
+
+    path = tmp_path / "edited.pt"
+    shutil.copy(trained_ckpt, path)
+    assert Flow6DEstimator(ckpt_io.load(path).model).tracking_prior_dims == "rotation"  # the default
+    ckpt_io.set_tracking_prior_dims(path, "pose")
+    before, after = ckpt_io.load(trained_ckpt), ckpt_io.load(path)
+    assert Flow6DEstimator(after.model).tracking_prior_dims == "pose"
+    assert after.config.hypotheses == before.config.hypotheses
+    for (k, a), b in zip(before.model.state_dict().items(), after.model.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError, match="tracking_prior_dims must be one of"):
+        ckpt_io.set_tracking_prior_dims(path, "yaw")
+    assert ckpt_io.load(path).config.tracking_prior_dims == "pose"  # a refused edit leaves the file as it was
+
+
+def test_a_regression_checkpoint_takes_no_tracking_setting(samples, tmp_path):
+    from perception.train import train
+    from tests.perception.conftest import tiny_train
+
+    out = tmp_path / "reg.pt"
+    train(tiny_train(out, model="regression", max_steps=1), samples=samples)
+    with pytest.raises(ValueError, match="regression checkpoint; only a Flow6D one tracks"):
+        ckpt_io.set_tracking_prior_dims(out, "pose")
+
+
 @pytest.mark.parametrize("predict", ["endpoint", "endpoint-offset"])
 def test_endpoint_outputs_and_what_a_silent_network_does(samples, predict):
     from perception.bins import PoseBins

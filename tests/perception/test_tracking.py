@@ -137,9 +137,12 @@ class ScriptedEstimator:
         t = T_cam_prior[:, :3, 3] + offsets[:, None] * np.array([1.0, 0.0, 0.0])
         return self._estimate(T_cam_prior[:, :3, :3].copy(), t)
 
+    tracking_prior_dims = "rotation"  # the checkpoint's
+
     def estimate_from_prior(self, points, T_world_cam, T_cam_prior, seed=None, hypotheses=None, dims="pose",
                             dfm_steps=None, steps=None, return_trace=False):
         self.calls.append(("from_prior", len(points)))
+        self.dims = dims
         self.tracked_hypotheses = hypotheses
         return self.refine(points, T_world_cam, T_cam_prior, None, seed, steps)
 
@@ -171,6 +174,16 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
     np.testing.assert_allclose(out.estimate.t[1, 0], [0.0, 0.0, 0.7])  # cold
     np.testing.assert_allclose(out.estimate.t[2, 0], [0.0, 0.0, 0.7])
     np.testing.assert_allclose(out.estimate.R[0, 0], priors[0, :3, :3])
+
+
+def test_the_anchor_mode_takes_the_prior_dims_of_the_checkpoint_unless_the_config_names_them():
+    prior = make_transform(np.eye(3), [0.0, 0.0, 0.6])[None]
+    for checkpoint_dims, config_dims, used in [("rotation", None, "rotation"), ("pose", None, "pose"),
+                                               ("pose", "rotation", "rotation"), ("rotation", "pose", "pose")]:
+        est = ScriptedEstimator(refine_offsets=[0.0])
+        est.tracking_prior_dims = checkpoint_dims
+        track(est, _clouds(1), np.eye(4), prior, TrackingConfig(prior_dims=config_dims))  # type: ignore[arg-type]
+        assert est.dims == used, (checkpoint_dims, config_dims)
 
 
 def test_the_late_mode_refines_from_the_prior_as_the_flows_state():
@@ -265,7 +278,7 @@ def test_tracking_config_is_checked():
     TrackingConfig(start_step=3, flow_steps=3, mode="anchor")  # the late mode's grid: not the anchor mode's
     with pytest.raises(ValueError, match="mode must be"):
         TrackingConfig(mode="warm")
-    with pytest.raises(ValueError, match="prior_dims must be"):
+    with pytest.raises(ValueError, match="prior_dims must be None or one of"):
         TrackingConfig(prior_dims="yaw")
     with pytest.raises(ValueError, match="step counts must be >= 1"):
         TrackingConfig(dfm_steps=0)

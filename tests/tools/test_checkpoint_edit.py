@@ -22,3 +22,13 @@ def test_set_hypotheses_is_written_to_the_file(tmp_path, capsys):
     main(["set-hypotheses", str(before + 2), str(path)])
     assert f"hypotheses.num = {before + 2}" in capsys.readouterr().out
     assert ckpt_io.load(path).config.hypotheses.num == before + 2
+
+
+def test_set_tracking_prior_dims_is_written_to_the_file(tmp_path, capsys):
+    path = tmp_path / "mug.pt"
+    shutil.copy(SHIPPED_MUG, path)
+    main(["set-tracking-prior-dims", "pose", str(path)])
+    assert "tracking_prior_dims = pose" in capsys.readouterr().out
+    assert ckpt_io.load(path).config.tracking_prior_dims == "pose"
+    with pytest.raises(SystemExit):  # not a choice: argparse's one-line usage error
+        main(["set-tracking-prior-dims", "yaw", str(path)])
