@@ -17,7 +17,8 @@ then each checkpoint's outcome per scene.
 
 `--trials` picks the log's trials by index instead of the first `--episodes`. `--tracking` runs
 each scene twice, from scratch and with the episode's tracking (`EpisodeConfig(tracking=True)`),
-and scores each mode's estimates; `--trace` also prints every estimate in order: the phase it
+and scores each mode's estimates (`--prior-dims` overrides the checkpoint's tracking setting);
+`--trace` also prints every estimate in order: the phase it
 followed, whether it was tracked (T) or cold-started (c), the true joint state and each error.
 """
 from __future__ import annotations
@@ -30,8 +31,10 @@ import numpy as np
 import torch
 
 from grasping.episode import EPISODE_THREADS, EpisodeConfig, run_episode
-from grasping.estimators import make_estimator
+from grasping.estimators import TrackingEstimator, make_estimator
+from perception.config import PRIOR_DIM_NAMES
 from perception.metrics import axis_errors_deg, line_distances
+from perception.tracking import TrackingConfig
 from sim.geometry import rotation_angle_deg
 
 
@@ -91,6 +94,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, nargs="+", help="the log's trial indices to replay (default: the first --episodes)")
     ap.add_argument("--tracking", action="store_true", help="run each scene from scratch and tracked")
     ap.add_argument("--trace", action="store_true", help="print every estimate")
+    ap.add_argument("--prior-dims", choices=PRIOR_DIM_NAMES, default=None,
+                    help="tracked views take the prior's bins in these (default: the checkpoint's)")
     args = ap.parse_args()
     if not args.log.is_file():
         raise SystemExit(f"episode_estimates: no benchmark log at {args.log}.")
@@ -119,6 +124,9 @@ def main() -> None:
         for seed in seeds:
             config = EpisodeConfig(tracking=tracking)
             estimator = make_estimator("flow6d", args.category, folder, **config.estimator_options())
+            if tracking and args.prior_dims is not None:
+                estimator = TrackingEstimator(estimator.model, config=TrackingConfig(prior_dims=args.prior_dims),
+                                              hypotheses=config.hypotheses)
             log = EstimateLog(estimator)
             result = run_episode(args.category, seed, estimator, observer=log, config=config)
             outcomes[name].append("ok" if result.success else result.reason.value)

@@ -233,7 +233,7 @@ def main() -> None:
         est, data = checkpoint_and_test_set(args.checkpoints, args.data, category)
         row: dict = {"prior_dims": args.prior_dims or est.tracking_prior_dims}
         if args.objects > 0:
-            row = bench_category(est, data, args.objects, args.views, args)
+            row.update(bench_category(est, data, args.objects, args.views, args))
             for mode in ("cold", "tracked"):
                 r = row[mode]
                 print(f"{category:<10}{mode:<9}{r['rot_err_deg']:>9.2f}{r['trans_err_cm']:>10.2f}{r['acc_5deg2cm']:>9.1f}"

@@ -12,7 +12,8 @@ observation and the fraction of observations that were tracked rather than cold-
     python -m tools.tracking_episodes_table --pair runs/a/tracked.jsonl runs/b/tracked.jsonl
 
 compares any two benchmark logs of the same seeded trials the same way (e.g. two settings of
-tracking), the first in the place of `cold`.
+tracking), the first in the place of `cold`; `--pair` repeats, for several sets at once. A last
+line sums every set shown: both modes' successes, gained / lost and the sign test over them.
 """
 from __future__ import annotations
 
@@ -73,31 +74,45 @@ def table(rows: list[dict], title: str, names: tuple[str, str] = ("cold", "track
     return lines
 
 
+def total(rows: list[dict]) -> str:
+    """One line over every set of `rows`: both modes' successes, and gained / lost with the sign test."""
+    gained, lost = sum(r["gained"] for r in rows), sum(r["lost"] for r in rows)
+    first, second = (sum(r[m]["successes"] for r in rows) for m in ("cold", "tracked"))
+    trials = sum(r["cold"]["trials"] for r in rows)
+    sets = f"the {len(rows)} sets" if len(rows) != 1 else "the set"
+    return (f"over {sets} above: {first} / {second} successes of {trials} trials, "
+            f"gained / lost {gained} / {lost}, p = {paired_sign_test(gained, lost):.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out_dir", type=Path, nargs="?", help="the folder scripts/tracking_episodes.sh wrote")
-    p.add_argument("--pair", type=Path, nargs=2, metavar=("FIRST", "SECOND"), help="compare these two logs instead")
+    p.add_argument("--pair", type=Path, nargs=2, action="append", metavar=("FIRST", "SECOND"),
+                   help="compare these two logs instead (repeat for more sets; a total line follows)")
     args = p.parse_args(argv)
     if (args.out_dir is None) == (args.pair is None):
         p.error("give either OUT_DIR or --pair FIRST SECOND")
-    if args.pair is not None:
-        for path in args.pair:
-            if not path.is_file():
-                p.error(f"no benchmark log at {path}")
-        first, second = args.pair
-        print("\n".join(table(compare(read_trials(first), read_trials(second)), f"{first} against {second}",
-                               ("first", "second"))))
-        return 0
     lines: list[str] = []
-    for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)")):
-        cold, tracked = args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl"
-        if cold.is_file() and tracked.is_file():
-            lines += table(compare(read_trials(cold), read_trials(tracked)), title)
-    if not lines:
-        p.error(f"no cold.jsonl and tracked.jsonl pair in {args.out_dir}")
-    print("\n".join(lines))
+    rows: list[dict] = []
+    if args.pair is not None:
+        for first, second in args.pair:
+            for path in (first, second):
+                if not path.is_file():
+                    p.error(f"no benchmark log at {path}")
+            pair_rows = compare(read_trials(first), read_trials(second))
+            rows += pair_rows
+            lines += table(pair_rows, f"{first} against {second}", ("first", "second"))
+    else:
+        for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)")):
+            cold, tracked = args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl"
+            if cold.is_file() and tracked.is_file():
+                pair_rows = compare(read_trials(cold), read_trials(tracked))
+                rows += pair_rows
+                lines += table(pair_rows, title)
+        if not lines:
+            p.error(f"no cold.jsonl and tracked.jsonl pair in {args.out_dir}")
+    print("\n".join(lines + ["", total(rows)]))
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

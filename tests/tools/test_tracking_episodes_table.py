@@ -51,7 +51,13 @@ def test_pair_compares_any_two_logs_with_the_sign_test(tmp_path, capsys):
     (row,) = tet.compare(tet.read_trials(tmp_path / "a.jsonl"), tet.read_trials(tmp_path / "b.jsonl"))
     assert (row["gained"], row["lost"]) == (0, 6) and row["p"] == pytest.approx(2 / 64)
     assert tet.main(["--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl")]) == 0
-    assert "| box | 8 / 2 (8) |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| box | 8 / 2 (8) |" in out
+    assert "over the set above: 8 / 2 successes of 8 trials, gained / lost 0 / 6, p = 0.03" in out
+    # Several pairs: one table each and a total over all of them.
+    assert tet.main(["--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl"),
+                     "--pair", str(tmp_path / "b.jsonl"), str(tmp_path / "a.jsonl")]) == 0
+    assert "over the 2 sets above: 10 / 10 successes of 16 trials, gained / lost 6 / 6, p = 1.00" in capsys.readouterr().out
     with pytest.raises(SystemExit):  # a missing log, or both ways of naming the logs
         tet.main(["--pair", str(tmp_path / "a.jsonl"), str(tmp_path / "missing.jsonl")])
     with pytest.raises(SystemExit):
