@@ -19,7 +19,7 @@ from torch import nn
 
 from perception import checkpoint as ckpt_io
 from perception.bins import PoseBins
-from perception.config import PRIOR_DIM_NAMES, Flow6DConfig, RegressionConfig, check_preprocessing_fields
+from perception.config import Flow6DConfig, RegressionConfig, check_preprocessing_fields
 from perception.frames import flip_reference, symmetry_reference, work_rotation
 from perception.geometry import canonical_symmetric_rotation, matrix_to_euler
 from perception.hypotheses import pool_hypotheses
@@ -30,9 +30,9 @@ from sim.categories import get_category
 STAGES: tuple[str, ...] = ("preprocess", "encoder", "dfm", "cfm", "joints", "pool", "total")
 
 
-# Which of the six pose dimensions a prior's bins replace the discrete stage in (`estimate_from_prior`).
+# Which of the six pose dimensions a prior's bins replace the discrete stage in (`estimate_from_prior`);
+# the names are `config.PRIOR_DIM_NAMES`.
 PRIOR_DIMS = {"pose": torch.ones(6, dtype=torch.bool), "rotation": torch.tensor([True] * 3 + [False] * 3)}
-assert set(PRIOR_DIMS) == set(PRIOR_DIM_NAMES)
 
 
 @dataclass

@@ -6,8 +6,8 @@ for the discrete stage, in one of two ways (`TrackingConfig.mode`):
 - "anchor" (the default): the prior's bins are the stage-1 posterior, with probability 1, in the
   three angles (`prior_dims` "rotation"; the DFM still runs, shortened to `dfm_steps`, for the
   translation's bins) or in all six ("pose": no DFM), as the checkpoint says
-  (`Flow6DConfig.tracking_prior_dims`) unless the config names one; the mixture draw, the continuous stage (`cfm_steps`)
-  and the pooling of `hypotheses` resamplings run as in a cold start
+  (`Flow6DConfig.tracking_prior_dims`) unless the config names one; the mixture draw, the
+  continuous stage (`cfm_steps`) and the pooling of `hypotheses` resamplings run as in a cold start
   (`Flow6DEstimator.estimate_from_prior`). The continuous stage was trained from anchors a few
   bins off, so it corrects a prior within them instead of keeping it: a prior 1 deg off comes
   back as close as a cold start, and refinements in a row do not drift (docs/speed.md, "What a

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from perception.config import PRIOR_DIM_NAMES
 from perception.estimator import Flow6DEstimator
 from perception.geometry import rotation_error
 from perception.tracking import ObjectTracker, TrackingConfig, every_nth, inside_fraction, refine, track
@@ -204,7 +205,7 @@ def main() -> None:
     ap.add_argument("--depth-noise-m", type=float, default=0.001)
     ap.add_argument("--mode", choices=("anchor", "late"), default=TrackingConfig.mode)
     ap.add_argument("--tracked-hypotheses", type=int, default=TrackingConfig.hypotheses)
-    ap.add_argument("--prior-dims", choices=("pose", "rotation"), default=TrackingConfig.prior_dims,
+    ap.add_argument("--prior-dims", choices=PRIOR_DIM_NAMES, default=TrackingConfig.prior_dims,
                     help="where tracked views take the prior's bins (default: each checkpoint's tracking_prior_dims)")
     ap.add_argument("--dfm-steps", type=int, default=TrackingConfig.dfm_steps)
     ap.add_argument("--start-step", type=int, default=TrackingConfig.start_step)

@@ -177,6 +177,10 @@ def test_track_keeps_small_corrections_and_cold_starts_the_rest_in_input_order()
 
 
 def test_the_anchor_mode_takes_the_prior_dims_of_the_checkpoint_unless_the_config_names_them():
+    from perception.config import PRIOR_DIM_NAMES
+    from perception.estimator import PRIOR_DIMS
+
+    assert set(PRIOR_DIMS) == set(PRIOR_DIM_NAMES)  # one list of names, one mask per name
     prior = make_transform(np.eye(3), [0.0, 0.0, 0.6])[None]
     for checkpoint_dims, config_dims, used in [("rotation", None, "rotation"), ("pose", None, "pose"),
                                                ("pose", "rotation", "rotation"), ("rotation", "pose", "pose")]:
