@@ -52,7 +52,7 @@ def compare(cold: dict[tuple[str, int], dict], tracked: dict[tuple[str, int], di
         keys = [k for k in shared if k[0] == category]
         differ = [(i, cold[(c, i)]["reason"], tracked[(c, i)]["reason"]) for c, i in keys
                   if cold[(c, i)]["success"] != tracked[(c, i)]["success"]]
-        gained = sum(b == "success" for _, _, b in differ)
+        gained = sum(bool(tracked[(c, i)]["success"]) for c, i in keys if not cold[(c, i)]["success"])
         rows.append({"category": category, "cold": mode_figures([cold[k] for k in keys]),
                      "tracked": mode_figures([tracked[k] for k in keys]), "differ": differ,
                      "gained": gained, "lost": len(differ) - gained,
@@ -92,27 +92,26 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if (args.out_dir is None) == (args.pair is None):
         p.error("give either OUT_DIR or --pair FIRST SECOND")
+    if args.pair is not None:
+        for path in (path for pair in args.pair for path in pair):
+            if not path.is_file():
+                p.error(f"no benchmark log at {path}")
+        sets = [(first, second, f"{first} against {second}", ("first", "second")) for first, second in args.pair]
+    else:
+        sets = [(args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl", title, ("cold", "tracked"))
+                for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)"))]
+        sets = [entry for entry in sets if entry[0].is_file() and entry[1].is_file()]
+        if not sets:
+            p.error(f"no cold.jsonl and tracked.jsonl pair in {args.out_dir}")
     lines: list[str] = []
     rows: list[dict] = []
-    if args.pair is not None:
-        for first, second in args.pair:
-            for path in (first, second):
-                if not path.is_file():
-                    p.error(f"no benchmark log at {path}")
-            pair_rows = compare(read_trials(first), read_trials(second))
-            rows += pair_rows
-            lines += table(pair_rows, f"{first} against {second}", ("first", "second"))
-    else:
-        for suffix, title in (("", "Episodes"), ("-disturb", "Episodes with the object pushed (--disturb)")):
-            cold, tracked = args.out_dir / f"cold{suffix}.jsonl", args.out_dir / f"tracked{suffix}.jsonl"
-            if cold.is_file() and tracked.is_file():
-                pair_rows = compare(read_trials(cold), read_trials(tracked))
-                rows += pair_rows
-                lines += table(pair_rows, title)
-        if not lines:
-            p.error(f"no cold.jsonl and tracked.jsonl pair in {args.out_dir}")
+    for first, second, title, names in sets:
+        set_rows = compare(read_trials(first), read_trials(second))
+        rows += set_rows
+        lines += table(set_rows, title, names)
     print("\n".join(lines + ["", total(rows)]))
     return 0
+
 
 if __name__ == "__main__":
     raise SystemExit(main())
