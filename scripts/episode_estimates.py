@@ -15,7 +15,9 @@ then each checkpoint's outcome per scene.
     PYTHONPATH=. python scripts/episode_estimates.py --category dishwasher --log runs/tracking-episodes-dishwasher/tracked.jsonl \
         --trials 19 22 29 32 --checkpoints assets/checkpoints --tracking --trace
 
-`--trials` picks the log's trials by index instead of the first `--episodes`. `--tracking` runs
+`--trials` picks the log's trials by index instead of the first `--episodes`. The scenes run as
+the log's did with the object pushed (`--disturb` in its run record); `--clutter K|LO-HI` places
+the neighbours a `--clutter` benchmark had (the log keeps only a digest of its episode config). `--tracking` runs
 each scene twice, from scratch and with the episode's tracking (`EpisodeConfig(tracking=True)`),
 and scores each mode's estimates (`--prior-dims` overrides the checkpoint's tracking setting);
 `--trace` also prints every estimate in order: the phase it
@@ -30,8 +32,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from flow6d_cli import clutter_range
 from grasping.episode import EPISODE_THREADS, EpisodeConfig, run_episode
 from grasping.estimators import TrackingEstimator, make_estimator
+from grasping.scene import SceneConfig
 from perception.config import PRIOR_DIM_NAMES
 from perception.metrics import axis_errors_deg, line_distances
 from perception.tracking import TrackingConfig
@@ -94,6 +98,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, nargs="+", help="the log's trial indices to replay (default: the first --episodes)")
     ap.add_argument("--tracking", action="store_true", help="run each scene from scratch and tracked")
     ap.add_argument("--trace", action="store_true", help="print every estimate")
+    ap.add_argument("--clutter", type=clutter_range, default=(0, 0), metavar="K|LO-HI",
+                    help="the neighbours the log's benchmark placed (its --clutter; default: none)")
     ap.add_argument("--prior-dims", choices=PRIOR_DIM_NAMES, default=None,
                     help="tracked views take the prior's bins in these (default: the checkpoint's)")
     args = ap.parse_args()
@@ -113,6 +119,7 @@ def main() -> None:
     for folder in args.checkpoints:
         if not (Path(folder) / f"{args.category}.pt").is_file():
             raise SystemExit(f"episode_estimates: no {args.category}.pt in {folder}.")
+    disturb = bool(rows[0].get("run", {}).get("disturb", False))
     torch.set_num_threads(EPISODE_THREADS)
     outcomes = {}
     # Without --tracking every view from scratch: the estimates' own errors, not a tracker's running mean.
@@ -122,13 +129,13 @@ def main() -> None:
         per_phase: dict[bool, list[dict[str, float]]] = {False: [], True: []}
         outcomes[name] = []
         for seed in seeds:
-            config = EpisodeConfig(tracking=tracking)
+            config = EpisodeConfig(tracking=tracking, scene=SceneConfig(clutter=args.clutter))
             estimator = make_estimator("flow6d", args.category, folder, **config.estimator_options())
             if tracking and args.prior_dims is not None:
                 estimator = TrackingEstimator(estimator.model, config=TrackingConfig(prior_dims=args.prior_dims),
                                               hypotheses=config.hypotheses)
             log = EstimateLog(estimator)
-            result = run_episode(args.category, seed, estimator, observer=log, config=config)
+            result = run_episode(args.category, seed, estimator, disturb=disturb, observer=log, config=config)
             outcomes[name].append("ok" if result.success else result.reason.value)
             if args.trace:
                 print(f"{name}, seed {seed}: {result.reason.value}: {result.detail}")
@@ -138,7 +145,7 @@ def main() -> None:
                 if args.trace:
                     print(f"  {phase:>14s} {'T' if tracked else 'c'} joint 0 at {_state(truth):>7s}  "
                           + "  ".join(f"{k} {v:5.2f}" for k, v in errs.items()))
-        print(f"{name}: {len(seeds)} scenes")
+        print(f"{name}: {len(seeds)} scenes" + (", the object pushed" if disturb else ""))
         for grasped, errs in per_phase.items():
             if not errs:
                 continue
