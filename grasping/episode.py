@@ -81,6 +81,10 @@ class EpisodeConfig:
     # (dishwasher: 3 re-plans in a row, each from a still scene); a grasp that misses the handle
     # closes on nothing and plans again anyway.
     replan_translation_open: float = 0.05
+    # ... but a push (a lid lifted or a door pressed by the closed fingers) that misses its part
+    # holds nothing to check: it re-plans past the picks' distance. At 5 cm a pushed laptop (2 to
+    # 4 cm, `--disturb`) was never re-planned, and the fingers pressed the lid shut.
+    replan_translation_push: float = 0.025
     replan_rotation_deg: float = 15.0
     # ... and only while at least this fraction of the first view's object points is visible.
     occluded_fraction: float = 0.5
@@ -442,7 +446,10 @@ class _Episode:
         c = plan.candidate
         T_new = west.T_world_part[c.part] @ plan.T_part_tcp
         dt = float(np.linalg.norm(T_new[:3, 3] - c.T_world_tcp[:3, 3]))
-        limit = self.cfg.replan_translation_open if self.scene.task == "open" else self.cfg.replan_translation
+        if self.scene.task != "open":
+            limit = self.cfg.replan_translation
+        else:
+            limit = self.cfg.replan_translation_push if plan.push else self.cfg.replan_translation_open
         if dt > limit:
             return f"target moved {dt * 100:.1f} cm"
         if not self.scene.spec.symmetric:
@@ -708,8 +715,7 @@ class _Episode:
         a = rng.uniform(-np.pi, np.pi)
         d = rng.uniform(lo, hi)
         xy = T[:2, 3] + d * np.array([np.cos(a), np.sin(a)])
-        yaw = float(np.arctan2(T[1, 0], T[0, 0]) + rng.uniform(-yaw_max, yaw_max))
-        world.rest_on_table(xy, yaw)
+        world.slide_on_table(xy, rng.uniform(-yaw_max, yaw_max))
         self.info["disturb_shift"] = float(d)
         self.ctl.wait(0.3)
 

@@ -244,6 +244,20 @@ class World:
         self.set_object_pose(T, obj)
         return T
 
+    def slide_on_table(self, xy: np.ndarray, yaw: float, obj: ObjectBody | None = None) -> np.ndarray:
+        """Move the resting object to table position `xy` (2,) and turn it by `yaw` about the
+        vertical, keeping its height, tilt and joint states: a nudge along the table. Unlike
+        `rest_on_table` it never lifts the object: re-rested by its bounding box, which lies about
+        3 mm below the contact, a laptop fell back that far and the jolt shut its lid by up to 5 deg.
+        Returns the new T_world_obj."""
+        T = self.object_pose(obj)
+        c, s = np.cos(yaw), np.sin(yaw)
+        turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        T[:3, :3] = turn @ T[:3, :3]
+        T[:2, 3] = np.asarray(xy, dtype=np.float64)
+        self.set_object_pose(T, obj)
+        return T
+
     def object_aabb(self, obj: ObjectBody | None = None) -> tuple[np.ndarray, np.ndarray]:
         """World-frame AABB (min (3,), max (3,)) over all links of the object."""
         obj = self._require_object(obj)

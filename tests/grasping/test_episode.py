@@ -259,6 +259,17 @@ def test_disturbed_pick_recovers():
     assert result.info["plans"] >= 2  # it noticed the move and planned again
 
 
+@pytest.mark.slow
+def test_a_pushed_lid_lift_plans_again():
+    """Seed 110381971: the laptop moves 3.5 cm while the arm waits at the pre-grasp. Under the open
+    tasks' 5 cm the lift stood, its closed fingers pressed the lid 8 deg shut and the opening
+    ran out of reach; a push re-plans past the picks' distance and opens it."""
+    result = run_episode("laptop", 110381971, "oracle", disturb=True)
+    assert result.success, result.detail
+    assert result.info["plans"] >= 2
+    assert result.info["disturb_shift"] > 0.025
+
+
 def test_medoid_rejects_one_outlier_view():
     """Of three estimates, a quarter-turn or a 30 cm outlier is never the one planned from."""
     from grasping.episode import medoid_index
