@@ -83,7 +83,7 @@ class EpisodeConfig:
     replan_translation_open: float = 0.05
     # ... but a push (a lid lifted or a door pressed by the closed fingers) that misses its part
     # holds nothing to check: it re-plans past the picks' distance. At 5 cm a pushed laptop (2 to
-    # 4 cm, `--disturb`) was never re-planned, and the fingers pressed the lid shut.
+    # 4 cm, `--disturb`) was never re-planned, and the lift went in where the lid had been.
     replan_translation_push: float = 0.025
     replan_rotation_deg: float = 15.0
     # ... and only while at least this fraction of the first view's object points is visible.

@@ -261,9 +261,9 @@ def test_disturbed_pick_recovers():
 
 @pytest.mark.slow
 def test_a_pushed_lid_lift_plans_again():
-    """Seed 110381971: the laptop moves 3.5 cm while the arm waits at the pre-grasp. Under the open
-    tasks' 5 cm the lift stood, its closed fingers pressed the lid 8 deg shut and the opening
-    ran out of reach; a push re-plans past the picks' distance and opens it."""
+    """Seed 110381971: the laptop slides 3.5 cm while the arm waits at the pre-grasp. Under the
+    open tasks' 5 cm the lift stood, went in where the lid had been and the opening ran out of
+    reach with the lid 8 deg shut; a push re-plans past the picks' distance and opens it."""
     result = run_episode("laptop", 110381971, "oracle", disturb=True)
     assert result.success, result.detail
     assert result.info["plans"] >= 2
